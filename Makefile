@@ -1,0 +1,39 @@
+# Two commands on a fresh machine with python3 (3.10-3.13) and make: `make demo`, `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test test-core bench lock clean
+
+$(STAMP): requirements.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps -e .
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m auv_tools.demo
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+test-core: $(STAMP)
+	$(PY) -m pytest -q -m "not ros"
+
+bench: $(STAMP)
+	$(PY) benchmarks/lockstep_vs_relay.py
+	$(PY) benchmarks/realtime_latency.py
+
+# Re-resolve the pinned closure from requirements.in (needs the package registry).
+lock:
+	rm -rf .lockvenv && $(PYTHON) -m venv .lockvenv
+	.lockvenv/bin/pip install --quiet -r requirements.in
+	# The ros-* wheels also register import-name distributions (rclpy, sensor_msgs, ...)
+	# that are not on the registry: pin only what pip can fetch.
+	.lockvenv/bin/pip freeze --exclude-editable | grep -vE '^(rclpy|rcutils|[A-Za-z0-9]+_[A-Za-z0-9_]+)==' \
+		| sort > requirements.lock
+	rm -rf .lockvenv
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info

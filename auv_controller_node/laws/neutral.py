@@ -1,0 +1,15 @@
+"""neutral: the stern plane held at 0 (the fallback when the state input is stale)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from auv_controller_node.laws.base import ControlLaw
+
+
+class NeutralLaw(ControlLaw):
+    name = 'neutral'
+    summary = 'stern plane at 0 rad'
+
+    def command(self, x: np.ndarray, depth_reference: float) -> float:
+        return 0.0

@@ -1,0 +1,102 @@
+"""Gain design from the linearised model: Ackermann pole placement (thesis 3.15-3.18), LQR
+from the algebraic Riccati equation (3.31-3.34) and the Luenberger gain (3.21-3.22)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import scipy.linalg
+
+from auv_model.analysis import controllability_matrix
+
+
+class DesignError(ValueError):
+    """Design parameters that cannot give a valid gain; the message says what is valid."""
+
+
+def check_poles(poles: Sequence[float], n: int) -> np.ndarray:
+    """Poles as an array of length n, all finite, real and strictly in the left half plane."""
+    values = np.asarray(poles, dtype=float)
+    if values.shape != (n,):
+        raise DesignError(f'expected {n} poles, got {values.size}: give {n} real numbers < 0')
+    if not np.all(np.isfinite(values)):
+        raise DesignError(f'poles {values.tolist()} must be finite real numbers < 0')
+    if np.any(values >= 0.0):
+        raise DesignError(f'poles {values.tolist()} must all be strictly in the left half '
+                          'plane (every pole < 0)')
+    return values
+
+
+def ackermann(a: np.ndarray, b: np.ndarray, poles: Sequence[float]) -> np.ndarray:
+    """F = [0 ... 0 1] Ctrb^-1 Phi_d(A) (thesis 3.15), so that eig(A - B F) = poles."""
+    n = a.shape[0]
+    values = check_poles(poles, n)
+    ctrb = controllability_matrix(a, b)
+    if np.linalg.matrix_rank(ctrb) < n:
+        raise DesignError('the pair (A, B) is not controllable: no pole placement exists')
+    coefficients = np.real(np.poly(values))  # s^n + c1 s^(n-1) + ... + cn (thesis 3.17)
+    phi = np.zeros_like(a)
+    for c in coefficients:                   # Horner: Phi_d(A) (thesis 3.18)
+        phi = phi @ a + c * np.eye(n)
+    last_row = np.zeros((1, n))
+    last_row[0, -1] = 1.0
+    return last_row @ np.linalg.solve(ctrb, phi)
+
+
+@dataclass(frozen=True)
+class LqrDesign:
+    gain: np.ndarray        # F, with d = -F x (thesis 3.30/3.34)
+    riccati: np.ndarray     # P of thesis 3.32
+
+
+def check_weights(q_diagonal: Sequence[float], r: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Q = diag(q) positive semi-definite (every entry >= 0) and R > 0."""
+    q = np.asarray(q_diagonal, dtype=float)
+    if q.shape != (n,):
+        raise DesignError(f'expected {n} diagonal entries of Q, got {q.size}')
+    if not np.all(np.isfinite(q)) or np.any(q < 0.0):
+        raise DesignError(f'Q diagonal {q.tolist()} must be finite and >= 0 (Q positive '
+                          'semi-definite)')
+    if not np.isfinite(r) or r <= 0.0:
+        raise DesignError(f'R = {r} must be a finite number > 0')
+    return np.diag(q), np.array([[float(r)]])
+
+
+def lqr(a: np.ndarray, b: np.ndarray, q_diagonal: Sequence[float], r: float) -> LqrDesign:
+    """Solve A^T P + P A - P B R^-1 B^T P + Q = 0 (thesis 3.32), F = R^-1 B^T P (3.31)."""
+    q, r_matrix = check_weights(q_diagonal, r, a.shape[0])
+    try:
+        p = scipy.linalg.solve_continuous_are(a, b, q, r_matrix)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f'no stabilising Riccati solution for Q = diag({q_diagonal}), '
+                          f'R = {r}: {exc}; (Q^1/2, A) must be detectable') from exc
+    gain = np.linalg.solve(r_matrix, b.T @ p)
+    if not is_hurwitz(a - b @ gain):
+        raise DesignError(f'Q = diag({list(q_diagonal)}) leaves unstable modes unweighted '
+                          '((Q^1/2, A) not detectable): weight depth and pitch')
+    return LqrDesign(gain=gain, riccati=p)
+
+
+def luenberger_gain(a: np.ndarray, c: np.ndarray, poles: Sequence[float]) -> np.ndarray:
+    """L (n x 1) with eig(A - L C) = poles (thesis 3.22), by duality with Ackermann."""
+    return ackermann(a.T, c.T, poles).T
+
+
+def is_hurwitz(matrix: np.ndarray) -> bool:
+    return bool(np.all(np.real(np.linalg.eigvals(matrix)) < 0.0))
+
+
+def zoh_discretize(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: x[k+1] = Phi x[k] + Gamma u[k]."""
+    n, m = b.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n] = a
+    block[:n, n:] = b
+    expm = scipy.linalg.expm(block * dt)
+    return expm[:n, :n], expm[:n, n:]
+
+
+def spectral_radius(matrix: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(matrix))))

@@ -1,0 +1,99 @@
+"""The nonlinear diving-plane model of thesis eq. 3.1/3.2 with the coefficients of A.2.
+
+State x = [z, theta, w, q]: depth (m, positive down), pitch (rad, nose up), heave velocity
+(m/s), pitch rate (rad/s). Input d: stern-plane angle (rad). Output y = z.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from auv_model.profiles import VehicleProfile
+
+STATE_NAMES = ('depth', 'pitch', 'heave_velocity', 'pitch_rate')
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the sensors report at one sample: depth (m), pitch (rad), pitch rate (rad/s)."""
+
+    depth: float
+    pitch: float
+    pitch_rate: float
+
+
+@dataclass(frozen=True)
+class DivingPlaneModel:
+    """x' = f(x) + g(x) d of thesis eq. 3.2; coefficients as defined in A.2."""
+
+    u: float
+    A31: float
+    A32: float
+    B31: float
+    A41: float
+    A42: float
+    B41: float
+
+    @classmethod
+    def from_profile(cls, p: VehicleProfile) -> 'DivingPlaneModel':
+        """Coefficients of thesis A.2 from the A.1 values of a profile."""
+        heave_mass = p.m - p.Zwdot
+        pitch_inertia = p.Iy - p.Mqdot
+        return cls(
+            u=p.u,
+            A31=p.Zw / heave_mass,
+            A32=(p.m * p.u - p.Xudot * p.u + p.Zq) / heave_mass,
+            B31=p.Zuud / heave_mass,
+            A41=p.Mw / pitch_inertia,
+            A42=p.Mq / pitch_inertia,
+            B41=p.Muud / pitch_inertia,
+        )
+
+    def derivatives(self, z: float, theta: float, w: float, q: float,
+                    d: float) -> tuple[float, float, float, float]:
+        """Right-hand side of thesis eq. 3.2 on plain floats (the simulator's hot path)."""
+        del z  # the dynamics do not depend on depth
+        return (w * math.cos(theta) - self.u * math.sin(theta),
+                q,
+                self.A31 * w + self.A32 * q + self.B31 * d,
+                self.A41 * w + self.A42 * q + self.B41 * d)
+
+    def f(self, x: np.ndarray, d: float) -> np.ndarray:
+        """x' of thesis eq. 3.2 as an array."""
+        return np.array(self.derivatives(*(float(v) for v in x), float(d)))
+
+    @property
+    def C(self) -> np.ndarray:
+        """Output matrix of y = depth (thesis 3.9)."""
+        return np.array([[1.0, 0.0, 0.0, 0.0]])
+
+    def linearize(self, x0: np.ndarray | None = None,
+                  d0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Jacobians A = df/dx, B = df/dd at (x0, d0); at the origin this is thesis 3.6/3.7."""
+        theta, w = (0.0, 0.0) if x0 is None else (float(x0[1]), float(x0[2]))
+        del d0  # the model is affine in d
+        a = np.array([
+            [0.0, -w * math.sin(theta) - self.u * math.cos(theta), math.cos(theta), 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, 0.0, self.A31, self.A32],
+            [0.0, 0.0, self.A41, self.A42],
+        ])
+        b = np.array([[0.0], [0.0], [self.B31], [self.B41]])
+        return a, b
+
+    def equilibrium(self, depth: float) -> tuple[np.ndarray, float]:
+        """Equilibrium (x_eq, d_eq) with depth x1 = `depth`.
+
+        From x' = 0: q = 0 (eq. 3.2, row 2); rows 3-4 give [A31 B31; A41 B41] [w; d] = 0, so
+        w = d = 0 unless that matrix is singular; row 1 then gives sin(theta) = 0, theta = 0.
+        """
+        m = np.array([[self.A31, self.B31], [self.A41, self.B41]])
+        if abs(np.linalg.det(m)) < 1e-12:
+            raise ValueError('the heave/pitch equations are degenerate (A31 B41 = A41 B31): '
+                             'no isolated equilibrium')
+        w_eq, d_eq = np.linalg.solve(m, np.zeros(2))
+        x_eq = np.array([float(depth), 0.0, float(w_eq), 0.0])
+        return x_eq, float(d_eq)

@@ -1,0 +1,1 @@
+"""auv_observer: state estimation from depth (and imu) measurements and the commands."""

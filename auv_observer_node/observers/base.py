@@ -1,0 +1,47 @@
+"""The interface every state observer implements (ROS-free)."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar, Mapping
+
+import numpy as np
+
+from auv_model.model import DivingPlaneModel, Measurement
+from auv_model.params import ParamSpec, ParamValue
+
+
+class ObserverConfigError(ValueError):
+    """Observer settings that cannot be used; the message says what is valid."""
+
+
+class StateObserver(ABC):
+    """Estimates x = [z, theta, w, q]. Construction designs the gains for the node's sample
+    period and raises ObserverConfigError if the result would not be stable at that period."""
+
+    name: ClassVar[str]
+    summary: ClassVar[str]
+    parameters: ClassVar[tuple[ParamSpec, ...]] = ()
+    uses_imu: ClassVar[bool] = False
+
+    def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
+                 sample_period: float) -> None:
+        self.model = model
+        self.params = dict(params)
+        self.sample_period = sample_period
+
+    @abstractmethod
+    def reset(self, measurement: Measurement, initial_estimate: np.ndarray | None) -> None:
+        """Start from `initial_estimate`, or from what the measurement gives if None."""
+
+    @abstractmethod
+    def update(self, measurement: Measurement, command: float, dt: float) -> None:
+        """Propagate over dt (s) with `command` held since the previous sample, then
+        incorporate `measurement` taken at the end of the interval."""
+
+    @abstractmethod
+    def estimate(self) -> np.ndarray:
+        """The current estimate [z, theta, w, q]."""
+
+    def describe(self) -> str:
+        return self.name

@@ -1,0 +1,72 @@
+"""luenberger: full-order observer on the linearised model, y = depth (thesis 3.21-3.23),
+discretised exactly (zero-order hold on u and y over the sample period)."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from auv_model.design import (DesignError, is_hurwitz, luenberger_gain, spectral_radius,
+                              zoh_discretize)
+from auv_model.model import DivingPlaneModel, Measurement
+from auv_model.params import ParamSpec, ParamValue
+from auv_observer_node.observers.base import ObserverConfigError, StateObserver
+
+
+class LuenbergerObserver(StateObserver):
+    name = 'luenberger'
+    summary = 'Luenberger observer, x_hat\' = A x_hat + B d + L (y - C x_hat)'
+    parameters = (
+        ParamSpec('poles', 'double_array', [-1.5, -2.5, -3.5, -4.5],
+                  'observer poles, eig(A - L C) (1/s): 4 real numbers < 0 (thesis 3.6.1)'),
+    )
+
+    def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
+                 sample_period: float) -> None:
+        super().__init__(model, params, sample_period)
+        a, b = model.linearize()
+        c = model.C
+        try:
+            self.gain = luenberger_gain(a, c, params['poles'])
+        except DesignError as exc:
+            raise ObserverConfigError(f'luenberger.poles: {exc}') from exc
+        self._error_matrix = a - self.gain @ c
+        # Inputs [d, y] enter x_hat' = (A - L C) x_hat + [B L] [d; y].
+        self._input_matrix = np.hstack([b, self.gain])
+        self._discrete: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        phi, _ = self._discretization(sample_period)
+        radius = spectral_radius(phi)
+        if not is_hurwitz(self._error_matrix) or radius >= 1.0:
+            raise ObserverConfigError(
+                f'luenberger.poles {list(params["poles"])} give a discrete observer with '
+                f'spectral radius {radius:.4f} >= 1 at {1.0 / sample_period:g} Hz')
+        self._x = np.zeros(4)
+
+    def _discretization(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        key = round(dt * 1e9)
+        if key not in self._discrete:
+            if len(self._discrete) > 64:
+                self._discrete.clear()
+            self._discrete[key] = zoh_discretize(self._error_matrix, self._input_matrix, dt)
+        return self._discrete[key]
+
+    def reset(self, measurement: Measurement, initial_estimate: np.ndarray | None) -> None:
+        if initial_estimate is None:
+            self._x = np.array([measurement.depth, 0.0, 0.0, 0.0])
+        else:
+            self._x = np.array(initial_estimate, dtype=float)
+
+    def update(self, measurement: Measurement, command: float, dt: float) -> None:
+        # d is the command held over the interval; y is held at the newest depth, the sample
+        # that ends the interval (its stamp is the estimate's stamp). Phi does not depend on
+        # which samples are held, so stability is that of exp((A - L C) dt).
+        phi, gamma = self._discretization(dt)
+        self._x = phi @ self._x + gamma @ np.array([command, measurement.depth])
+
+    def estimate(self) -> np.ndarray:
+        return self._x.copy()
+
+    def describe(self) -> str:
+        return (f'luenberger: L = {np.array2string(self.gain[:, 0], precision=4)}, '
+                f'poles {list(self.params["poles"])}')
