@@ -1,6 +1,6 @@
 # REMUS diving-plane coefficients of thesis Appendix A.1, with the signs that reproduce the
 # chapter-3 designs (see docs/model.md and shared/design/thesis_model_notes.md):
-# Zw and Zuud are negative although A.1 prints |Zw| and +Muud. Both fin derivatives negative
+# Zw and Muud are negative although A.1 prints |Zw| and +Muud. Both fin derivatives negative
 # (a tail fin behind the centre of gravity): the depth output is NON-minimum phase, so the
 # chapter-4 normal-form laws must not be used on this profile.
 profile: remus_thesis

@@ -1,0 +1,206 @@
+"""auv_observer: publishes `state_estimate` (nav_msgs/Odometry, the layout of ground_truth)
+from `depth`, `imu` and `stern_plane_cmd`, with the observer chosen by the `observer` parameter.
+
+Real time: a timer at `publish_rate` processes the newest sample. With use_sim_time (lockstep)
+every sample is processed as soon as it is complete and answered, and published at once; the
+estimate's stamp is always the stamp of the newest measurement it incorporates.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+
+from auv_model.model import DivingPlaneModel
+from auv_model.params import ParamSpec
+from auv_model.profiles import ProfileError, load_profile
+from auv_observer_node.observers import (NO_OBSERVER, OBSERVERS, ObserverConfigError,
+                                         StateObserver, make_observer)
+from auv_observer_node.runner import EstimatorRunner
+from auv_sim_node.plant import check_command
+from auv_tools.messages import SUITE_QOS, quaternion_to_pitch, stamp_to_ns, state_to_odometry
+from auv_tools.ros_main import run_node
+from auv_tools.ros_params import ConfigurationError, ParameterSet
+
+_LOG_THROTTLE = 2.0
+
+OBSERVER_NODE_PARAMETERS = (
+    ParamSpec('observer', 'string', 'luenberger',
+              f'state observer: one of {sorted([*OBSERVERS, NO_OBSERVER])} (none publishes '
+              'nothing; remap the controller to ground_truth)'),
+    ParamSpec('vehicle_profile', 'string', 'remus_thesis',
+              'nominal vehicle model the observer uses (name or YAML path)', read_only=True),
+    ParamSpec('publish_rate', 'double', 100.0,
+              'estimate rate (Hz) in real time; also the rate the discretisation is checked at',
+              minimum=1.0, maximum=2000.0, read_only=True),
+    ParamSpec('initialize_from_measurement', 'bool', True,
+              'start from the first depth measurement (other states 0); false: initial_estimate'),
+    ParamSpec('initial_estimate', 'double_array', [0.0, 0.0, 0.0, 0.0],
+              'initial [depth, pitch, heave velocity, pitch rate] when not initialised from '
+              'the measurement'),
+)
+
+
+class ObserverNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__('auv_observer', **kwargs)
+        self.parameters = ParameterSet(self)
+        self.parameters.declare(OBSERVER_NODE_PARAMETERS)
+        for name, cls in OBSERVERS.items():
+            self.parameters.declare(cls.parameters, prefix=f'{name}.')
+        p = self.parameters.value
+        try:
+            self.model = DivingPlaneModel.from_profile(load_profile(p('vehicle_profile')))
+        except ProfileError as exc:
+            raise ConfigurationError(str(exc)) from exc
+        self.period = 1.0 / p('publish_rate')
+        self.event_driven = bool(self.get_parameter('use_sim_time').value)
+        self.observer_name = p('observer')
+        try:
+            observer = self._build(self.observer_name, {})
+        except ObserverConfigError as exc:
+            raise ConfigurationError(str(exc)) from exc
+        self.runner = EstimatorRunner(observer, self._initial_estimate(
+            p('initialize_from_measurement'), p('initial_estimate')))
+        self.rejected = self.runner.counters
+        self._candidate: tuple[str, StateObserver | None] | None = None
+        self.estimate_pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS)
+        self.create_subscription(PointStamped, 'depth', self._on_depth, SUITE_QOS)
+        self.create_subscription(Imu, 'imu', self._on_imu, SUITE_QOS)
+        self.create_subscription(JointState, 'stern_plane_cmd', self._on_command, SUITE_QOS)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        if not self.event_driven:
+            self.create_timer(self.period, self._on_timer)
+        self._log_observer(observer)
+
+    # --- configuration --------------------------------------------------------------------
+    def _build(self, name: str, overrides: dict) -> StateObserver | None:
+        """The observer `name` with its parameters (current values plus `overrides`)."""
+        if name == NO_OBSERVER:
+            return None
+        if name not in OBSERVERS:
+            raise ObserverConfigError(f'unknown observer {name!r}; valid: '
+                                      f'{sorted([*OBSERVERS, NO_OBSERVER])}')
+        values = self.parameters.values(f'{name}.')
+        values.update(overrides)
+        return make_observer(name, self.model, self.period, values)
+
+    @staticmethod
+    def _initial_estimate(from_measurement: bool, values: list) -> np.ndarray | None:
+        if from_measurement:
+            return None
+        if len(values) != 4 or not all(math.isfinite(v) for v in values):
+            raise ConfigurationError('initial_estimate must be 4 finite numbers')
+        return np.array(values, dtype=float)
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        proposed = {p.name: p.value for p in parameters}
+        name = proposed.get('observer', self.observer_name)
+        touched = {n.split('.', 1)[0] for n in proposed if '.' in n}
+        try:
+            for other in touched - {name}:      # validate changes to inactive observers too
+                if other in OBSERVERS:
+                    self._build(other, _short(proposed, other))
+            if name != self.observer_name or name in touched:
+                self._candidate = (name, self._build(name, _short(proposed, name)))
+            if 'initial_estimate' in proposed:
+                self._initial_estimate(False, list(proposed['initial_estimate']))
+        except (ObserverConfigError, ConfigurationError) as exc:
+            self._candidate = None
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, parameters) -> None:
+        if self._candidate is not None:
+            self.observer_name, observer = self._candidate
+            self._candidate = None
+            if observer is not None:
+                self.runner.replace_observer(observer)
+            self._log_observer(observer)
+        names = {p.name for p in parameters}
+        if names & {'initialize_from_measurement', 'initial_estimate'}:
+            p = self.parameters.value
+            self.runner.initial_estimate = self._initial_estimate(
+                p('initialize_from_measurement'), p('initial_estimate'))
+
+    def _log_observer(self, observer: StateObserver | None) -> None:
+        if observer is None:
+            self.get_logger().info('observer none: no state_estimate is published')
+        else:
+            self.get_logger().info(f'observer {observer.describe()} at {1 / self.period:g} Hz')
+
+    # --- inputs ---------------------------------------------------------------------------
+    def _on_depth(self, msg: PointStamped) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        if self.runner.is_duplicate(stamp):
+            self._republish()
+            return
+        if not self.runner.add_depth(stamp, msg.point.z):
+            self._warn_rejected('depth', msg.point.z)
+            return
+        self._process()
+
+    def _on_imu(self, msg: Imu) -> None:
+        stamp = stamp_to_ns(msg.header.stamp)
+        if self.runner.is_duplicate(stamp):
+            return
+        pitch = quaternion_to_pitch(msg.orientation)
+        if not self.runner.add_imu(stamp, pitch, msg.angular_velocity.y):
+            self._warn_rejected('imu', (pitch, msg.angular_velocity.y))
+            return
+        self._process()
+
+    def _on_command(self, msg: JointState) -> None:
+        check = check_command(msg.name, msg.position, limit=0.0)
+        if check.rejected is not None:
+            self.rejected[f'command_{check.rejected}'] += 1
+            self._warn_rejected('stern_plane_cmd', (list(msg.name), list(msg.position)))
+            return
+        self.runner.add_command(stamp_to_ns(msg.header.stamp), check.value)
+        self._process()
+
+    def _warn_rejected(self, topic: str, value) -> None:
+        self.get_logger().warn(f'rejected {topic} input {value!r}; rejected so far: '
+                               f'{dict(self.rejected)}', throttle_duration_sec=_LOG_THROTTLE)
+
+    # --- output ---------------------------------------------------------------------------
+    def _process(self) -> None:
+        if self.event_driven and self.observer_name != NO_OBSERVER:
+            for stamp, estimate in self.runner.process_ready(wait_for_command=True):
+                self.estimate_pub.publish(state_to_odometry(estimate, stamp))
+
+    def _on_timer(self) -> None:
+        if self.observer_name == NO_OBSERVER:
+            return
+        self.runner.process_latest()
+        self._republish()
+
+    def _republish(self) -> None:
+        latest = self.runner.latest()
+        if latest is not None and self.observer_name != NO_OBSERVER:
+            self.estimate_pub.publish(state_to_odometry(latest[1], latest[0]))
+
+    def report(self) -> None:
+        self.get_logger().info(f'observer {self.observer_name} stopped; rejected inputs '
+                               f'{dict(self.rejected)}')
+
+
+def _short(proposed: dict, prefix: str) -> dict:
+    """{short name: value} of the proposed parameters of one observer."""
+    return {n.split('.', 1)[1]: (list(v) if not isinstance(v, (str, bool, int, float)) else v)
+            for n, v in proposed.items() if n.startswith(prefix + '.')}
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ObserverNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,110 @@
+"""Start the suite's nodes as subprocesses from their entry points, each run on a ROS domain of
+its own (so concurrent runs on one machine never see each other), and stop them cleanly."""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Mapping
+
+_LOCK_DIR = Path(tempfile.gettempdir()) / 'auv_ros_domains'
+_DOMAIN_RANGE = range(1, 102)          # 0-101 are safe on Linux; 0 is everyone's default
+_held_locks: list[IO] = []
+
+
+def allocate_domain_id() -> int:
+    """A ROS_DOMAIN_ID no other process of this suite holds; held until this process exits."""
+    _LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    start = os.getpid() % len(_DOMAIN_RANGE)
+    for offset in range(len(_DOMAIN_RANGE)):
+        domain = _DOMAIN_RANGE[(start + offset) % len(_DOMAIN_RANGE)]
+        handle = open(_LOCK_DIR / f'{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _held_locks.append(handle)
+        return domain
+    raise RuntimeError(f'every ROS domain in {_DOMAIN_RANGE} is taken by another run')
+
+
+def isolate_this_process() -> int:
+    """Put this process (and the children it starts) on a private domain, localhost only."""
+    domain = allocate_domain_id()
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    return domain
+
+
+def entry_point(name: str) -> str:
+    """The console script `name` installed beside this interpreter (the venv's bin/)."""
+    candidate = Path(sys.executable).parent / name
+    if candidate.exists():
+        return str(candidate)
+    found = shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f'entry point {name!r} not found; run `make` to install')
+    return found
+
+
+def format_parameter(value) -> str:
+    """A value as `-p name:=value` expects it (YAML)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(format_parameter(v) for v in value) + ']'
+    return str(value)
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    process: subprocess.Popen
+    log_path: Path
+    returncode: int | None = field(default=None)
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT (as Ctrl-C), then SIGKILL after `timeout` s. Returns the exit code."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.returncode = self.process.returncode
+        return self.returncode
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors='replace') if self.log_path.exists() else ''
+
+
+def start_node(executable: str, parameters: Mapping[str, object] | None = None,
+               remaps: Mapping[str, str] | None = None, log_dir: Path | None = None,
+               params_file: str | None = None, extra_args: list[str] | None = None
+               ) -> NodeProcess:
+    """Start one node from its entry point with `--ros-args -p name:=value -r from:=to`."""
+    args = [entry_point(executable), '--ros-args']
+    if params_file:
+        args += ['--params-file', params_file]
+    for name, value in (parameters or {}).items():
+        args += ['-p', f'{name}:={format_parameter(value)}']
+    for source, target in (remaps or {}).items():
+        args += ['-r', f'{source}:={target}']
+    args += extra_args or []
+    log_dir = Path(log_dir or tempfile.mkdtemp(prefix='auv_logs_'))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f'{executable}.log'
+    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    with open(log_path, 'w') as log:
+        process = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                   stdin=subprocess.DEVNULL)
+    return NodeProcess(executable, process, log_path)

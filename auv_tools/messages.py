@@ -1,0 +1,66 @@
+"""Conversions between the model's quantities and common_interfaces messages, in the marine
+frames of draft REP-156: world `odom_ned` (z down), body `base_link_fsd` (forward, starboard,
+down); depth is +z, pitch is a rotation about body y, positive nose up."""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from builtin_interfaces.msg import Time as TimeMsg
+from geometry_msgs.msg import Quaternion
+from nav_msgs.msg import Odometry
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+WORLD_FRAME = 'odom_ned'
+BODY_FRAME = 'base_link_fsd'
+# Every suite topic: reliable, keep-last 10 (lockstep needs every sample, a recorder too).
+SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE)
+
+
+def stamp_to_ns(stamp: TimeMsg) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(nanoseconds: int) -> TimeMsg:
+    return TimeMsg(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def pitch_to_quaternion(pitch: float) -> Quaternion:
+    """Rotation by `pitch` about body y."""
+    return Quaternion(x=0.0, y=math.sin(0.5 * pitch), z=0.0, w=math.cos(0.5 * pitch))
+
+
+def quaternion_to_pitch(q: Quaternion) -> float:
+    """Pitch of a quaternion (the y rotation; exact over (-pi, pi] for a pure pitch)."""
+    return math.atan2(2.0 * (q.w * q.y - q.x * q.z), 1.0 - 2.0 * (q.x * q.x + q.y * q.y))
+
+
+def state_to_odometry(state: Sequence[float], stamp_ns: int) -> Odometry:
+    """[z, theta, w, q] as Odometry: pose z, orientation pitch, twist.linear.z = w (body heave),
+    twist.angular.y = q (body pitch rate)."""
+    msg = Odometry()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = WORLD_FRAME
+    msg.child_frame_id = BODY_FRAME
+    msg.pose.pose.position.z = float(state[0])
+    msg.pose.pose.orientation = pitch_to_quaternion(float(state[1]))
+    msg.twist.twist.linear.z = float(state[2])
+    msg.twist.twist.angular.y = float(state[3])
+    return msg
+
+
+def odometry_to_state(msg: Odometry) -> tuple[float, float, float, float]:
+    return (msg.pose.pose.position.z, quaternion_to_pitch(msg.pose.pose.orientation),
+            msg.twist.twist.linear.z, msg.twist.twist.angular.y)
+
+
+def stern_plane_message(angle: float, stamp_ns: int, joint: str = 'stern_plane') -> JointState:
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = BODY_FRAME
+    msg.name = [joint]
+    msg.position = [float(angle)]
+    return msg

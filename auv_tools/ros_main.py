@@ -1,0 +1,47 @@
+"""Entry-point wrapper: spin one node, exit cleanly on Ctrl-C or external shutdown."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from auv_tools.ros_params import ConfigurationError
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """rclpy.init with the command line (--ros-args ...), spin the node, shut down cleanly.
+    Returns the exit code: 0, or 2 when the node refused its configuration.
+
+    SIGINT and SIGTERM end the spin as KeyboardInterrupt (rclpy's own handler is not
+    installed), so the node can still log its counters before the context goes down."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, interrupt)
+    rclpy.init(args=sys.argv if args is None else args,
+               signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigurationError as exc:
+        rclpy.logging.get_logger('auv').fatal(f'cannot start: {exc}')
+        code = 2
+    finally:
+        if node is not None:
+            shutdown_hook = getattr(node, 'report', None)
+            if callable(shutdown_hook):
+                shutdown_hook()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,109 @@
+"""Declare ROS parameters from ROS-free ParamSpecs, with descriptors (description, range,
+read-only), and accept integers where doubles are expected (`ros2 param set` sends `1`)."""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from auv_model.params import ParamSpec, ParamValue
+
+_ROS_TYPES = {
+    'double': ParameterType.PARAMETER_DOUBLE,
+    'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+    'integer': ParameterType.PARAMETER_INTEGER,
+    'bool': ParameterType.PARAMETER_BOOL,
+    'string': ParameterType.PARAMETER_STRING,
+}
+
+
+class ConfigurationError(RuntimeError):
+    """A node cannot start with the parameters it was given; the message says why."""
+
+
+def descriptor_for(name: str, spec: ParamSpec) -> ParameterDescriptor:
+    descriptor = ParameterDescriptor(name=name, type=_ROS_TYPES[spec.kind],
+                                     description=spec.description, read_only=spec.read_only)
+    if spec.kind == 'double' and (spec.minimum is not None or spec.maximum is not None):
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if spec.minimum is None else float(spec.minimum),
+            to_value=math.inf if spec.maximum is None else float(spec.maximum), step=0.0)]
+    if spec.kind == 'integer' and (spec.minimum is not None or spec.maximum is not None):
+        descriptor.integer_range = [IntegerRange(
+            from_value=-2 ** 63 if spec.minimum is None else int(spec.minimum),
+            to_value=2 ** 63 - 1 if spec.maximum is None else int(spec.maximum), step=1)]
+    return descriptor
+
+
+def coerce(spec: ParamSpec, value: ParamValue) -> ParamValue:
+    """The value in the spec's kind: integers become doubles, integer arrays double arrays.
+    Raises ValueError naming the expected kind for anything else."""
+    kind = spec.kind
+    if kind == 'double':
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif kind == 'double_array':
+        if not isinstance(value, (str, bytes)) and hasattr(value, '__iter__'):
+            items = list(value)
+            if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
+                return [float(v) for v in items]
+    elif kind == 'integer':
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif kind == 'bool':
+        if isinstance(value, bool):
+            return value
+    elif kind == 'string':
+        if isinstance(value, str):
+            return value
+    raise ValueError(f'parameter {spec.name!r} must be of type {kind}, got {value!r}')
+
+
+class ParameterSet:
+    """The ParamSpecs a node declares, by full ROS name."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self.specs: dict[str, ParamSpec] = {}
+        node.add_pre_set_parameters_callback(self._coerce_numbers)
+
+    def declare(self, specs: Iterable[ParamSpec], prefix: str = '') -> None:
+        """Declare each spec as `prefix + spec.name`; a command-line or params-file override of
+        the wrong numeric kind (1 for 1.0) is converted, anything else is a ConfigurationError."""
+        for spec in specs:
+            name = prefix + spec.name
+            self.specs[name] = spec
+            probe = ParameterDescriptor(name=name, dynamic_typing=True)
+            given = self._node.declare_parameter(name, spec.default, probe).value
+            self._node.undeclare_parameter(name)
+            try:
+                value = coerce(spec, given)
+            except ValueError as exc:
+                raise ConfigurationError(str(exc).replace(repr(spec.name), repr(name))) from exc
+            self._node.declare_parameter(name, value, descriptor_for(name, spec),
+                                         ignore_override=True)
+
+    def value(self, name: str) -> ParamValue:
+        value = self._node.get_parameter(name).value
+        return list(value) if self.specs[name].kind == 'double_array' else value
+
+    def values(self, prefix: str) -> dict[str, ParamValue]:
+        """{short name: value} of every declared parameter under `prefix`."""
+        return {name[len(prefix):]: self.value(name) for name in self.specs
+                if name.startswith(prefix)}
+
+    def _coerce_numbers(self, parameters: list[Parameter]) -> list[Parameter]:
+        converted = []
+        for parameter in parameters:
+            spec = self.specs.get(parameter.name)
+            if spec is not None and spec.kind in ('double', 'double_array') \
+                    and parameter.type_ in (Parameter.Type.INTEGER,
+                                            Parameter.Type.INTEGER_ARRAY):
+                parameter = Parameter(parameter.name, value=coerce(spec, parameter.value))
+            converted.append(parameter)
+        return converted

@@ -1,0 +1,287 @@
+"""Gain design and structural analysis against the numbers printed in thesis chapter 3.
+
+Signs: the thesis writes d = -F x (3.12, 3.30). Where the thesis prints a gain with lost signs
+(3.19), the signs are taken from the control law it prints next to it (3.20).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.signal
+
+from auv_controller_node.laws import LAWS, LawConfigError, make_law
+from auv_model import DivingPlaneModel, load_profile
+from auv_model.analysis import (controllability_matrix, controllability_rank, is_minimum_phase,
+                                observability_matrix, observability_rank,
+                                zero_dynamics_eigenvalues)
+from auv_model.design import DesignError, ackermann, lqr, luenberger_gain
+
+PLACEMENT_POLES = [-1.0, -2.0, -3.0, -4.0]          # thesis 3.5, (3.17)
+OBSERVER_POLES = [-1.5, -2.5, -3.5, -4.5]           # thesis 3.6.1
+
+
+def _model(name: str) -> DivingPlaneModel:
+    return DivingPlaneModel.from_profile(load_profile(name))
+
+
+@pytest.fixture(scope='module')
+def thesis_model() -> DivingPlaneModel:
+    return _model('remus_thesis')
+
+
+@pytest.fixture(scope='module')
+def thesis_ab(thesis_model: DivingPlaneModel) -> tuple[np.ndarray, np.ndarray]:
+    return thesis_model.linearize()
+
+
+def _sorted_real(values: np.ndarray) -> np.ndarray:
+    values = np.asarray(values)
+    assert np.allclose(np.imag(values), 0.0, atol=1e-9), f'complex values {values}'
+    return np.sort(np.real(values))
+
+
+# --- Pole placement (thesis 3.15-3.20) -----------------------------------------------------
+
+def test_ackermann_reproduces_thesis_3_19_3_20(thesis_ab) -> None:
+    """F for poles [-1 -2 -3 -4] agrees with thesis (3.19)/(3.20) to within 0.45 per entry."""
+    a, b = thesis_ab
+    gain = ackermann(a, b, PLACEMENT_POLES)
+    assert gain.shape == (1, 4)
+    # Thesis (3.19) prints magnitudes [11.2 38.2 3.6 11.5]; (3.20) gives the signs:
+    # d = -11.2 x1 + 38.2 x2 - 3.6 x3 + 11.5 x4 = -F x  =>  F = [11.2, -38.2, 3.6, -11.5].
+    thesis_gain = np.array([11.2, -38.2, 3.6, -11.5])
+    # The thesis is off by up to ~0.4 (x2: 38.2 vs ~37.77): its rounding is coarse, so the
+    # tolerance is 0.45 per entry rather than the printed precision.
+    np.testing.assert_allclose(gain[0], thesis_gain, rtol=0.0, atol=0.45)
+
+
+def test_ackermann_places_poles_exactly_and_thesis_gain_does_not(thesis_ab) -> None:
+    """Our F places eig(A - B F) at [-1..-4] to 1e-8; the printed thesis F (3.19/3.20) does not
+    place them exactly (its eigenvalues are off by ~0.12), i.e. the thesis values are rounded
+    from a different computation, not a pole-exact gain."""
+    a, b = thesis_ab
+    gain = ackermann(a, b, PLACEMENT_POLES)
+    ours = _sorted_real(np.linalg.eigvals(a - b @ gain))
+    np.testing.assert_allclose(ours, sorted(PLACEMENT_POLES), rtol=0.0, atol=1e-8)
+    ours_dev = np.max(np.abs(ours - sorted(PLACEMENT_POLES)))
+
+    thesis_gain = np.array([[11.2, -38.2, 3.6, -11.5]])    # thesis (3.19) with signs of (3.20)
+    thesis_eigs = np.linalg.eigvals(a - b @ thesis_gain)
+    assert np.all(np.real(thesis_eigs) < 0.0), 'the thesis gain still stabilises'
+    thesis_dev = np.max(np.abs(_sorted_real(thesis_eigs) - sorted(PLACEMENT_POLES)))
+    assert thesis_dev > 0.05 > ours_dev
+
+
+def test_ackermann_matches_scipy_place_poles(thesis_ab) -> None:
+    a, b = thesis_ab
+    for poles in (PLACEMENT_POLES, [-0.5, -1.5, -2.0, -6.0]):
+        reference = scipy.signal.place_poles(a, b, poles).gain_matrix
+        np.testing.assert_allclose(ackermann(a, b, poles), reference, rtol=1e-8, atol=1e-8)
+
+
+def test_pole_placement_law_uses_the_designed_gain(thesis_model, thesis_ab) -> None:
+    a, b = thesis_ab
+    law = make_law('pole_placement', thesis_model)
+    np.testing.assert_allclose(law.gain, ackermann(a, b, PLACEMENT_POLES)[0], atol=1e-12)
+    x = np.array([0.3, -0.1, 0.2, 0.05])
+    # About the origin (reference 0): d = -F x (thesis 3.12).
+    assert law.command(x, 0.0) == pytest.approx(-float(law.gain @ x), abs=1e-12)
+    # About a 5 m reference only the depth error enters.
+    shifted = x + np.array([5.0, 0.0, 0.0, 0.0])
+    assert law.command(shifted, 5.0) == pytest.approx(law.command(x, 0.0), abs=1e-12)
+
+
+# --- LQR (thesis 3.31-3.41) ----------------------------------------------------------------
+
+def test_lqr_gain_matches_thesis_3_36_3_37(thesis_ab) -> None:
+    a, b = thesis_ab
+    design = lqr(a, b, [1.0, 1.0, 1.0, 1.0], 1.0)
+    gain = design.gain[0]
+    # Thesis (3.36): F = [1, -4.8, -3.7, -3.6], to the thesis rounding (0.1).
+    np.testing.assert_allclose(gain, [1.0, -4.8, -3.7, -3.6], rtol=0.0, atol=0.1)
+    # Thesis (3.37): d = -x1 + 4.8 x2 + 3.8 x3 + 3.6 x4, i.e. -F = [-1, 4.8, 3.8, 3.6].
+    np.testing.assert_allclose(-gain, [-1.0, 4.8, 3.8, 3.6], rtol=0.0, atol=0.1)
+    # F = R^-1 B^T P (3.31) with R = 1.
+    np.testing.assert_allclose(gain, (b.T @ design.riccati)[0], rtol=1e-12, atol=1e-12)
+    assert np.all(np.real(np.linalg.eigvals(a - b @ design.gain)) < 0.0)
+
+
+def test_lqr_riccati_eigenvalues_match_thesis_3_41(thesis_ab) -> None:
+    a, b = thesis_ab
+    p = lqr(a, b, [1.0, 1.0, 1.0, 1.0], 1.0).riccati
+    np.testing.assert_allclose(p, p.T, atol=1e-10)
+    eig = np.linalg.eigvalsh(0.5 * (p + p.T))
+    # Thesis (3.41): 0.18, 0.84, 11, 24.6; tolerances follow the printed rounding.
+    thesis = np.array([0.18, 0.84, 11.0, 24.6])
+    tolerance = np.array([0.01, 0.01, 0.2, 0.05])
+    assert np.all(np.abs(eig - thesis) <= tolerance), f'eig(P) = {eig}'
+    assert eig[0] > 0.0, 'P must be positive definite'
+
+
+def test_lqr_riccati_residual(thesis_ab) -> None:
+    """A^T P + P A - P B R^-1 B^T P + Q = 0 (thesis 3.32), residual computed here."""
+    a, b = thesis_ab
+    q_diag, r = [1.0, 2.0, 0.5, 3.0], 0.7
+    for qd, rr in (([1.0, 1.0, 1.0, 1.0], 1.0), (q_diag, r)):
+        design = lqr(a, b, qd, rr)
+        p = design.riccati
+        np.testing.assert_allclose(design.gain, b.T @ p / rr, atol=1e-12)   # (3.31)
+        residual = a.T @ p + p @ a - p @ b @ b.T @ p / rr + np.diag(qd)
+        assert np.max(np.abs(residual)) < 1e-8
+
+
+def test_lqr_law_uses_the_design(thesis_model, thesis_ab) -> None:
+    a, b = thesis_ab
+    law = make_law('lqr', thesis_model, {'q_diagonal': [2.0, 1.0, 1.0, 1.0], 'r': 0.5})
+    np.testing.assert_allclose(law.gain, lqr(a, b, [2.0, 1.0, 1.0, 1.0], 0.5).gain[0],
+                               atol=1e-12)
+
+
+# --- Luenberger gain (thesis 3.21-3.22, 3.6.1) ----------------------------------------------
+
+def test_luenberger_gain_matches_thesis_3_6_1(thesis_model, thesis_ab) -> None:
+    a, _ = thesis_ab
+    c = thesis_model.C
+    gain = luenberger_gain(a, c, OBSERVER_POLES)
+    assert gain.shape == (4, 1)
+    # Thesis 3.6.1 / 3.8: K = [10.1 -24.3 -13.7 -30.7], tolerance 0.1 (printed rounding).
+    np.testing.assert_allclose(gain[:, 0], [10.1, -24.3, -13.7, -30.7], rtol=0.0, atol=0.1)
+    eig = _sorted_real(np.linalg.eigvals(a - gain @ c))
+    np.testing.assert_allclose(eig, sorted(OBSERVER_POLES), rtol=0.0, atol=1e-8)
+
+
+# --- Structure: open loop, controllability, observability, zero dynamics -------------------
+
+def test_open_loop_eigenvalues_unstable(thesis_ab) -> None:
+    """Open loop 0, 0, -2.64, +0.81 (notes section 1): unstable, not 'stable' as thesis 3.5
+    says."""
+    a, _ = thesis_ab
+    eig = _sorted_real(np.linalg.eigvals(a))
+    np.testing.assert_allclose(eig, [-2.64, 0.0, 0.0, 0.81], rtol=0.0, atol=0.005)
+    # Independent check: A (3.6) is block upper triangular, so its spectrum is {0, 0} and the
+    # roots of s^2 - (A31 + A42) s + (A31 A42 - A32 A41).
+    trace = a[2, 2] + a[3, 3]
+    det = a[2, 2] * a[3, 3] - a[2, 3] * a[3, 2]
+    disc = math.sqrt(trace ** 2 - 4.0 * det)
+    roots = sorted([0.5 * (trace - disc), 0.5 * (trace + disc), 0.0, 0.0])
+    np.testing.assert_allclose(eig, roots, rtol=0.0, atol=1e-7)
+    assert max(roots) > 0.0
+
+
+@pytest.mark.parametrize('profile', ['remus_thesis', 'remus_min_phase'])
+def test_controllable_and_observable(profile: str) -> None:
+    """Rank 4 (thesis 3.4.1 / 3.4.2)."""
+    model = _model(profile)
+    a, b = model.linearize()
+    c = model.C
+    assert controllability_rank(a, b) == 4
+    assert observability_rank(a, c) == 4
+    ctrb = controllability_matrix(a, b)
+    np.testing.assert_allclose(ctrb[:, 3:4], a @ a @ a @ b, atol=1e-12)
+    obsv = observability_matrix(a, c)
+    np.testing.assert_allclose(obsv[3:4, :], c @ a @ a @ a, atol=1e-12)
+
+
+@pytest.mark.parametrize('profile, expected, tolerance, minimum_phase', [
+    # notes section 2: thesis signs -> +10.8 and -2.16 (non-minimum phase)
+    ('remus_thesis', [10.8, -2.16], [0.05, 0.005], False),
+    # notes section 2: Muud = +6.15 -> -0.92 and -9.37 (minimum phase)
+    ('remus_min_phase', [-0.92, -9.37], [0.005, 0.005], True),
+])
+def test_zero_dynamics(profile: str, expected: list[float], tolerance: list[float],
+                       minimum_phase: bool) -> None:
+    model = _model(profile)
+    a, b = model.linearize()
+    c = model.C
+    zeros = np.asarray(zero_dynamics_eigenvalues(a, b, c))
+    assert zeros.shape == (2,)
+    zeros = np.sort(np.real(zeros))[::-1]
+    assert np.all(np.abs(zeros - np.array(expected)) <= np.array(tolerance)), zeros
+    assert is_minimum_phase(a, b, c) is minimum_phase
+
+    # Independent cross-check: the roots of the numerator of C (sI - A)^-1 B.
+    numerator, _ = scipy.signal.ss2tf(a, b, c, np.zeros((1, 1)))
+    numerator = np.asarray(numerator[0], dtype=float)
+    scale = np.max(np.abs(numerator))
+    first = np.argmax(np.abs(numerator) > 1e-9 * scale)   # drop round-off leading terms
+    roots = np.sort(np.real_if_close(np.roots(numerator[first:])))[::-1]
+    np.testing.assert_allclose(roots, zeros, rtol=1e-8, atol=1e-8)
+
+
+# --- Error cases ----------------------------------------------------------------------------
+
+BAD_POLES = [
+    pytest.param([-1.0, -2.0, -3.0, 0.0], id='zero'),
+    pytest.param([-1.0, -2.0, 3.0, -4.0], id='positive'),
+    pytest.param([-1.0, -2.0, -3.0], id='too-short'),
+    pytest.param([-1.0, -2.0, -3.0, -4.0, -5.0], id='too-long'),
+    pytest.param([-1.0, float('nan'), -3.0, -4.0], id='nan'),
+    pytest.param([-1.0, -float('inf'), -3.0, -4.0], id='inf'),
+]
+
+
+@pytest.mark.parametrize('poles', BAD_POLES)
+def test_ackermann_rejects_bad_poles(thesis_ab, poles: list[float]) -> None:
+    a, b = thesis_ab
+    with pytest.raises(DesignError):
+        ackermann(a, b, poles)
+
+
+@pytest.mark.parametrize('poles', BAD_POLES)
+def test_luenberger_rejects_bad_poles(thesis_model, thesis_ab, poles: list[float]) -> None:
+    a, _ = thesis_ab
+    with pytest.raises(DesignError):
+        luenberger_gain(a, thesis_model.C, poles)
+
+
+@pytest.mark.parametrize('q_diagonal, r', [
+    pytest.param([1.0, -0.1, 1.0, 1.0], 1.0, id='negative-q'),
+    pytest.param([1.0, 1.0, 1.0], 1.0, id='short-q'),
+    pytest.param([1.0, float('nan'), 1.0, 1.0], 1.0, id='nan-q'),
+    pytest.param([1.0, 1.0, 1.0, 1.0], 0.0, id='zero-r'),
+    pytest.param([1.0, 1.0, 1.0, 1.0], -1.0, id='negative-r'),
+    pytest.param([1.0, 1.0, 1.0, 1.0], float('nan'), id='nan-r'),
+])
+def test_lqr_rejects_bad_weights(thesis_ab, q_diagonal: list[float], r: float) -> None:
+    a, b = thesis_ab
+    with pytest.raises(DesignError):
+        lqr(a, b, q_diagonal, r)
+
+
+def test_ackermann_rejects_uncontrollable_pair() -> None:
+    a = np.diag([-1.0, -2.0])
+    b = np.array([[1.0], [0.0]])
+    with pytest.raises(DesignError, match='not controllable'):
+        ackermann(a, b, [-1.0, -3.0])
+
+
+@pytest.mark.parametrize('name, params, fragment', [
+    ('pole_placement', {'poles': [-1.0, -2.0, -3.0, 0.0]}, '< 0'),
+    ('pole_placement', {'poles': [-1.0, -2.0, 1.0, -3.0]}, '< 0'),
+    ('pole_placement', {'poles': [-1.0, -2.0]}, 'give 4 real numbers'),
+    ('pole_placement', {'poles': [-1.0, float('nan'), -3.0, -4.0]}, 'finite'),
+    ('lqr', {'q_diagonal': [1.0, 1.0, -1.0, 1.0]}, '>= 0'),
+    ('lqr', {'q_diagonal': [1.0, 1.0, 1.0]}, 'expected 4'),
+    ('lqr', {'r': 0.0}, '> 0'),
+    ('lqr', {'r': -2.0}, '> 0'),
+])
+def test_laws_reject_bad_parameters(thesis_model, name: str, params: dict,
+                                    fragment: str) -> None:
+    with pytest.raises(LawConfigError) as info:
+        make_law(name, thesis_model, params)
+    message = str(info.value)
+    assert message.startswith(name), message
+    assert fragment in message, message
+
+
+def test_make_law_unknown_name_lists_valid_laws(thesis_model) -> None:
+    with pytest.raises(LawConfigError) as info:
+        make_law('nope', thesis_model)
+    message = str(info.value)
+    assert 'nope' in message
+    assert set(LAWS) == {'neutral', 'pole_placement', 'lqr'}
+    for valid in LAWS:
+        assert valid in message, message

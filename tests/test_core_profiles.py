@@ -1,0 +1,149 @@
+"""Vehicle profiles (thesis Appendix A.1): shipped files load; malformed files are rejected with
+a ProfileError that names the offending key."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from auv_model.profiles import (COEFFICIENT_UNITS, HYDRODYNAMIC_COEFFICIENTS, PROFILE_DIR_ENV,
+                                ProfileError, VehicleProfile, load_profile)
+
+SHIPPED = ('remus_thesis', 'remus_min_phase')
+
+
+@pytest.fixture(autouse=True)
+def _no_profile_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Only the repository's profiles, whatever the environment says."""
+    monkeypatch.delenv(PROFILE_DIR_ENV, raising=False)
+
+
+def _document() -> dict[str, Any]:
+    """A valid profile document (the thesis A.1 values with the chapter 3 signs)."""
+    values = {'m': 30.48, 'Iy': 3.45, 'u': 2.0, 'Zw': -66.6, 'Zq': -9.67, 'Zwdot': -35.5,
+              'Xudot': -0.93, 'Mw': 30.7, 'Mq': -6.87, 'Mqdot': -4.88, 'Zuud': -6.15,
+              'Muud': -6.15}
+    return {'profile': 'test_vehicle', 'description': 'a test',
+            'coefficients': {k: {'value': v, 'unit': COEFFICIENT_UNITS[k]}
+                             for k, v in values.items()}}
+
+
+def _write(tmp_path: Path, document: Any, name: str = 'vehicle.yaml') -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(document))
+    return path
+
+
+@pytest.mark.parametrize('name', SHIPPED)
+def test_shipped_profiles_load(name: str) -> None:
+    profile = load_profile(name)
+    assert isinstance(profile, VehicleProfile)
+    assert profile.name == name
+    # Appendix A.1 magnitudes shared by both profiles.
+    assert (profile.m, profile.Iy, profile.u) == (30.48, 3.45, 2.0)
+    assert (profile.Zq, profile.Mq, profile.Zuud) == (-9.67, -6.87, -6.15)
+
+
+def test_shipped_profiles_differ_only_in_muud() -> None:
+    thesis, min_phase = (load_profile(n) for n in SHIPPED)
+    for key in COEFFICIENT_UNITS:
+        if key != 'Muud':
+            assert getattr(thesis, key) == getattr(min_phase, key), key
+    assert thesis.Muud == -6.15 and min_phase.Muud == 6.15    # notes section 2
+
+
+def test_valid_temp_profile_loads(tmp_path: Path) -> None:
+    profile = load_profile(str(_write(tmp_path, _document())))
+    assert profile.name == 'test_vehicle'
+    assert profile.Mw == 30.7
+
+
+def _mutated(change) -> dict[str, Any]:
+    document = copy.deepcopy(_document())
+    change(document)
+    return document
+
+
+def _set_value(key: str, value: Any):
+    def change(doc: dict[str, Any]) -> None:
+        doc['coefficients'][key]['value'] = value
+    return change
+
+
+@pytest.mark.parametrize('change, key', [
+    pytest.param(lambda d: d.update(colour='yellow'), 'colour', id='unknown-top-level-key'),
+    pytest.param(lambda d: d['coefficients'].update(Kp={'value': 1.0, 'unit': 'kg'}), 'Kp',
+                 id='unknown-coefficient'),
+    pytest.param(lambda d: d['coefficients'].pop('Mqdot'), 'Mqdot', id='missing-coefficient'),
+    pytest.param(_set_value('Zw', 'heavy'), 'Zw', id='non-numeric'),
+    pytest.param(_set_value('Mw', None), 'Mw', id='null-value'),
+    pytest.param(_set_value('Zuud', True), 'Zuud', id='bool-value'),
+    pytest.param(_set_value('Iy', float('nan')), 'Iy', id='nan-value'),
+    pytest.param(lambda d: d['coefficients']['Zq'].update(unit='lb ft/s'), 'Zq',
+                 id='wrong-unit'),
+    pytest.param(lambda d: d['coefficients'].update(Mq=-6.87), 'Mq', id='bare-number'),
+    pytest.param(lambda d: d.pop('coefficients'), 'coefficients', id='missing-coefficients'),
+    pytest.param(lambda d: d.pop('profile'), 'profile', id='missing-profile-name'),
+    pytest.param(_set_value('u', -2.0), 'u', id='non-positive-speed'),
+])
+def test_bad_profile_names_the_key(tmp_path: Path, change, key: str) -> None:
+    path = _write(tmp_path, _mutated(change))
+    with pytest.raises(ProfileError) as info:
+        load_profile(str(path))
+    assert repr(key) in str(info.value), str(info.value)
+
+
+def test_wrong_unit_message_names_the_expected_unit(tmp_path: Path) -> None:
+    path = _write(tmp_path, _mutated(
+        lambda d: d['coefficients']['Muud'].update(unit='N/rad')))
+    with pytest.raises(ProfileError, match="'Muud'") as info:
+        load_profile(str(path))
+    assert repr(COEFFICIENT_UNITS['Muud']) in str(info.value)
+
+
+def test_not_a_mapping_and_invalid_yaml(tmp_path: Path) -> None:
+    with pytest.raises(ProfileError):
+        load_profile(str(_write(tmp_path, [1, 2, 3])))
+    broken = tmp_path / 'broken.yaml'
+    broken.write_text('coefficients: {m: [unclosed\n')
+    with pytest.raises(ProfileError, match='YAML'):
+        load_profile(str(broken))
+
+
+def test_missing_file_is_a_profile_error(tmp_path: Path) -> None:
+    with pytest.raises(ProfileError, match='does not exist'):
+        load_profile(str(tmp_path / 'absent.yaml'))
+
+
+def test_unknown_profile_name_lists_available() -> None:
+    with pytest.raises(ProfileError) as info:
+        load_profile('no_such_vehicle')
+    message = str(info.value)
+    assert 'no_such_vehicle' in message
+    for name in SHIPPED:
+        assert name in message, message
+
+
+def test_profile_path_env_is_searched(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _write(tmp_path, _document(), 'test_vehicle.yaml')
+    monkeypatch.setenv(PROFILE_DIR_ENV, str(tmp_path))
+    assert load_profile('test_vehicle').name == 'test_vehicle'
+
+
+def test_scaled_multiplies_and_rejects_unknown_names() -> None:
+    base = load_profile('remus_thesis')
+    scaled = base.scaled({'Zw': 1.2, 'Muud': 0.5})
+    assert scaled.Zw == pytest.approx(base.Zw * 1.2)
+    assert scaled.Muud == pytest.approx(base.Muud * 0.5)
+    for key in COEFFICIENT_UNITS:
+        if key not in ('Zw', 'Muud'):
+            assert getattr(scaled, key) == getattr(base, key), key
+    assert base.Zw == -66.6, 'scaled() must not change the original'
+    assert set(HYDRODYNAMIC_COEFFICIENTS) == set(COEFFICIENT_UNITS) - {'m', 'Iy', 'u'}
+    for bad in ('m', 'Kp'):
+        with pytest.raises(ProfileError, match=bad):
+            base.scaled({bad: 1.1})
