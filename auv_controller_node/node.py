@@ -26,7 +26,7 @@ from auv_model.params import ParamSpec
 from auv_model.profiles import ProfileError, load_profile
 from auv_tools.messages import SUITE_QOS, odometry_to_state, stamp_to_ns, stern_plane_message
 from auv_tools.ros_main import run_node
-from auv_tools.ros_params import ConfigurationError, ParameterSet
+from auv_tools.ros_params import ConfigurationError, ParameterSet, validate_selection
 
 _LOG_THROTTLE = 2.0
 _DEPTH_LIMIT = 10_000.0   # m; a setpoint outside +-this is rejected as implausible
@@ -57,6 +57,8 @@ class ControllerNode(Node):
         p = self.parameters.value
         try:
             self.model = DivingPlaneModel.from_profile(load_profile(p('vehicle_profile')))
+            for name in LAWS:                 # every law's parameters must be usable
+                self._build(name, {})
             self.law = self._build(p('controller'), {})
         except (ProfileError, LawConfigError) as exc:
             raise ConfigurationError(str(exc)) from exc
@@ -93,17 +95,13 @@ class ControllerNode(Node):
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         proposed = {p.name: p.value for p in parameters}
-        name = proposed.get('controller', self.law.name)
-        touched = {n.split('.', 1)[0] for n in proposed if '.' in n}
         try:
-            for other in touched - {name}:
-                if other in LAWS:
-                    self._build(other, _short(proposed, other))
-            if name != self.law.name or name in touched:
-                self._candidate = self._build(name, _short(proposed, name))
+            changed, law = validate_selection(proposed, 'controller', self.law.name, LAWS,
+                                              self._build)
         except LawConfigError as exc:
             self._candidate = None
             return SetParametersResult(successful=False, reason=str(exc))
+        self._candidate = law if changed else None
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters) -> None:
@@ -185,11 +183,6 @@ class ControllerNode(Node):
     def report(self) -> None:
         self.get_logger().info(f'controller {self.law.name} stopped; rejected inputs '
                                f'{dict(self.rejected)}')
-
-
-def _short(proposed: dict, prefix: str) -> dict:
-    return {n.split('.', 1)[1]: (list(v) if not isinstance(v, (str, bool, int, float)) else v)
-            for n, v in proposed.items() if n.startswith(prefix + '.')}
 
 
 def main(args: list[str] | None = None) -> int:

@@ -26,7 +26,7 @@ from auv_observer_node.runner import EstimatorRunner
 from auv_sim_node.plant import check_command
 from auv_tools.messages import SUITE_QOS, quaternion_to_pitch, stamp_to_ns, state_to_odometry
 from auv_tools.ros_main import run_node
-from auv_tools.ros_params import ConfigurationError, ParameterSet
+from auv_tools.ros_params import ConfigurationError, ParameterSet, validate_selection
 
 _LOG_THROTTLE = 2.0
 
@@ -63,6 +63,8 @@ class ObserverNode(Node):
         self.event_driven = bool(self.get_parameter('use_sim_time').value)
         self.observer_name = p('observer')
         try:
+            for name in OBSERVERS:            # every observer's parameters must be usable
+                self._build(name, {})
             observer = self._build(self.observer_name, {})
         except ObserverConfigError as exc:
             raise ConfigurationError(str(exc)) from exc
@@ -102,19 +104,16 @@ class ObserverNode(Node):
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         proposed = {p.name: p.value for p in parameters}
-        name = proposed.get('observer', self.observer_name)
-        touched = {n.split('.', 1)[0] for n in proposed if '.' in n}
         try:
-            for other in touched - {name}:      # validate changes to inactive observers too
-                if other in OBSERVERS:
-                    self._build(other, _short(proposed, other))
-            if name != self.observer_name or name in touched:
-                self._candidate = (name, self._build(name, _short(proposed, name)))
+            changed, observer = validate_selection(proposed, 'observer', self.observer_name,
+                                                   OBSERVERS, self._build)
             if 'initial_estimate' in proposed:
                 self._initial_estimate(False, list(proposed['initial_estimate']))
         except (ObserverConfigError, ConfigurationError) as exc:
             self._candidate = None
             return SetParametersResult(successful=False, reason=str(exc))
+        self._candidate = (proposed.get('observer', self.observer_name), observer) \
+            if changed else None
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, parameters) -> None:
@@ -190,12 +189,6 @@ class ObserverNode(Node):
     def report(self) -> None:
         self.get_logger().info(f'observer {self.observer_name} stopped; rejected inputs '
                                f'{dict(self.rejected)}')
-
-
-def _short(proposed: dict, prefix: str) -> dict:
-    """{short name: value} of the proposed parameters of one observer."""
-    return {n.split('.', 1)[1]: (list(v) if not isinstance(v, (str, bool, int, float)) else v)
-            for n, v in proposed.items() if n.startswith(prefix + '.')}
 
 
 def main(args: list[str] | None = None) -> int:

@@ -4,7 +4,7 @@ read-only), and accept integers where doubles are expected (`ros2 param set` sen
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from typing import Callable, Iterable, Mapping, TypeVar
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
@@ -12,6 +12,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from auv_model.params import ParamSpec, ParamValue
+
+T = TypeVar('T')
 
 _ROS_TYPES = {
     'double': ParameterType.PARAMETER_DOUBLE,
@@ -107,3 +109,26 @@ class ParameterSet:
                 parameter = Parameter(parameter.name, value=coerce(spec, parameter.value))
             converted.append(parameter)
         return converted
+
+
+def short_names(proposed: Mapping[str, ParamValue], prefix: str) -> dict[str, ParamValue]:
+    """{short name: value} of the proposed `prefix.name` parameters (arrays as lists)."""
+    return {name.split('.', 1)[1]: (value if isinstance(value, (str, bool, int, float))
+                                    else list(value))
+            for name, value in proposed.items() if name.startswith(prefix + '.')}
+
+
+def validate_selection(proposed: Mapping[str, ParamValue], selector: str, active: str,
+                       registry: Iterable[str], build: Callable[[str, dict], T]
+                       ) -> tuple[bool, T | None]:
+    """Check proposed changes to a registry-selected component (a law, an observer): each
+    touched entry is rebuilt with its new `<entry>.<param>` values, so bad values are refused
+    even for an entry that is not running. Returns (the running one changes, its rebuild);
+    `build` raises with the reason when a value cannot be used."""
+    name = proposed.get(selector, active)
+    touched = {key.split('.', 1)[0] for key in proposed if '.' in key}
+    for other in (touched & set(registry)) - {name}:
+        build(other, short_names(proposed, other))
+    if name != active or name in touched:
+        return True, build(name, short_names(proposed, name))
+    return False, None

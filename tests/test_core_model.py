@@ -138,6 +138,29 @@ def test_rk4_continuous_feedback_matches_solve_ivp(model: DivingPlaneModel) -> N
     assert np.max(np.abs(sol.y.T - states)) < 1e-10
 
 
+def test_rk4_step_is_the_fourth_order_taylor_map_on_affine_systems() -> None:
+    """For x' = M x + g d, one classical RK4 step equals
+    x + sum_{k=1..4} h^k / k! M^(k-1) (M x + g d) exactly (up to round-off)."""
+    rng = np.random.default_rng(12)
+    m = rng.normal(size=(4, 4))
+    g = rng.normal(size=4)
+
+    def rhs(x1: float, x2: float, x3: float, x4: float,
+            d: float) -> tuple[float, float, float, float]:
+        return tuple(m @ np.array([x1, x2, x3, x4]) + g * d)
+
+    x = rng.normal(size=4)
+    for h, d in ((0.1, 0.3), (0.5, -1.0)):
+        rate = m @ x + g * d
+        expected = x.copy()
+        term = rate
+        for k in range(1, 5):
+            expected = expected + h ** k / math.factorial(k) * term
+            term = m @ term
+        np.testing.assert_allclose(rk4_step(rhs, tuple(x), d, h), expected, rtol=0.0,
+                                   atol=1e-13)
+
+
 def test_rk4_integrate_splits_into_equal_steps(model: DivingPlaneModel) -> None:
     x = (0.5, 0.1, -0.2, 0.05)
     by_hand = x
@@ -270,6 +293,7 @@ def test_plant_rejects_bad_initial_state(model: DivingPlaneModel) -> None:
     ([], [], 'wrong_joint_name'),
     (['stern_plane'], [], 'no_position'),
     (['rudder', 'stern_plane'], [0.1], 'no_position'),
+    (['stern_plane', 'rudder'], [0.1], 'no_position'),      # positions must match names
     (['stern_plane', 'stern_plane'], [0.1, 0.2], 'wrong_joint_name'),
 ])
 def test_check_command_rejects(names: list[str], positions: list[float], reason: str) -> None:

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg
 from scipy.optimize import brentq
 
 from auv_controller_node.laws import make_law
@@ -52,8 +53,6 @@ def test_luenberger_converges_on_linear_plant(model: DivingPlaneModel) -> None:
 def test_luenberger_error_dynamics_without_input(model: DivingPlaneModel) -> None:
     """With the plant at rest (x = 0, d = 0) the estimate evolves exactly as
     e[k+1] = expm((A - L C) dt) e[k] (thesis 3.22)."""
-    import scipy.linalg
-
     observer = make_observer('luenberger', model, PERIOD)
     a, _ = model.linearize()
     e = np.array([0.3, -0.1, 0.2, 0.05])
@@ -110,7 +109,10 @@ def _exact_settling(zeta: float, omega: float, band: float = 0.02) -> float:
         k += 1
     t_k = k * math.pi / omega_d
     t_next = (k + 1) * math.pi / omega_d
-    error = lambda t: 1.0 - _second_order(t, zeta, omega)      # noqa: E731
+
+    def error(t: float) -> float:
+        return 1.0 - _second_order(t, zeta, omega)
+
     t_zero = brentq(error, t_k, t_next, xtol=1e-14)
     return brentq(lambda t: abs(error(t)) - band, t_k, t_zero, xtol=1e-14)
 

@@ -1,0 +1,73 @@
+"""The nodes started as a user starts them: console scripts with --ros-args, params files,
+remaps and a namespace; one real-time run at 100 Hz (no timing thresholds asserted)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from auv_tools.launching import start_node
+from auv_tools.monitor import LoopMonitor
+
+pytestmark = pytest.mark.ros
+CONFIG = Path(__file__).resolve().parent.parent / 'config'
+NAMESPACE = ['-r', '__ns:=/auv1']
+
+
+def test_real_time_loop_closes_at_100_hz(tmp_path):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    monitor = LoopMonitor(context=context, namespace='/auv1')
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(monitor)
+    processes = [
+        start_node('auv_sim_node', log_dir=tmp_path, params_file=str(CONFIG / 'auv_sim.yaml'),
+                   extra_args=NAMESPACE),
+        start_node('auv_observer_node', log_dir=tmp_path,
+                   params_file=str(CONFIG / 'auv_observer.yaml'), extra_args=NAMESPACE),
+        start_node('auv_controller_node', {'controller': 'lqr'}, log_dir=tmp_path,
+                   params_file=str(CONFIG / 'auv_controller.yaml'), extra_args=NAMESPACE),
+    ]
+    try:
+        start = time.monotonic()
+        # 12 s of vehicle time once the loop has closed (the sim starts on its own).
+        while len(monitor.command.values) < 1200 and time.monotonic() - start < 90.0:
+            executor.spin_once(timeout_sec=0.1)
+            assert all(p.process.poll() is None for p in processes), \
+                [p.output()[-2000:] for p in processes]
+    finally:
+        codes = [p.stop() for p in processes]
+        executor.shutdown()
+        monitor.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert len(monitor.command.values) >= 1200, 'the loop did not close'
+    stamps, truth = monitor.truth.arrays()
+    _, commands = monitor.command.arrays()
+    assert np.abs(commands).max() > 0.1               # the law acted
+    # LQR brings the 1 m error down (lockstep: |z| < 0.02 m after 10 s; here the loop closes
+    # after a discovery delay in which the vehicle drifts, so only the direction is asserted).
+    assert abs(truth[-1, 0]) < 0.5 * abs(truth[0, 0])
+    est_stamps, _ = monitor.estimate.arrays()
+    assert est_stamps.size > 100 and set(est_stamps) <= set(stamps)
+    for process in processes:
+        output = process.output()
+        assert 'Traceback' not in output, output[-3000:]
+        assert 'stopped' in output                     # counters logged at Ctrl-C
+    assert codes == [0, 0, 0]
+
+
+def test_a_node_refuses_a_bad_configuration_without_a_traceback(tmp_path):
+    process = start_node('auv_sim_node', {'vehicle_profile': 'remus_9000'}, log_dir=tmp_path)
+    assert process.process.wait(timeout=30) == 2
+    output = process.output()
+    assert 'unknown vehicle profile' in output and 'remus_thesis' in output
+    assert 'Traceback' not in output
+    process = start_node('auv_controller_node', {'pole_placement.poles': [1.0, 2.0]},
+                         log_dir=tmp_path)
+    assert process.process.wait(timeout=30) == 2
+    assert 'expected 4 poles' in process.output()
