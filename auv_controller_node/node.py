@@ -1,8 +1,9 @@
 """auv_controller: publishes `stern_plane_cmd` from `state_estimate` (remap it to ground_truth
 for state feedback) and `depth_setpoint`, with the law chosen by the `controller` parameter.
 
-Real time: a timer at `control_rate` computes from the latest estimate. With use_sim_time
-(lockstep) each new estimate is answered at once. Either way the command's stamp is the stamp
+With `trigger: input` (the default, and always with use_sim_time) each new estimate is answered
+at once, so commands come at the estimate rate; with `trigger: timer` a timer at
+`control_rate` computes from the latest estimate. Either way the command's stamp is the stamp
 of the estimate it was computed from, and the law goes neutral when the estimate is older
 than `stale_periods` control periods (a neutral command is stamped with the current time).
 """
@@ -36,7 +37,12 @@ CONTROLLER_NODE_PARAMETERS = (
     ParamSpec('vehicle_profile', 'string', 'remus_thesis',
               'nominal vehicle model the gains are designed on (name or YAML path)',
               read_only=True),
-    ParamSpec('control_rate', 'double', 100.0, 'command rate in real time (Hz)',
+    ParamSpec('trigger', 'string', 'input',
+              'input: answer each new state estimate at once (lowest latency; always so with '
+              'use_sim_time); timer: compute from the latest estimate at control_rate',
+              read_only=True),
+    ParamSpec('control_rate', 'double', 100.0,
+              'command rate (Hz) with trigger timer; the period staleness is counted in',
               minimum=1.0, maximum=2000.0, read_only=True),
     ParamSpec('stale_periods', 'integer', 5,
               'go neutral when the state estimate is older than this many control periods',
@@ -65,7 +71,11 @@ class ControllerNode(Node):
         self.neutral = NeutralLaw(self.model, {})
         self.period_ns = round(1e9 / p('control_rate'))
         self.stale_ns = p('stale_periods') * self.period_ns
-        self.event_driven = bool(self.get_parameter('use_sim_time').value)
+        trigger = p('trigger')
+        if trigger not in ('input', 'timer'):
+            raise ConfigurationError(f'trigger {trigger!r}: valid are input, timer')
+        self.event_driven = bool(self.get_parameter('use_sim_time').value) \
+            or trigger == 'input'
         self.depth_reference = p('depth_setpoint')
         self.state: np.ndarray | None = None
         self.state_stamp_ns: int | None = None
@@ -79,11 +89,13 @@ class ControllerNode(Node):
         self.create_subscription(PointStamped, 'depth_setpoint', self._on_setpoint, SUITE_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
-        # Real time: the control tick. Lockstep: the same timer on the sim clock only checks
-        # staleness (commands are sent on each new estimate).
+        # trigger timer: the control tick. trigger input: the same timer (on the sim clock in
+        # lockstep) only checks staleness; commands are sent on each new estimate.
         self.create_timer(self.period_ns * 1e-9, self._on_timer)
-        self.get_logger().info(f'{self.law.describe()}; {1e9 / self.period_ns:g} Hz, '
-                               f'{"event-driven (sim time)" if self.event_driven else "real time"}')
+        clock = 'sim time' if self.get_parameter('use_sim_time').value else 'wall clock'
+        self.get_logger().info(f'{self.law.describe()}; trigger '
+                               f'{"input" if self.event_driven else "timer"}, '
+                               f'{1e9 / self.period_ns:g} Hz periods on the {clock}')
 
     # --- configuration --------------------------------------------------------------------
     def _build(self, name: str, overrides: dict) -> ControlLaw:
@@ -152,7 +164,7 @@ class ControllerNode(Node):
         fresh = self.state_stamp_ns is not None and now - self.state_stamp_ns <= self.stale_ns
         if not fresh:
             if self.state_stamp_ns is None and self.event_driven:
-                return                      # lockstep has not started: nothing is stale yet
+                return                      # no estimate yet: the loop has not started
             self.stale = True
             age = 'never received' if self.state_stamp_ns is None else \
                 f'{(now - self.state_stamp_ns) * 1e-9:.3f} s old'

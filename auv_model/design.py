@@ -18,7 +18,10 @@ class DesignError(ValueError):
 
 def check_poles(poles: Sequence[float], n: int) -> np.ndarray:
     """Poles as an array of length n, all finite, real and strictly in the left half plane."""
-    values = np.asarray(poles, dtype=float)
+    try:
+        values = np.asarray(poles, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f'poles {poles!r} must be {n} real numbers < 0') from exc
     if values.shape != (n,):
         raise DesignError(f'expected {n} poles, got {values.size}: give {n} real numbers < 0')
     if not np.all(np.isfinite(values)):

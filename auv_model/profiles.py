@@ -102,7 +102,8 @@ def parse_profile(data: Any, source: str = '<profile>') -> VehicleProfile:
         raise ProfileError(f'{source}: a profile is a mapping with keys {sorted(_TOP_LEVEL_KEYS)}')
     for key in data:
         if key not in _TOP_LEVEL_KEYS:
-            raise ProfileError(f'{source}: unknown key {key!r}; allowed: {sorted(_TOP_LEVEL_KEYS)}')
+            raise ProfileError(f'{source}: unknown key {key!r}; allowed: '
+                               f'{sorted(_TOP_LEVEL_KEYS)}')
     for key in ('profile', 'coefficients'):
         if key not in data:
             raise ProfileError(f'{source}: missing key {key!r}')

@@ -1,8 +1,10 @@
 """auv_observer: publishes `state_estimate` (nav_msgs/Odometry, the layout of ground_truth)
 from `depth`, `imu` and `stern_plane_cmd`, with the observer chosen by the `observer` parameter.
 
-Real time: a timer at `publish_rate` processes the newest sample. With use_sim_time (lockstep)
-every sample is processed as soon as it is complete and answered, and published at once; the
+With `trigger: input` (the default) every sample is estimated and published as soon as it is
+complete, so the estimate rate is the sensor rate; with use_sim_time (lockstep) a sample also
+waits for the command that answered the previous one, which makes lockstep deterministic.
+With `trigger: timer` a wall-clock timer at `publish_rate` publishes the newest estimate. The
 estimate's stamp is always the stamp of the newest measurement it incorporates.
 """
 
@@ -36,9 +38,13 @@ OBSERVER_NODE_PARAMETERS = (
               'nothing; remap the controller to ground_truth)'),
     ParamSpec('vehicle_profile', 'string', 'remus_thesis',
               'nominal vehicle model the observer uses (name or YAML path)', read_only=True),
+    ParamSpec('trigger', 'string', 'input',
+              'input: estimate each sample as it arrives (the sensor rate; lowest latency; '
+              'always so with use_sim_time); timer: publish the latest estimate at '
+              'publish_rate', read_only=True),
     ParamSpec('publish_rate', 'double', 100.0,
-              'estimate rate (Hz) in real time; also the rate the discretisation is checked at',
-              minimum=1.0, maximum=2000.0, read_only=True),
+              'estimate rate (Hz) with trigger timer; also the rate the discretisation is '
+              'checked at', minimum=1.0, maximum=2000.0, read_only=True),
     ParamSpec('initialize_from_measurement', 'bool', True,
               'start from the first depth measurement (other states 0); false: initial_estimate'),
     ParamSpec('initial_estimate', 'double_array', [0.0, 0.0, 0.0, 0.0],
@@ -60,7 +66,11 @@ class ObserverNode(Node):
         except ProfileError as exc:
             raise ConfigurationError(str(exc)) from exc
         self.period = 1.0 / p('publish_rate')
-        self.event_driven = bool(self.get_parameter('use_sim_time').value)
+        self.lockstep = bool(self.get_parameter('use_sim_time').value)
+        trigger = p('trigger')
+        if trigger not in ('input', 'timer'):
+            raise ConfigurationError(f'trigger {trigger!r}: valid are input, timer')
+        self.event_driven = self.lockstep or trigger == 'input'
         self.observer_name = p('observer')
         try:
             for name in OBSERVERS:            # every observer's parameters must be usable
@@ -172,7 +182,7 @@ class ObserverNode(Node):
     # --- output ---------------------------------------------------------------------------
     def _process(self) -> None:
         if self.event_driven and self.observer_name != NO_OBSERVER:
-            for stamp, estimate in self.runner.process_ready(wait_for_command=True):
+            for stamp, estimate in self.runner.process_ready(wait_for_command=self.lockstep):
                 self.estimate_pub.publish(state_to_odometry(estimate, stamp))
 
     def _on_timer(self) -> None:

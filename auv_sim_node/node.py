@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections import Counter
+from collections import Counter, deque
+
+import numpy as np
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -112,6 +114,12 @@ class SimNode(Node):
         self.saturated = 0
         self.misses = 0
         self.finished = False
+        # Real time: receipt time - stamp of each command (the measurement-to-command latency)
+        # and the periods that ended without a new command.
+        self.command_latencies_ns: deque[int] = deque(maxlen=1_000_000)
+        self.periods_without_command = 0
+        self._newest_command_stamp_ns = -1
+        self._command_stamp_at_tick = -1
 
         self.depth_pub = self.create_publisher(PointStamped, 'depth', SUITE_QOS)
         self.imu_pub = self.create_publisher(Imu, 'imu', SUITE_QOS)
@@ -142,6 +150,9 @@ class SimNode(Node):
         if self.finished:
             return
         if self._sample:
+            if 0 <= self._newest_command_stamp_ns <= self._command_stamp_at_tick:
+                self.periods_without_command += 1
+            self._command_stamp_at_tick = self._newest_command_stamp_ns
             self.plant.advance(self.period, self.command)
             self.step += 1
         self._publish_sample(self.get_clock().now().nanoseconds)
@@ -218,6 +229,11 @@ class SimNode(Node):
                     or stamp_to_ns(msg.header.stamp) != self._sample_stamp_ns:
                 return
             awaited = True
+        else:
+            stamp_ns = stamp_to_ns(msg.header.stamp)
+            if stamp_ns > self._newest_command_stamp_ns:      # first receipt of this stamp
+                self.command_latencies_ns.append(self.get_clock().now().nanoseconds - stamp_ns)
+                self._newest_command_stamp_ns = stamp_ns
         check = check_command(msg.name, msg.position, self.plant.config.stern_plane_limit)
         if check.rejected is not None:
             self.rejected[check.rejected] += 1
@@ -251,6 +267,12 @@ class SimNode(Node):
 
     def report(self) -> None:
         """Counters at shutdown."""
+        if self.command_latencies_ns:
+            p50, p99 = np.percentile(np.array(self.command_latencies_ns) * 1e-6, [50, 99])
+            self.get_logger().info(
+                f'command latency (receipt - stamp) p50 {p50:.2f} ms, p99 {p99:.2f} ms over '
+                f'{len(self.command_latencies_ns)} commands; periods without a new command: '
+                f'{self.periods_without_command}')
         self.get_logger().info(
             f'stopped at t = {self.sample_time_ns() * 1e-9:.3f} s after {self.step} steps; '
             f'lockstep misses {self.misses}, rejected commands {dict(self.rejected)}, '

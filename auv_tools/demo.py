@@ -20,10 +20,9 @@ from auv_tools.monitor import LoopMonitor
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
 
-def run_closed_loop(controller: str, observer: str, duration: float,
-                    log_dir: Path, wall_timeout: float = 300.0,
-                    sim_parameters: dict | None = None) -> tuple[LoopMonitor, list[NodeProcess],
-                                                                float]:
+def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Path,
+                    wall_timeout: float = 300.0, sim_parameters: dict | None = None
+                    ) -> tuple[LoopMonitor, list[NodeProcess], float]:
     """Run the loop in lockstep until the sim reaches `duration`; returns the monitor (still
     holding its data), the stopped processes and the wall time of the run."""
     sim = {'lockstep': True, 'end_time': duration, 'lockstep_min_subscribers': 1,

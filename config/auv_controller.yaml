@@ -8,7 +8,10 @@ auv_controller:
     controller: lqr
     # nominal vehicle model the gains are designed on (name or YAML path) [read-only]
     vehicle_profile: remus_thesis
-    # command rate in real time (Hz) [read-only]
+    # input: answer each new state estimate at once (lowest latency; always so with
+    #   use_sim_time); timer: compute from the latest estimate at control_rate [read-only]
+    trigger: input
+    # command rate (Hz) with trigger timer; the period staleness is counted in [read-only]
     control_rate: 100.0
     # go neutral when the state estimate is older than this many control periods
     stale_periods: 5

@@ -9,8 +9,11 @@ auv_observer:
     observer: luenberger
     # nominal vehicle model the observer uses (name or YAML path) [read-only]
     vehicle_profile: remus_thesis
-    # estimate rate (Hz) in real time; also the rate the discretisation is checked at [read-
-    #   only]
+    # input: estimate each sample as it arrives (the sensor rate; lowest latency; always so
+    #   with use_sim_time); timer: publish the latest estimate at publish_rate [read-only]
+    trigger: input
+    # estimate rate (Hz) with trigger timer; also the rate the discretisation is checked at
+    #   [read-only]
     publish_rate: 100.0
     # start from the first depth measurement (other states 0); false: initial_estimate
     initialize_from_measurement: true
