@@ -54,3 +54,14 @@ def test_lockstep_file_only_sets_known_parameters():
     assert document['auv_sim']['ros__parameters'] == {'lockstep': True}
     for node in ('auv_observer', 'auv_controller'):
         assert document[node]['ros__parameters'] == {'use_sim_time': True}
+
+
+def test_generated_reference_is_up_to_date():
+    """README tables and config/<node>.yaml are generated from the ParamSpecs; regenerate
+    with `python -m auv_tools.reference_tables` after changing a parameter."""
+    from auv_tools.reference_tables import ROOT, node_parameters, params_file, \
+        readme_with_tables
+    readme = (ROOT / 'README.md').read_text()
+    assert readme_with_tables(readme) == readme
+    for node in node_parameters():
+        assert (ROOT / 'config' / f'{node}.yaml').read_text() == params_file(node), node
