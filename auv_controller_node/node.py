@@ -25,6 +25,7 @@ from auv_controller_node.laws.neutral import NeutralLaw
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec
 from auv_model.profiles import ProfileError, load_profile
+from auv_model.reference import Reference
 from auv_tools.messages import SUITE_QOS, odometry_to_state, stamp_to_ns, stern_plane_message
 from auv_tools.ros_main import run_node
 from auv_tools.ros_params import ConfigurationError, ParameterSet, validate_selection
@@ -179,8 +180,8 @@ class ControllerNode(Node):
             self.stale = False
             self.get_logger().info(f'state input fresh again; resuming {law.name}')
         try:
-            value = law.command(self.state, self.depth_reference) if law is not self.neutral \
-                else 0.0
+            value = 0.0 if law is self.neutral else \
+                law.command(self.state, Reference(self.depth_reference))
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             value = math.nan
             self.get_logger().error(f'{law.name} failed: {exc}',

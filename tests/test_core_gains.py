@@ -18,6 +18,7 @@ from auv_model.analysis import (controllability_matrix, controllability_rank, is
                                 observability_matrix, observability_rank,
                                 zero_dynamics_eigenvalues)
 from auv_model.design import DesignError, ackermann, lqr, luenberger_gain
+from auv_model.reference import Reference
 
 PLACEMENT_POLES = [-1.0, -2.0, -3.0, -4.0]          # thesis 3.5, (3.17)
 OBSERVER_POLES = [-1.5, -2.5, -3.5, -4.5]           # thesis 3.6.1
@@ -88,10 +89,11 @@ def test_pole_placement_law_uses_the_designed_gain(thesis_model, thesis_ab) -> N
     np.testing.assert_allclose(law.gain, ackermann(a, b, PLACEMENT_POLES)[0], atol=1e-12)
     x = np.array([0.3, -0.1, 0.2, 0.05])
     # About the origin (reference 0): d = -F x (thesis 3.12).
-    assert law.command(x, 0.0) == pytest.approx(-float(law.gain @ x), abs=1e-12)
+    assert law.command(x, Reference(0.0)) == pytest.approx(-float(law.gain @ x), abs=1e-12)
     # About a 5 m reference only the depth error enters.
     shifted = x + np.array([5.0, 0.0, 0.0, 0.0])
-    assert law.command(shifted, 5.0) == pytest.approx(law.command(x, 0.0), abs=1e-12)
+    assert law.command(shifted, Reference(5.0)) == pytest.approx(
+        law.command(x, Reference(0.0)), abs=1e-12)
 
 
 # --- LQR (thesis 3.31-3.41) ----------------------------------------------------------------

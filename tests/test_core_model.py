@@ -13,6 +13,7 @@ from auv_controller_node.laws import make_law
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.integrate import rk4_integrate, rk4_step
 from auv_sim_node.plant import PlantConfig, PlantSimulator, check_command
+from auv_model.reference import Reference
 
 PERIOD = 0.01          # s, controller period (100 Hz)
 
@@ -100,11 +101,11 @@ def test_plant_sampled_lqr_matches_solve_ivp(model: DivingPlaneModel) -> None:
 
     worst = 0.0
     for _ in range(round(10.0 / PERIOD)):
-        command = law.command(np.array(sim.state), 0.0)
+        command = law.command(np.array(sim.state), Reference(0.0))
         sim.advance(PERIOD, command)
         assert sim.fin_angle == command           # no limit, no lag, no uncertainty
         sol = solve_ivp(rhs, (0.0, PERIOD), reference, method='DOP853', rtol=1e-10,
-                        atol=1e-12, args=(law.command(reference, 0.0),))
+                        atol=1e-12, args=(law.command(reference, Reference(0.0)),))
         assert sol.success
         reference = sol.y[:, -1]
         worst = max(worst, float(np.max(np.abs(np.array(sim.state) - reference))))
@@ -188,7 +189,7 @@ def _run_closed_loop(model: DivingPlaneModel, law_name: str, duration: float,
     law = make_law(law_name, model)
     sim = PlantSimulator(model, [1.0, 0.0, 0.0, 0.0], config)
     for _ in range(round(duration / PERIOD)):
-        sim.advance(PERIOD, law.command(np.array(sim.state), 0.0))
+        sim.advance(PERIOD, law.command(np.array(sim.state), Reference(0.0)))
     return sim
 
 
@@ -214,7 +215,7 @@ def test_fin_limit_is_respected(model: DivingPlaneModel) -> None:
     sim = PlantSimulator(model, [1.0, 0.0, 0.0, 0.0], PlantConfig(stern_plane_limit=limit))
     saturated = 0
     for _ in range(300):
-        command = law.command(np.array(sim.state), 0.0)
+        command = law.command(np.array(sim.state), Reference(0.0))
         sim.advance(PERIOD, command)
         assert abs(sim.fin_angle) <= limit
         if abs(command) > limit:

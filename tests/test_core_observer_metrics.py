@@ -15,6 +15,7 @@ from auv_model import DivingPlaneModel, Measurement, load_profile
 from auv_model.design import zoh_discretize
 from auv_model.metrics import overshoot_percent, peak_abs, rms, settling_time, step_metrics
 from auv_observer_node.observers import ObserverConfigError, make_observer
+from auv_model.reference import Reference
 
 PERIOD = 0.01
 
@@ -41,7 +42,7 @@ def test_luenberger_converges_on_linear_plant(model: DivingPlaneModel) -> None:
     initial_error = np.max(np.abs(x - x_hat0))
     errors = []
     for _ in range(round(10.0 / PERIOD)):
-        d = law.command(x, 0.0)
+        d = law.command(x, Reference(0.0))
         x = phi @ x + gamma[:, 0] * d
         observer.update(Measurement(x[0], x[1], x[3]), d, PERIOD)
         errors.append(np.max(np.abs(x - observer.estimate())))

@@ -9,6 +9,7 @@ import numpy as np
 
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec, ParamValue
+from auv_model.reference import Reference
 
 
 class LawConfigError(ValueError):
@@ -28,8 +29,8 @@ class ControlLaw(ABC):
         self.params = dict(params)
 
     @abstractmethod
-    def command(self, x: np.ndarray, depth_reference: float) -> float:
-        """Stern-plane angle (rad) for the (estimated) state x and the commanded depth."""
+    def command(self, x: np.ndarray, reference: Reference) -> float:
+        """Stern-plane angle (rad) for the (estimated) state x and the depth reference."""
 
     def describe(self) -> str:
         """One line with the designed gains, for the log."""
@@ -42,8 +43,8 @@ class LinearStateFeedback(ControlLaw, ABC):
 
     gain: np.ndarray
 
-    def command(self, x: np.ndarray, depth_reference: float) -> float:
-        x_eq, d_eq = self.model.equilibrium(depth_reference)
+    def command(self, x: np.ndarray, reference: Reference) -> float:
+        x_eq, d_eq = self.model.equilibrium(reference.depth)
         return float(d_eq - self.gain @ (x - x_eq))
 
     def describe(self) -> str:

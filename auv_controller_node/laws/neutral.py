@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from auv_controller_node.laws.base import ControlLaw
+from auv_model.reference import Reference
 
 
 class NeutralLaw(ControlLaw):
     name = 'neutral'
     summary = 'stern plane at 0 rad'
 
-    def command(self, x: np.ndarray, depth_reference: float) -> float:
+    def command(self, x: np.ndarray, reference: Reference) -> float:
         return 0.0
