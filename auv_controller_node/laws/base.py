@@ -23,6 +23,11 @@ class ControlLaw(ABC):
     name: ClassVar[str]
     summary: ClassVar[str]
     parameters: ClassVar[tuple[ParamSpec, ...]] = ()
+    # A law that cancels the zero dynamics (every normal-form law of thesis ch. 4) is only
+    # valid on a minimum-phase vehicle; the node refuses it elsewhere (the guard).
+    cancels_zero_dynamics: ClassVar[bool] = False
+    # A law that divides by cos(pitch) (Lg Lf h = B31 cos x2) needs the runtime envelope.
+    divides_by_cos_pitch: ClassVar[bool] = False
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue]) -> None:
         self.model = model

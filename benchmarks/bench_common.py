@@ -1,0 +1,86 @@
+"""Shared helpers of the benchmarks: machine information, a timed loop monitor, tables."""
+
+from __future__ import annotations
+
+import datetime
+import importlib.metadata
+import os
+import platform
+import time
+
+from auv_tools.messages import stamp_to_ns
+from auv_tools.monitor import LoopMonitor
+
+
+def _version(distribution: str) -> str:
+    try:
+        return importlib.metadata.version(distribution)
+    except importlib.metadata.PackageNotFoundError:
+        return 'n/a'
+
+
+def cpu_model() -> str:
+    """The `model name` of the first CPU in /proc/cpuinfo."""
+    try:
+        with open('/proc/cpuinfo') as handle:
+            for line in handle:
+                if line.startswith('model name'):
+                    return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or 'unknown'
+
+
+def machine_info() -> list[tuple[str, str]]:
+    """(label, value) rows describing this machine and the ROS stack."""
+    from rclpy.utilities import get_rmw_implementation_identifier
+    load = ', '.join(f'{v:.2f}' for v in os.getloadavg())
+    return [
+        ('date', datetime.datetime.now().astimezone().isoformat(timespec='seconds')),
+        ('nproc', f'{len(os.sched_getaffinity(0))} (os.cpu_count {os.cpu_count()})'),
+        ('cpu', cpu_model()),
+        ('load average at start', load),
+        ('python', f'{platform.python_version()} ({platform.python_implementation()})'),
+        ('rclpy', f'{_version("rclpy")} (wheel ros-rclpy {_version("ros-rclpy")})'),
+        ('rmw', f'{get_rmw_implementation_identifier()} (ros-fastrtps '
+                f'{_version("ros-fastrtps")})'),
+        ('kernel', platform.release()),
+    ]
+
+
+def print_machine_info() -> None:
+    for label, value in machine_info():
+        print(f'  {label:<22} {value}')
+
+
+def print_table(header: list[str], rows: list[list[str]]) -> None:
+    """A Markdown table."""
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    for row in [header, ['-' * w for w in widths], *rows]:
+        print('| ' + ' | '.join(c.ljust(w) for c, w in zip(row, widths)) + ' |', flush=True)
+
+
+class TimedMonitor(LoopMonitor):
+    """auv_tools.monitor.LoopMonitor that also notes the wall time (monotonic ns) of the first
+    receipt of each ground_truth stamp; subscriptions and callbacks are otherwise the same."""
+
+    def __init__(self, **kwargs) -> None:
+        self.truth_receipt_ns: dict[int, int] = {}
+        super().__init__(**kwargs)
+
+    def _odometry(self, series):
+        inner = LoopMonitor._odometry(series)
+        if series is not getattr(self, 'truth', None):
+            return inner
+        receipts = self.truth_receipt_ns
+
+        def callback(msg) -> None:
+            receipts.setdefault(stamp_to_ns(msg.header.stamp), time.monotonic_ns())
+            inner(msg)
+        return callback
+
+    def ms_per_step(self, start_ns: int, end_ns: int, period_ns: int) -> float:
+        """Wall time between the receipts of the samples stamped start and end, per step."""
+        steps = (end_ns - start_ns) // period_ns
+        wall = self.truth_receipt_ns[end_ns] - self.truth_receipt_ns[start_ns]
+        return wall * 1e-6 / steps

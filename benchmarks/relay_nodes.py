@@ -1,0 +1,217 @@
+"""A bare three-hop DDS relay with the message types, QoS and executor of the lockstep suite,
+and no computation: the reference the suite's lockstep step time is compared with.
+
+    python benchmarks/relay_nodes.py a|b|c --steps N [--bare] [--ros-args ...]
+
+a (in place of auv_sim): publishes per step a Clock (/clock), PointStamped (depth), Imu (imu),
+  Odometry (ground_truth) and JointState (stern_plane) stamped step * 10 ms, and publishes the
+  next step only when the JointState on stern_plane_cmd stamped with the current step arrives.
+  Like the sim in lockstep it stays at step 0 until ground_truth has a subscriber (the
+  monitor) and republishes a sample not answered within 0.2 s (a 20 ms steady watchdog).
+b (in place of auv_observer): depth -> state_estimate (Odometry with the same stamp).
+c (in place of auv_controller): state_estimate -> stern_plane_cmd (JointState, same stamp).
+
+Without --bare, b and c also carry the subscriptions the suite's nodes have, with callbacks
+that do nothing: b imu, stern_plane_cmd and (use_sim_time) /clock; c depth_setpoint and
+(use_sim_time) /clock. So every process wakes for the same messages as in the suite, and the
+difference to the suite is what the suite's callbacks compute. Messages are built once and
+only their stamps are set per step. Each node exits on its own after the last step (a after
+the answer to step N, b and c after relaying it, then 0.5 s of draining) or on SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Imu, JointState
+
+from auv_tools.messages import BODY_FRAME, SUITE_QOS, WORLD_FRAME, stamp_to_ns
+
+PERIOD_NS = 10_000_000            # 100 Hz, as the suite's sensor rate
+_WATCHDOG_PERIOD = 0.02           # s, as auv_sim
+_REPUBLISH_AFTER = 0.2            # s, as auv_sim
+_DRAIN = 0.5                      # s spun after the last step before exiting
+
+
+def _set_stamp(stamp: TimeMsg, stamp_ns: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+
+
+class RelayNode(Node):
+    """Common part: a step budget and a `done` time."""
+
+    def __init__(self, name: str, steps: int, **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self.last_stamp_ns = steps * PERIOD_NS
+        self.done_at: float | None = None
+
+    def _finish(self) -> None:
+        if self.done_at is None:
+            self.done_at = time.monotonic()
+
+
+class HopA(RelayNode):
+    """Publishes the sim's five messages per step and waits for the matching reply."""
+
+    def __init__(self, steps: int, min_subscribers: int = 1, **kwargs) -> None:
+        super().__init__('relay_a', steps, **kwargs)
+        self.min_subscribers = min_subscribers
+        self.step = 0
+        self.clock_msg = ClockMsg()
+        self.depth = PointStamped()
+        self.depth.header.frame_id = WORLD_FRAME
+        self.depth.point.z = 1.0
+        self.imu = Imu()
+        self.imu.header.frame_id = BODY_FRAME
+        self.imu.orientation.w = 1.0
+        self.imu.linear_acceleration_covariance[0] = -1.0
+        self.truth = Odometry()
+        self.truth.header.frame_id = WORLD_FRAME
+        self.truth.child_frame_id = BODY_FRAME
+        self.truth.pose.pose.orientation.w = 1.0
+        self.fin = JointState()
+        self.fin.header.frame_id = BODY_FRAME
+        self.fin.name = ['stern_plane']
+        self.fin.position = [0.0]
+        self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS)
+        self.depth_pub = self.create_publisher(PointStamped, 'depth', SUITE_QOS)
+        self.imu_pub = self.create_publisher(Imu, 'imu', SUITE_QOS)
+        self.truth_pub = self.create_publisher(Odometry, 'ground_truth', SUITE_QOS)
+        self.fin_pub = self.create_publisher(JointState, 'stern_plane', SUITE_QOS)
+        self.create_subscription(JointState, 'stern_plane_cmd', self._on_reply, SUITE_QOS)
+        self._messages = [(self.clock_pub, self.clock_msg), (self.depth_pub, self.depth),
+                          (self.imu_pub, self.imu), (self.truth_pub, self.truth),
+                          (self.fin_pub, self.fin)]
+        self._last_sent = 0.0
+        self._publish()
+        self.create_timer(_WATCHDOG_PERIOD, self._watchdog,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _publish(self) -> None:
+        stamp_ns = self.step * PERIOD_NS
+        self.stamp_ns = stamp_ns
+        _set_stamp(self.clock_msg.clock, stamp_ns)
+        for message in (self.depth, self.imu, self.truth, self.fin):
+            _set_stamp(message.header.stamp, stamp_ns)
+        self._send()
+
+    def _send(self) -> None:
+        for publisher, message in self._messages:
+            publisher.publish(message)
+        self._last_sent = time.monotonic()
+
+    def _on_reply(self, msg: JointState) -> None:
+        if self.done_at is not None or stamp_to_ns(msg.header.stamp) != self.stamp_ns:
+            return
+        if self.step == 0 and self.truth_pub.get_subscription_count() < self.min_subscribers:
+            return
+        if self.stamp_ns >= self.last_stamp_ns:
+            self._finish()
+            return
+        self.step += 1
+        self._publish()
+
+    def _watchdog(self) -> None:
+        if self.done_at is None and time.monotonic() - self._last_sent > _REPUBLISH_AFTER:
+            self._send()
+
+
+class HopB(RelayNode):
+    """depth (PointStamped) -> state_estimate (Odometry), same stamp."""
+
+    def __init__(self, steps: int, bare: bool, **kwargs) -> None:
+        super().__init__('relay_b', steps, **kwargs)
+        self.out = Odometry()
+        self.out.header.frame_id = WORLD_FRAME
+        self.out.child_frame_id = BODY_FRAME
+        self.out.pose.pose.orientation.w = 1.0
+        self.pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS)
+        self.create_subscription(PointStamped, 'depth', self._on_depth, SUITE_QOS)
+        if not bare:
+            self.create_subscription(Imu, 'imu', _ignore, SUITE_QOS)
+            self.create_subscription(JointState, 'stern_plane_cmd', _ignore, SUITE_QOS)
+
+    def _on_depth(self, msg: PointStamped) -> None:
+        self.out.header.stamp = msg.header.stamp
+        self.pub.publish(self.out)
+        if stamp_to_ns(msg.header.stamp) >= self.last_stamp_ns:
+            self._finish()
+
+
+class HopC(RelayNode):
+    """state_estimate (Odometry) -> stern_plane_cmd (JointState), same stamp."""
+
+    def __init__(self, steps: int, bare: bool, **kwargs) -> None:
+        super().__init__('relay_c', steps, **kwargs)
+        self.out = JointState()
+        self.out.header.frame_id = BODY_FRAME
+        self.out.name = ['stern_plane']
+        self.out.position = [0.0]
+        self.pub = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS)
+        self.create_subscription(Odometry, 'state_estimate', self._on_state, SUITE_QOS)
+        if not bare:
+            self.create_subscription(PointStamped, 'depth_setpoint', _ignore, SUITE_QOS)
+
+    def _on_state(self, msg: Odometry) -> None:
+        self.out.header.stamp = msg.header.stamp
+        self.pub.publish(self.out)
+        if stamp_to_ns(msg.header.stamp) >= self.last_stamp_ns:
+            self._finish()
+
+
+def _ignore(msg) -> None:
+    """A subscription of the suite's topology whose data the relay does not need."""
+
+
+def make_node(role: str, steps: int, bare: bool, context: rclpy.Context | None = None
+              ) -> RelayNode:
+    if role == 'a':
+        return HopA(steps, context=context)
+    # The suite's observer and controller run on sim time: rclpy then subscribes /clock.
+    overrides = [] if bare else [Parameter('use_sim_time', value=True)]
+    factory = HopB if role == 'b' else HopC
+    return factory(steps, bare, context=context, parameter_overrides=overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    own = rclpy.utilities.remove_ros_args(argv)[1:]
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('role', choices=['a', 'b', 'c'])
+    parser.add_argument('--steps', type=int, default=6000,
+                        help='last step (stamp steps * 10 ms); default 6000')
+    parser.add_argument('--bare', action='store_true',
+                        help='only the relayed subscriptions (no suite-like extras)')
+    args = parser.parse_args(own)
+    rclpy.init(args=argv)        # default signal handlers: SIGINT wakes the wait set
+    node = None
+    try:
+        node = make_node(args.role, args.steps, args.bare)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while node.done_at is None:
+            executor.spin_once()
+        while time.monotonic() - node.done_at < _DRAIN:
+            executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
