@@ -103,3 +103,32 @@ def zoh_discretize(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray,
 
 def spectral_radius(matrix: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+
+
+@dataclass(frozen=True)
+class SlidingSurfaceDesign:
+    gain: np.ndarray        # F (1 x n): eig(A - B F) = {0} and the given poles (thesis 4.43)
+    surface: np.ndarray     # S (n,): S^T (A - B F) = 0, scaled so that S[0] = 1 (or |S| = 1)
+
+
+def sliding_surface(a: np.ndarray, b: np.ndarray, poles: Sequence[float]) -> SlidingSurfaceDesign:
+    """Full-state sliding surface of thesis 4.43-4.44 (Healey-Lienard): F places one pole at 0
+    and n - 1 poles at `poles`; S is the eigenvector of (A - B F)^T for the null eigenvalue,
+    so that sigma = S^T x obeys sigma' = S^T B (d + F x) on the linear model."""
+    n = a.shape[0]
+    others = check_poles(poles, n - 1)
+    # Ackermann on a shifted spectrum: eig(A - B F) = P  <=>  eig((A - I) - B F) = P - 1, and
+    # P - 1 is strictly stable, so `ackermann`'s checks apply unchanged.
+    gain = ackermann(a - np.eye(n), b, np.concatenate(([0.0], others)) - 1.0)
+    closed = a - b @ gain
+    _, singular, vh = np.linalg.svd(closed.T)
+    if singular[-1] > 1e-8 * max(1.0, singular[0]):
+        raise DesignError('A - B F has no null eigenvalue: the pole placement failed')
+    surface = vh[-1]
+    scale = surface[0] if abs(surface[0]) > 1e-6 else np.linalg.norm(surface)
+    surface = surface / scale
+    s_b = float(surface @ b[:, 0])
+    if abs(s_b) < 1e-9 * np.linalg.norm(surface) * np.linalg.norm(b):
+        raise DesignError(f'poles {others.tolist()} give S^T B = 0: the input cannot move '
+                          'the sliding variable; choose other poles')
+    return SlidingSurfaceDesign(gain=gain, surface=surface)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
 import yaml
 
 # Coefficient name -> the unit the file must state (thesis A.1; see docs/model.md for why the
@@ -154,3 +155,20 @@ def load_profile(name_or_path: str) -> VehicleProfile:
     except yaml.YAMLError as exc:
         raise ProfileError(f'{path}: not valid YAML: {exc}') from exc
     return parse_profile(data, str(path))
+
+
+def perturbation_factors(scales: Mapping[str, float], random_percent: float,
+                         seed: int) -> dict[str, float]:
+    """Factors for VehicleProfile.scaled: each hydrodynamic coefficient's fixed scale times a
+    uniform draw in [1 - X/100, 1 + X/100] (X = random_percent) from its own seeded stream
+    (independent of the noise and input-uncertainty streams of the plant)."""
+    unknown = set(scales) - set(HYDRODYNAMIC_COEFFICIENTS)
+    if unknown:
+        raise ProfileError(f'cannot scale {sorted(unknown)}: scalable coefficients are '
+                           f'{list(HYDRODYNAMIC_COEFFICIENTS)}')
+    if not 0.0 <= random_percent < 100.0:
+        raise ProfileError(f'parametric uncertainty {random_percent} % must be in [0, 100)')
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2,)))
+    draws = rng.uniform(-1.0, 1.0, len(HYDRODYNAMIC_COEFFICIENTS)) * random_percent / 100.0
+    return {name: float(scales.get(name, 1.0)) * (1.0 + float(draw))
+            for name, draw in zip(HYDRODYNAMIC_COEFFICIENTS, draws)}

@@ -25,7 +25,8 @@ from sensor_msgs.msg import Imu, JointState
 
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec
-from auv_model.profiles import ProfileError, load_profile
+from auv_model.profiles import (HYDRODYNAMIC_COEFFICIENTS, ProfileError, load_profile,
+                                perturbation_factors)
 from auv_sim_node.plant import PlantConfig, PlantSimulator, check_command
 from auv_tools.messages import (BODY_FRAME, SUITE_QOS, WORLD_FRAME, ns_to_stamp,
                                 pitch_to_quaternion, stamp_to_ns, state_to_odometry,
@@ -40,6 +41,11 @@ _LOG_THROTTLE = 2.0            # s
 # Noise and plant-input parameters may change at run time; the rest is fixed at start-up.
 _PLANT_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'input_uncertainty',
                    'depth_noise_std', 'pitch_noise_std', 'pitch_rate_noise_std')
+
+SCALE_PARAMETERS = tuple(
+    ParamSpec(name, 'double', 1.0, f'factor on {name} of the simulated vehicle only',
+              minimum=-10.0, maximum=10.0, read_only=True)
+    for name in HYDRODYNAMIC_COEFFICIENTS)
 
 SIM_PARAMETERS = (
     ParamSpec('vehicle_profile', 'string', 'remus_thesis',
@@ -69,6 +75,10 @@ SIM_PARAMETERS = (
               'pitch-rate noise standard deviation (rad/s)', minimum=0.0, maximum=1.0),
     ParamSpec('seed', 'integer', 0, 'seed of the noise and input-uncertainty generators',
               minimum=0, maximum=2 ** 31 - 1, read_only=True),
+    ParamSpec('parameter_uncertainty_percent', 'double', 0.0,
+              'draw every hydrodynamic coefficient of the simulated vehicle within +-X % of '
+              'its (scaled) value, from seed; the observer and controller keep the nominal '
+              'model', minimum=0.0, maximum=90.0, read_only=True),
     ParamSpec('lockstep', 'bool', False,
               'publish /clock and advance only when the command for the current sample '
               'arrived (run the other nodes with use_sim_time:=true)', read_only=True),
@@ -92,9 +102,13 @@ class SimNode(Node):
         super().__init__('auv_sim', **kwargs)
         self.parameters = ParameterSet(self)
         self.parameters.declare(SIM_PARAMETERS)
+        self.parameters.declare(SCALE_PARAMETERS, prefix='parameter_scale.')
         p = self.parameters.value
         try:
-            profile = load_profile(p('vehicle_profile'))
+            nominal = load_profile(p('vehicle_profile'))
+            self.factors = perturbation_factors(self.parameters.values('parameter_scale.'),
+                                                p('parameter_uncertainty_percent'), p('seed'))
+            profile = nominal.scaled(self.factors)
             self.model = DivingPlaneModel.from_profile(profile)
             self.plant = PlantSimulator(self.model, p('initial_state'), PlantConfig(
                 integration_step=p('integration_step'), seed=p('seed'),
@@ -134,6 +148,9 @@ class SimNode(Node):
             f'vehicle {profile.name}: {profile.description}; sensor rate '
             f'{1.0 / self.period:g} Hz, {"lockstep" if self.lockstep else "real time"}, '
             f'initial state {p("initial_state")}')
+        if any(f != 1.0 for f in self.factors.values()):
+            self.get_logger().info('simulated vehicle differs from the nominal one by factors '
+                                   + ', '.join(f'{k} x{v:.4f}' for k, v in self.factors.items()))
         if self.lockstep:
             self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS)
             self._publish_sample()

@@ -105,6 +105,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f'demo failed: {exc}', file=sys.stderr)
         return 1
     steps = len(monitor.truth.values) - 1
+    expected = round(args.duration * 100)          # the default sensor_rate, 100 Hz
+    if steps != expected:
+        print(f'warning: the monitor received {steps + 1} of {expected + 1} samples',
+              file=sys.stderr)
     print(f'{steps} control steps in {wall:.2f} s wall ({wall / max(steps, 1) * 1e3:.2f} ms '
           'per step)\n')
     print_table([metrics_row(monitor, args.controller, args.observer)])

@@ -15,8 +15,9 @@ from sensor_msgs.msg import JointState
 
 WORLD_FRAME = 'odom_ned'
 BODY_FRAME = 'base_link_fsd'
-# Every suite topic: reliable, keep-last 10 (lockstep needs every sample, a recorder too).
-SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+# Every suite topic: reliable, keep-last 100 (lockstep needs every sample; a recorder or monitor
+# that falls up to 100 samples behind still receives every one).
+SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE)
 
 

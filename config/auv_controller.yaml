@@ -16,6 +16,13 @@ auv_controller:
     stale_periods: 5
     # commanded depth (m, positive down) until a depth_setpoint message arrives
     depth_setpoint: 0.0
+    # engage a law that cancels the zero dynamics even when they are unstable (for study: the
+    #   pitch diverges)
+    allow_unstable_zero_dynamics: false
+    # law that takes over when the running law leaves the envelope
+    fallback_controller: lqr
+    # period (s, node clock) of the /diagnostics status [read-only]
+    diagnostics_period: 1.0
     pole_placement:
       # closed-loop poles of A - B F (1/s): 4 real numbers < 0 (thesis 3.14)
       poles: [-1.0, -2.0, -3.0, -4.0]

@@ -28,6 +28,10 @@ auv_sim:
     pitch_rate_noise_std: 0.0
     # seed of the noise and input-uncertainty generators [read-only]
     seed: 0
+    # draw every hydrodynamic coefficient of the simulated vehicle within +-X % of its
+    #   (scaled) value, from seed; the observer and controller keep the nominal model [read-
+    #   only]
+    parameter_uncertainty_percent: 0.0
     # publish /clock and advance only when the command for the current sample arrived (run
     #   the other nodes with use_sim_time:=true) [read-only]
     lockstep: false

@@ -48,11 +48,15 @@ def test_real_time_loop_closes_at_100_hz(tmp_path):
     assert len(monitor.command.values) >= 1200, 'the loop did not close'
     stamps, truth = monitor.truth.arrays()
     _, commands = monitor.command.arrays()
-    assert np.abs(commands).max() > 0.1               # the law acted
-    # LQR brings the 1 m error down (lockstep: |z| < 0.02 m after 10 s; here the loop closes
-    # after a discovery delay in which the vehicle drifts, so only the direction is asserted).
-    assert abs(truth[-1, 0]) < 0.5 * abs(truth[0, 0])
+    _, applied = monitor.fin.arrays()
+    assert np.abs(commands).max() > 0.1               # the law acted on the estimates
+    # The loop is closed: what the sim applied is what the controller commanded (no
+    # convergence threshold: on a loaded machine real time may lag; lockstep tests that).
+    commanded = set(commands[:, 0])
+    applied_nonzero = [a for a in applied[:, 0] if a != 0.0]
+    assert applied_nonzero and all(a in commanded for a in applied_nonzero)
     est_stamps, _ = monitor.estimate.arrays()
+    # Estimates carry the stamps of measurements.
     assert est_stamps.size > 100 and set(est_stamps) <= set(stamps)
     for process in processes:
         output = process.output()

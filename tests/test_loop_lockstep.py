@@ -197,7 +197,7 @@ class EstimateScript(LoopMonitor):
 def test_stale_state_input_makes_the_controller_go_neutral_and_resume():
     with loop() as harness:
         script = harness.add(EstimateScript, gap=(1.0, 2.0))
-        sim = lockstep_sim(harness, 3.0, lockstep_timeout=0.02)
+        sim = lockstep_sim(harness, 3.0, lockstep_timeout=0.5)
         controller = controller_node(harness, controller='lqr', stale_periods=5)
         harness.spin_until(lambda: script.latest_truth_time() >= 3.0)
         misses = sim.misses
@@ -208,7 +208,8 @@ def test_stale_state_input_makes_the_controller_go_neutral_and_resume():
     assert len(during) > 50 and np.all(during == 0.0)     # neutral while stale
     assert np.all(commands[(t > 0.5) & (t < 1.0)] != 0.0)  # the law before
     assert np.all(commands[t > 2.05] != 0.0)               # and again after
-    # The sim waited for the first periods of the gap, then the neutral commands answered.
+    # The sim waited (0.5 s of wall time each) for the first periods of the gap, until the
+    # controller saw the estimate 5 periods old; then its neutral commands answered.
     assert 4 <= misses <= 7
 
 

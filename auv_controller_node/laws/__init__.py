@@ -5,9 +5,18 @@ from __future__ import annotations
 from typing import Mapping
 
 from auv_controller_node.laws.base import ControlLaw, LawConfigError
+from auv_controller_node.laws.feedback_linearization import FeedbackLinearizationLaw
+from auv_controller_node.laws.feedback_linearization_smc import FeedbackLinearizationSmcLaw
+from auv_controller_node.laws.full_state_smc import FullStateSmcLaw
+from auv_controller_node.laws.inverse_optimal import InverseOptimalLaw
 from auv_controller_node.laws.lqr import LqrLaw
+from auv_controller_node.laws.lyapunov_redesign import LyapunovRedesignLaw
 from auv_controller_node.laws.neutral import NeutralLaw
+from auv_controller_node.laws.optimal import OptimalLaw
+from auv_controller_node.laws.optimal_smc import OptimalSmcLaw
 from auv_controller_node.laws.pole_placement import PolePlacementLaw
+from auv_controller_node.laws.robust_optimal_tracking import RobustOptimalTrackingLaw
+from auv_controller_node.laws.smc import SmcLaw
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamValue
 
@@ -15,6 +24,15 @@ LAWS: dict[str, type[ControlLaw]] = {
     NeutralLaw.name: NeutralLaw,
     PolePlacementLaw.name: PolePlacementLaw,
     LqrLaw.name: LqrLaw,
+    FeedbackLinearizationLaw.name: FeedbackLinearizationLaw,
+    SmcLaw.name: SmcLaw,
+    FeedbackLinearizationSmcLaw.name: FeedbackLinearizationSmcLaw,
+    OptimalLaw.name: OptimalLaw,
+    OptimalSmcLaw.name: OptimalSmcLaw,
+    LyapunovRedesignLaw.name: LyapunovRedesignLaw,
+    InverseOptimalLaw.name: InverseOptimalLaw,
+    RobustOptimalTrackingLaw.name: RobustOptimalTrackingLaw,
+    FullStateSmcLaw.name: FullStateSmcLaw,
 }
 
 

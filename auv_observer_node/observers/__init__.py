@@ -7,10 +7,14 @@ from typing import Mapping
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamValue
 from auv_observer_node.observers.base import ObserverConfigError, StateObserver
+from auv_observer_node.observers.hgo_full import FullHighGainObserver
+from auv_observer_node.observers.hgo_reduced import ReducedHighGainObserver
 from auv_observer_node.observers.luenberger import LuenbergerObserver
 
 OBSERVERS: dict[str, type[StateObserver]] = {
     LuenbergerObserver.name: LuenbergerObserver,
+    ReducedHighGainObserver.name: ReducedHighGainObserver,
+    FullHighGainObserver.name: FullHighGainObserver,
 }
 # `none` disables estimation: the node publishes nothing (remap the controller to ground_truth).
 NO_OBSERVER = 'none'

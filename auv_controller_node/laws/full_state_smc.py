@@ -1,0 +1,78 @@
+"""full_state_smc: the sliding-mode construction of thesis 4.3.2 (4.30-4.46) on the full linear
+4-state model (Healey-Lienard), which does not rely on minimum phase.
+
+    F:      eig(A - B F) = {0, p2, p3, p4}            (pole placement, 4.43)
+    S:      (A - B F)^T S = 0, scaled to S[0] = 1     (the null eigenvector, after 4.43)
+    sigma = S^T (x - x_eq)                             (4.32)
+    d     = d_eq - F (x - x_eq) - k sat(sigma / eps) / (S^T B)
+
+On the linear model sigma' = -k sat(sigma/eps): sigma reaches the layer in finite time and,
+inside it, the closed loop has the poles {-k/eps, p2, p3, p4}.
+
+Defaults: p2..p4 = [-1, -3, -4] with k = 1, eps = 0.5, so that the pole -k/eps = -2 of the
+boundary layer completes the chapter-3 set [-1, -2, -3, -4] (thesis 3.17): inside the layer the
+linearised loop has the same poles as pole_placement, which makes the two comparable; eps = 0.5
+and k = rho^2 = 1 are the thesis's 4.47 values.
+
+Erratum: (4.42)/(4.45) print +(S^T B)^-1 rho^2 sat(sigma/eps); the reaching condition
+(4.36)/(4.39) needs the minus sign used here. (4.45) feeds back -F X rather than the error;
+the error x - x_eq about the equilibrium at the commanded depth is used. With a pole at 0 the
+depth gain F[0] is 0 (S^T (A - B F) = 0 has first column -S^T B F[0]): depth enters only
+through sigma.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from auv_controller_node.laws.base import ControlLaw, LawConfigError
+from auv_controller_node.laws.normal_form_laws import (array_param, format_gain, real_param,
+                                                       sat)
+from auv_model.design import DesignError, sliding_surface
+from auv_model.model import DivingPlaneModel
+from auv_model.params import ParamSpec, ParamValue
+from auv_model.reference import Reference
+
+
+class FullStateSmcLaw(ControlLaw):
+    name = 'full_state_smc'
+    summary = 'full-state SMC, S = null eigenvector of (A - B F)^T (thesis 4.3.2)'
+    parameters = (
+        ParamSpec('poles', 'double_array', [-1.0, -3.0, -4.0],
+                  'the three poles of A - B F besides 0 (1/s; the sliding dynamics): 3 real '
+                  'numbers < 0'),
+        ParamSpec('switching_gain', 'double', 1.0,
+                  'gain k of -k sat(sigma/eps) / (S^T B) (thesis 4.45: rho^2), > 0; the '
+                  'boundary-layer pole is -k/eps', minimum=1e-6, maximum=1e6),
+        ParamSpec('eps', 'double', 0.5, 'boundary-layer width of sat(sigma/eps), in the units '
+                  'of sigma (m, S[0] = 1), > 0', minimum=1e-6, maximum=1e6),
+    )
+
+    def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue]) -> None:
+        super().__init__(model, params)
+        poles = array_param(self.name, params, 'poles', 3)
+        a, b = model.linearize()
+        try:
+            design = sliding_surface(a, b, poles.tolist())
+        except DesignError as exc:
+            raise LawConfigError(f'{self.name}.poles: {exc}') from exc
+        self.gain = design.gain[0]
+        self.surface = design.surface
+        self.surface_input = float(self.surface @ b[:, 0])          # S^T B
+        self.switching_gain = real_param(self.name, params, 'switching_gain', minimum=0.0,
+                                         strict=True)
+        self.eps = real_param(self.name, params, 'eps', minimum=0.0, strict=True)
+
+    def command(self, x: np.ndarray, reference: Reference) -> float:
+        x_eq, d_eq = self.model.equilibrium(reference.depth)
+        error = np.asarray(x, dtype=float) - x_eq
+        sigma = float(self.surface @ error)
+        return float(d_eq - self.gain @ error
+                     - self.switching_gain * sat(sigma / self.eps) / self.surface_input)
+
+    def describe(self) -> str:
+        return (f'{self.name}: F = {format_gain(self.gain)}, S = {format_gain(self.surface)}, '
+                f'S^T B = {self.surface_input:.4g}, k = {self.switching_gain:g}, '
+                f'eps = {self.eps:g}')

@@ -1,0 +1,217 @@
+"""What the two high-gain observers (thesis 4.94/4.95 and 4.97) share: parameter checks and
+their sampled-data implementation.
+
+Sampled-data implementation. A continuous HGO has its error poles at p_i / eps (hundreds to
+thousands per second for the thesis's eps), at or above the Nyquist rate of a 100 Hz node. The
+depth is only known at the samples, so any discretisation has to say what y is between them;
+holding y (a zero-order hold, "exact ZOH of the error dynamics") makes the observer track a
+staircase: for eps << dt it converges inside each interval to the held value and reports a
+depth rate near zero (see tests/test_core_hgo_reduced.py). The observers therefore use the
+predictor-corrector form with matched poles:
+
+    predict:  s^- = flow of the model over dt from the estimate, command held
+    correct:  s^+ = s^- + L (y_k - C s^-)
+
+with L placed so that the linearised error map e^+ = (I - L C) Phi e has the eigenvalues
+exp(p_i dt / eps), the images under z = exp(s dt) of the continuous observer's poles. The
+prediction has no high gain in it (it is the vehicle model, integrated by RK4 with steps of at
+most 1 ms), so the implementation is stable for every eps > 0 at any rate; as eps -> 0 it tends
+to the deadbeat observer (a finite-difference reconstruction from the last samples).
+
+Peaking (thesis 4.8). The internal state is never saturated (saturating it would change the
+designed error dynamics and can stop convergence). What the controller sees, estimate(), is
+the internal state mapped to x and clipped to the `saturation` bounds; the model in the
+prediction is evaluated at that saturated estimate and extended linearly outside it (Khalil's
+globally bounded nominal model), so a peaking transient never evaluates sec(pitch) near 90 deg
+and is governed by the designed linear error map.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import ClassVar, Mapping, Sequence
+
+import numpy as np
+
+from auv_model.analysis import observability_matrix
+from auv_model.integrate import rk4_integrate
+from auv_model.model import DivingPlaneModel, Measurement
+from auv_model.params import ParamValue
+from auv_observer_node.observers.base import ObserverConfigError, StateObserver
+
+PREDICTION_STEP = 0.001          # s, largest RK4 step of the model prediction
+_GAIN_KEY = 1e-6                 # s, gains are designed for dt rounded to this
+_MAX_CACHED = 64
+
+
+def check_eps(observer: str, value: ParamValue) -> float:
+    """eps of thesis 4.95/4.97: a finite number > 0."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value) or value <= 0.0:
+        raise ObserverConfigError(f'{observer}.eps = {value!r}: must be a finite number > 0 '
+                                  '(the observer poles are p_i / eps)')
+    return float(value)
+
+
+def check_array(observer: str, name: str, value: ParamValue, labels: Sequence[str]) -> np.ndarray:
+    """`len(labels)` finite numbers > 0."""
+    n = len(labels)
+    try:
+        values = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ObserverConfigError(f'{observer}.{name} = {value!r}: must be {n} numbers > 0 '
+                                  f'({", ".join(labels)})') from exc
+    if values.shape != (n,) or not np.all(np.isfinite(values)) or np.any(values <= 0.0):
+        raise ObserverConfigError(f'{observer}.{name} = {list(np.ravel(values))}: must be {n} '
+                                  f'finite numbers > 0 ({", ".join(labels)})')
+    return values
+
+
+def hurwitz_roots(observer: str, name: str, coefficients: np.ndarray) -> np.ndarray:
+    """Roots of s^n + a1 s^(n-1) + ... + an (thesis 4.97); ObserverConfigError unless every
+    root is strictly in the left half plane."""
+    roots = np.roots(np.concatenate([[1.0], coefficients]))
+    if np.any(np.real(roots) >= 0.0):
+        text = ', '.join(f'{r.real:.4g}{r.imag:+.4g}j' for r in sorted(roots, key=np.real))
+        raise ObserverConfigError(
+            f'{observer}.{name} = {coefficients.tolist()}: s^{len(coefficients)} + '
+            f'a1 s^{len(coefficients) - 1} + ... is not Hurwitz, roots {text}; give '
+            'coefficients whose polynomial has every root with real part < 0, e.g. the '
+            'binomial [4, 6, 4, 1] of (s + 1)^4')
+    return roots
+
+
+def matched_gain(phi: np.ndarray, c: np.ndarray, poles: np.ndarray, dt: float) -> np.ndarray:
+    """L (n,) with eig((I - L C) Phi) = exp(poles dt): Ackermann for the pair (Phi, C Phi),
+    L = phi_d(Phi) O^-1 e_n with O = [C Phi; C Phi^2; ...; C Phi^n]."""
+    n = phi.shape[0]
+    desired = np.real(np.poly(np.exp(np.asarray(poles) * dt)))
+    obs = observability_matrix(phi, c @ phi)
+    if np.linalg.matrix_rank(obs) < n:
+        raise np.linalg.LinAlgError('the sampled linearisation is not observable from depth')
+    polynomial = np.zeros_like(phi)
+    for coefficient in desired:                       # Horner: phi_d(Phi)
+        polynomial = polynomial @ phi + coefficient * np.eye(n)
+    last = np.zeros(n)
+    last[-1] = 1.0
+    return polynomial @ np.linalg.solve(obs, last)
+
+
+def integrate_model(model: DivingPlaneModel, x: np.ndarray, command: float,
+                    dt: float) -> np.ndarray:
+    """The vehicle model (thesis 3.2) over dt with the command held, RK4 steps <= 1 ms."""
+    state = tuple(float(v) for v in x)
+    return np.array(rk4_integrate(model.derivatives, state, float(command), dt,
+                                  PREDICTION_STEP))
+
+
+class SampledHighGainObserver(StateObserver, ABC):
+    """Predictor-corrector HGO with matched poles (module docstring). Subclasses define the
+    internal coordinates s (y = s[output_index]), the continuous poles, the linearised
+    prediction at the origin, and the maps between s and the saturated estimate x."""
+
+    state_size: ClassVar[int]
+    output_index: ClassVar[int]
+
+    def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
+                 sample_period: float) -> None:
+        super().__init__(model, params, sample_period)
+        if not math.isfinite(sample_period) or sample_period <= 0.0:
+            raise ObserverConfigError(f'{self.name}: sample period {sample_period!r} s must be '
+                                      '> 0')
+        self._gains: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    # --- subclass interface --------------------------------------------------------------
+    @property
+    @abstractmethod
+    def continuous_poles(self) -> np.ndarray:
+        """Poles of the continuous observer's error dynamics (1/s)."""
+
+    @abstractmethod
+    def linear_prediction(self, dt: float) -> np.ndarray:
+        """Jacobian of the prediction at the origin (the sampled linearised model)."""
+
+    @abstractmethod
+    def _saturated(self, state: np.ndarray, measurement: Measurement) -> np.ndarray:
+        """The estimate x the controller sees for internal state s."""
+
+    @abstractmethod
+    def _coordinates(self, x: np.ndarray) -> np.ndarray:
+        """Internal coordinates s of a state x (inverse of _saturated inside the bounds)."""
+
+    # --- the sampled observer ------------------------------------------------------------
+    def _design(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi, L) for a sample interval dt, cached."""
+        key = round(dt / _GAIN_KEY)
+        if key not in self._gains:
+            if len(self._gains) >= _MAX_CACHED:
+                self._gains.clear()
+            design_dt = key * _GAIN_KEY if key > 0 else dt
+            phi = self.linear_prediction(design_dt)
+            c = self._output_row()
+            try:
+                gain = matched_gain(phi, c[None, :], self.continuous_poles, design_dt)
+            except np.linalg.LinAlgError as exc:
+                raise ObserverConfigError(f'{self.name}: no gain at {1.0 / dt:g} Hz: '
+                                          f'{exc}') from exc
+            self._gains[key] = (phi, gain)
+        return self._gains[key]
+
+    def _output_row(self) -> np.ndarray:
+        c = np.zeros(self.state_size)
+        c[self.output_index] = 1.0
+        return c
+
+    def _predict(self, state: np.ndarray, previous: Measurement, command: float,
+                 dt: float, phi: np.ndarray) -> np.ndarray:
+        """Model flow from the saturated estimate, extended linearly (by Phi) outside it."""
+        x_start = self._saturated(state, previous)
+        inside = self._coordinates(x_start)
+        x_end = integrate_model(self.model, x_start, command, dt)
+        return self._coordinates(x_end) + phi @ (state - inside)
+
+    def _step(self, state: np.ndarray, previous: Measurement, measurement: Measurement,
+              command: float, dt: float) -> np.ndarray:
+        phi, gain = self._design(dt)
+        predicted = self._predict(state, previous, command, dt, phi)
+        return predicted + gain * (measurement.depth - predicted[self.output_index])
+
+    def one_step_jacobian(self, dt: float, step: float = 1e-6) -> np.ndarray:
+        """Central-difference Jacobian of the implemented update at the origin (x = 0,
+        d = 0, y = 0): the linearised error map of the discrete observer."""
+        rest = Measurement(0.0, 0.0, 0.0)
+        n = self.state_size
+        columns = []
+        for i in range(n):
+            delta = np.zeros(n)
+            delta[i] = step
+            plus = self._step(delta, rest, rest, 0.0, dt)
+            minus = self._step(-delta, rest, rest, 0.0, dt)
+            columns.append((plus - minus) / (2.0 * step))
+        return np.column_stack(columns)
+
+    def check_discretisation(self, dt: float) -> float:
+        """Spectral radius of the implemented one-step map; ObserverConfigError if >= 1."""
+        radius = float(np.max(np.abs(np.linalg.eigvals(self.one_step_jacobian(dt)))))
+        if not math.isfinite(radius) or radius >= 1.0:
+            raise ObserverConfigError(
+                f'{self.name}: eps = {self.params["eps"]} gives a discrete observer with '
+                f'spectral radius {radius:.4f} >= 1 at {1.0 / dt:g} Hz')
+        return radius
+
+    def update(self, measurement: Measurement, command: float, dt: float) -> None:
+        if not dt > 0.0:
+            raise ValueError(f'{self.name}: dt = {dt} s must be > 0')
+        self._state = self._step(self._state, self._measurement, measurement, command, dt)
+        self._measurement = measurement
+
+    def estimate(self) -> np.ndarray:
+        return self._saturated(self._state, self._measurement)
+
+    def observer_state(self) -> np.ndarray:
+        """The internal (unsaturated) observer state s."""
+        return self._state.copy()
+
+    _state: np.ndarray
+    _measurement: Measurement

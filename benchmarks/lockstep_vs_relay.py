@@ -1,0 +1,249 @@
+"""Lockstep step time of the suite against a bare three-hop DDS relay, in the same run.
+
+Suite: auv_sim_node, auv_observer_node (luenberger) and auv_controller_node (lqr) from their
+entry points with config/lockstep.yaml, as auv_tools.demo.run_closed_loop starts them, for
+60 s of vehicle time at 100 Hz. Relay: benchmarks/relay_nodes.py a, b, c (same message types,
+QoS SUITE_QOS, SingleThreadedExecutor, three processes, no computation). Both are watched by
+the same in-process monitor (auv_tools.monitor.LoopMonitor: ground_truth, state_estimate,
+stern_plane, stern_plane_cmd), whose receipt times of the samples at t = 1 s and t = 60 s
+give the wall time per step. The CPU time each process uses over that window is reported too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from auv_tools.launching import NodeProcess, isolate_this_process, start_node
+from bench_common import TimedMonitor, print_machine_info, print_table
+
+HERE = Path(__file__).resolve().parent
+CONFIG = HERE.parent / 'config'
+PERIOD_NS = 10_000_000                       # 100 Hz
+_TICKS = os.sysconf('SC_CLK_TCK')
+
+
+def cpu_seconds(pid: int | str = 'self') -> float:
+    """User + system CPU time of a process (all its threads) from /proc."""
+    with open(f'/proc/{pid}/stat') as handle:
+        fields = handle.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / _TICKS
+
+
+@dataclass
+class RunResult:
+    ms_per_step: float
+    cpu_ms_per_step: dict[str, float]
+    exit_codes: dict[str, int]
+    notes: list[str] = field(default_factory=list)
+
+
+def start_relay(role: str, steps: int, bare: bool, log_dir: Path) -> NodeProcess:
+    """benchmarks/relay_nodes.py `role` as a subprocess in the /relay namespace."""
+    args = [sys.executable, str(HERE / 'relay_nodes.py'), role, '--steps', str(steps)]
+    args += ['--bare'] if bare else []
+    args += ['--ros-args', '-r', '__ns:=/relay']
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f'relay_{role}{"_bare" if bare else ""}.log'
+    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    with open(log_path, 'w') as log:
+        process = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                   stdin=subprocess.DEVNULL)
+    return NodeProcess(f'relay_{role}', process, log_path)
+
+
+def drive(processes: list[NodeProcess], monitor: TimedMonitor,
+          executor: SingleThreadedExecutor, start_ns: int, end_ns: int,
+          wall_timeout: float) -> tuple[float, dict[str, float]]:
+    """Spin the monitor until the sample stamped end_ns has arrived; returns ms per step and
+    each process's CPU ms per step between the receipts of start_ns and end_ns."""
+    begin = time.monotonic()
+    cpu_start: dict[str, float] | None = None
+    while end_ns not in monitor.truth_receipt_ns:
+        executor.spin_once(timeout_sec=0.1)
+        if cpu_start is None and start_ns in monitor.truth_receipt_ns:
+            cpu_start = {p.name: cpu_seconds(p.process.pid) for p in processes}
+            cpu_start['monitor'] = cpu_seconds()
+        if time.monotonic() - begin > wall_timeout:
+            raise TimeoutError(f'no sample at t = {end_ns * 1e-9:g} s within {wall_timeout} s')
+        dead = [p for p in processes if p.process.poll() is not None]
+        if dead:
+            raise RuntimeError(f'{dead[0].name} exited with {dead[0].process.returncode}:\n'
+                               f'{dead[0].output()[-2000:]}')
+    cpu_end = {p.name: cpu_seconds(p.process.pid) for p in processes}
+    cpu_end['monitor'] = cpu_seconds()
+    steps = (end_ns - start_ns) // PERIOD_NS
+    assert cpu_start is not None
+    cpu = {name: (cpu_end[name] - cpu_start[name]) * 1e3 / steps for name in cpu_end}
+    return monitor.ms_per_step(start_ns, end_ns, PERIOD_NS), cpu
+
+
+def run(kind: str, duration: float, skip: float, log_dir: Path,
+        wall_timeout: float) -> RunResult:
+    """One run: kind is suite, relay or bare (the relay without the suite-like extras)."""
+    start_ns, end_ns = round(skip * 1e9), round(duration * 1e9)
+    steps = end_ns // PERIOD_NS
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    namespace = '/' if kind == 'suite' else '/relay'
+    monitor = TimedMonitor(context=context, namespace=namespace)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(monitor)
+    processes: list[NodeProcess] = []
+    notes: list[str] = []
+    try:
+        if kind == 'suite':
+            params_file = str(CONFIG / 'lockstep.yaml')
+            # No end_time: a finished sim stops publishing /clock, and the observer and the
+            # controller (no wall-clock timer) would then never wake to see SIGINT.
+            processes = [
+                start_node('auv_sim_node', {'lockstep': True, 'lockstep_min_subscribers': 1},
+                           log_dir=log_dir, params_file=params_file),
+                start_node('auv_observer_node', {'observer': 'luenberger'}, log_dir=log_dir,
+                           params_file=params_file),
+                start_node('auv_controller_node', {'controller': 'lqr'}, log_dir=log_dir,
+                           params_file=params_file),
+            ]
+        else:
+            processes = [start_relay(role, steps, kind == 'bare', log_dir)
+                         for role in 'abc']
+        ms, cpu = drive(processes, monitor, executor, start_ns, end_ns, wall_timeout)
+        for _ in range(5):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        codes = stop_all(processes, kind, executor)
+        executor.shutdown()
+        monitor.destroy_node()
+        rclpy.try_shutdown(context=context)
+    if kind == 'suite':
+        match = re.search(r'lockstep misses (\d+)', processes[0].output())
+        notes.append(f'sim lockstep misses {match.group(1) if match else "?"}')
+    return RunResult(ms, cpu, codes, notes)
+
+
+def stop_all(processes: list[NodeProcess], kind: str,
+             executor: SingleThreadedExecutor) -> dict[str, int]:
+    """Stop cleanly. Suite: observer first (the loop still runs, the next sample wakes it),
+    then the controller (woken by the /clock the sim republishes every 0.2 s), then the sim.
+    Relay: the nodes exit by themselves after the last step; SIGINT only if they do not."""
+    if kind == 'suite':
+        order = [processes[1], processes[2], processes[0]] if len(processes) == 3 \
+            else processes
+    else:
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and any(p.process.poll() is None
+                                                  for p in processes):
+            executor.spin_once(timeout_sec=0.05)
+        order = processes
+    codes = {}
+    for process in order:
+        codes[process.name] = process.stop()
+    return codes
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--repeat', type=int, default=3, help='runs of each kind (default 3)')
+    parser.add_argument('--duration', type=float, default=60.0,
+                        help='vehicle time (s) of a run, end of the window (default 60)')
+    parser.add_argument('--skip', type=float, default=1.0,
+                        help='start of the window (s vehicle time; default 1)')
+    parser.add_argument('--no-bare', action='store_true',
+                        help='skip the bare relay (no suite-like extra subscriptions)')
+    parser.add_argument('--wall-timeout', type=float, default=600.0)
+    parser.add_argument('--log-dir', type=Path, default=None)
+    args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    domain = isolate_this_process()
+    log_root = args.log_dir or Path(tempfile.mkdtemp(prefix='auv_bench_lockstep_'))
+    kinds = ['suite', 'relay'] + ([] if args.no_bare else ['bare'])
+    print(f'lockstep vs relay on ROS_DOMAIN_ID {domain}; window t = {args.skip:g} .. '
+          f'{args.duration:g} s at 100 Hz ({round((args.duration - args.skip) * 100)} steps); '
+          f'{args.repeat} repeats of {", ".join(kinds)}; logs in {log_root}')
+    print('monitor: auv_tools.monitor.LoopMonitor in this process (SingleThreadedExecutor, '
+          'spin_once 0.1 s) subscribes ground_truth, state_estimate, stern_plane and '
+          'stern_plane_cmd in every run (suite and relay); ms/step = (receipt of t_end - '
+          'receipt of t_start) / steps')
+    print('relay: a publishes Clock, PointStamped, Imu, Odometry, JointState per step; '
+          'b: PointStamped -> Odometry; c: Odometry -> JointState -> a. "relay" has the '
+          "suite's extra subscriptions (b: imu, stern_plane_cmd, /clock; c: depth_setpoint, "
+          '/clock) with empty callbacks; "bare" has only the relayed ones')
+    print('machine:')
+    print_machine_info()
+    results: dict[str, list[RunResult]] = {kind: [] for kind in kinds}
+    for index in range(args.repeat):
+        for kind in kinds:
+            log_dir = log_root / f'{index + 1}_{kind}'
+            result = run(kind, args.duration, args.skip, log_dir, args.wall_timeout)
+            results[kind].append(result)
+            cpu = ', '.join(f'{n} {v:.3f}' for n, v in result.cpu_ms_per_step.items())
+            print(f'  run {index + 1} {kind:<5}: {result.ms_per_step:.3f} ms/step; CPU ms/step '
+                  f'{cpu}; exit codes {result.exit_codes}'
+                  + ''.join(f'; {n}' for n in result.notes), flush=True)
+    print_results(results, kinds, args.repeat)
+    unclean = [(k, r.exit_codes) for k in kinds for r in results[k]
+               if any(c != 0 for c in r.exit_codes.values())]
+    if unclean:
+        print(f'unclean exits: {unclean}', file=sys.stderr)
+    return 1 if unclean else 0
+
+
+def print_results(results: dict[str, list[RunResult]], kinds: list[str], repeat: int) -> None:
+    header = ['run', 'suite ms/step', 'relay ms/step', 'suite/relay']
+    if 'bare' in kinds:
+        header += ['bare relay ms/step', 'suite/bare']
+    rows = []
+
+    def row(label: str, suite: float, relay: float, bare: float | None) -> list[str]:
+        cells = [label, f'{suite:.3f}', f'{relay:.3f}', f'{suite / relay:.2f}']
+        if bare is not None:
+            cells += [f'{bare:.3f}', f'{suite / bare:.2f}']
+        return cells
+    series = {k: [r.ms_per_step for r in results[k]] for k in kinds}
+    bare = series.get('bare')
+    for i in range(repeat):
+        rows.append(row(str(i + 1), series['suite'][i], series['relay'][i],
+                        bare[i] if bare else None))
+    ratios = [s / r for s, r in zip(series['suite'], series['relay'])]
+    median = {k: statistics.median(v) for k, v in series.items()}
+    rows.append(row('median', median['suite'], median['relay'], median.get('bare')))
+    rows[-1][3] = f'{statistics.median(ratios):.2f}'
+    spread = ['min-max'] + [f'{min(series[k]):.3f}-{max(series[k]):.3f}' for k in
+                            ['suite', 'relay']] + [f'{min(ratios):.2f}-{max(ratios):.2f}']
+    if bare:
+        bare_ratios = [s / b for s, b in zip(series['suite'], bare)]
+        rows[-1][5] = f'{statistics.median(bare_ratios):.2f}'
+        spread += [f'{min(bare):.3f}-{max(bare):.3f}',
+                   f'{min(bare_ratios):.2f}-{max(bare_ratios):.2f}']
+    rows.append(spread)
+    print()
+    print_table(header, rows)
+    print()
+    cpu_rows = []
+    for kind in kinds:
+        names = list(results[kind][0].cpu_ms_per_step)
+        cells = [kind] + [
+            f'{n} {statistics.median(r.cpu_ms_per_step[n] for r in results[kind]):.3f}'
+            for n in names]
+        cpu_rows.append(cells)
+    width = max(len(r) for r in cpu_rows)
+    print_table(['CPU ms/step (median)'] + [''] * (width - 1),
+                [r + [''] * (width - len(r)) for r in cpu_rows])
+    verdict = 'met' if statistics.median(ratios) <= 1.5 else 'NOT met'
+    print(f'\ngoal suite/relay <= 1.5: {verdict} (median {statistics.median(ratios):.2f})')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
