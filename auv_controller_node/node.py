@@ -132,6 +132,7 @@ class ControllerNode(Node):
             raise ConfigurationError(str(exc)) from exc
         self.selected = self.law              # what the user chose; self.law is what runs
         self.fallback_reason: str | None = None
+        self.fallback_stamp_ns: int | None = None     # the estimate that left the envelope
         self.reference_origin_ns: int | None = None
         self.neutral = NeutralLaw(self.model, {})
         self.period_ns = round(1e9 / p('control_rate'))
@@ -323,6 +324,7 @@ class ControllerNode(Node):
         if reason is None:
             return law
         self.fallback_reason = reason
+        self.fallback_stamp_ns = self.state_stamp_ns
         self.law = self.fallback
         self.get_logger().error(f'envelope: {reason}; switching to {self.fallback.name} '
                                 f'(select a law again to leave the fallback)')

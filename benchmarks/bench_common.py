@@ -62,10 +62,14 @@ def print_table(header: list[str], rows: list[list[str]]) -> None:
 
 class TimedMonitor(LoopMonitor):
     """auv_tools.monitor.LoopMonitor that also notes the wall time (monotonic ns) of the first
-    receipt of each ground_truth stamp; subscriptions and callbacks are otherwise the same."""
+    receipt of each ground_truth stamp; subscriptions and callbacks are otherwise the same.
+
+    With KEEP_LAST 10 a monitor that falls behind loses samples, so the window is measured
+    between the first samples received at or after its start and end stamps."""
 
     def __init__(self, **kwargs) -> None:
         self.truth_receipt_ns: dict[int, int] = {}
+        self.latest_truth_ns = -1
         super().__init__(**kwargs)
 
     def _odometry(self, series):
@@ -75,12 +79,25 @@ class TimedMonitor(LoopMonitor):
         receipts = self.truth_receipt_ns
 
         def callback(msg) -> None:
-            receipts.setdefault(stamp_to_ns(msg.header.stamp), time.monotonic_ns())
+            stamp = stamp_to_ns(msg.header.stamp)
+            receipts.setdefault(stamp, time.monotonic_ns())
+            self.latest_truth_ns = max(self.latest_truth_ns, stamp)
             inner(msg)
         return callback
 
+    def window(self, start_ns: int, end_ns: int) -> tuple[int, int]:
+        """The first received stamps at or after start_ns and end_ns."""
+        stamps = sorted(self.truth_receipt_ns)
+        return (next(s for s in stamps if s >= start_ns), next(s for s in stamps if s >= end_ns))
+
     def ms_per_step(self, start_ns: int, end_ns: int, period_ns: int) -> float:
-        """Wall time between the receipts of the samples stamped start and end, per step."""
-        steps = (end_ns - start_ns) // period_ns
-        wall = self.truth_receipt_ns[end_ns] - self.truth_receipt_ns[start_ns]
-        return wall * 1e-6 / steps
+        """Wall time between the receipts of the window's samples, per step."""
+        first, last = self.window(start_ns, end_ns)
+        wall = self.truth_receipt_ns[last] - self.truth_receipt_ns[first]
+        return wall * 1e-6 / ((last - first) // period_ns)
+
+    def fraction_received(self, start_ns: int, end_ns: int, period_ns: int) -> float:
+        """Share of the window's samples the monitor received."""
+        first, last = self.window(start_ns, end_ns)
+        got = sum(1 for s in self.truth_receipt_ns if first <= s <= last)
+        return got / ((last - first) // period_ns + 1)

@@ -71,9 +71,9 @@ def drive(processes: list[NodeProcess], monitor: TimedMonitor,
     each process's CPU ms per step between the receipts of start_ns and end_ns."""
     begin = time.monotonic()
     cpu_start: dict[str, float] | None = None
-    while end_ns not in monitor.truth_receipt_ns:
+    while monitor.latest_truth_ns < end_ns:
         executor.spin_once(timeout_sec=0.1)
-        if cpu_start is None and start_ns in monitor.truth_receipt_ns:
+        if cpu_start is None and monitor.latest_truth_ns >= start_ns:
             cpu_start = {p.name: cpu_seconds(p.process.pid) for p in processes}
             cpu_start['monitor'] = cpu_seconds()
         if time.monotonic() - begin > wall_timeout:
@@ -84,7 +84,8 @@ def drive(processes: list[NodeProcess], monitor: TimedMonitor,
                                f'{dead[0].output()[-2000:]}')
     cpu_end = {p.name: cpu_seconds(p.process.pid) for p in processes}
     cpu_end['monitor'] = cpu_seconds()
-    steps = (end_ns - start_ns) // PERIOD_NS
+    first, last = monitor.window(start_ns, end_ns)
+    steps = (last - first) // PERIOD_NS
     assert cpu_start is not None
     cpu = {name: (cpu_end[name] - cpu_start[name]) * 1e3 / steps for name in cpu_end}
     return monitor.ms_per_step(start_ns, end_ns, PERIOD_NS), cpu
@@ -94,7 +95,7 @@ def run(kind: str, duration: float, skip: float, log_dir: Path,
         wall_timeout: float) -> RunResult:
     """One run: kind is suite, relay or bare (the relay without the suite-like extras)."""
     start_ns, end_ns = round(skip * 1e9), round(duration * 1e9)
-    steps = end_ns // PERIOD_NS
+    steps = end_ns // PERIOD_NS + 100         # the relay runs 1 s past the window
     context = rclpy.Context()
     rclpy.init(context=context)
     namespace = '/' if kind == 'suite' else '/relay'
@@ -120,6 +121,8 @@ def run(kind: str, duration: float, skip: float, log_dir: Path,
             processes = [start_relay(role, steps, kind == 'bare', log_dir)
                          for role in 'abc']
         ms, cpu = drive(processes, monitor, executor, start_ns, end_ns, wall_timeout)
+        notes.append(f'monitor received '
+                     f'{monitor.fraction_received(start_ns, end_ns, PERIOD_NS):.1%} of samples')
         for _ in range(5):
             executor.spin_once(timeout_sec=0.05)
     finally:
@@ -231,16 +234,17 @@ def print_results(results: dict[str, list[RunResult]], kinds: list[str], repeat:
     print()
     print_table(header, rows)
     print()
+    roles = ['sim / a', 'observer / b', 'controller / c', 'monitor']
     cpu_rows = []
     for kind in kinds:
         names = list(results[kind][0].cpu_ms_per_step)
-        cells = [kind] + [
-            f'{n} {statistics.median(r.cpu_ms_per_step[n] for r in results[kind]):.3f}'
-            for n in names]
-        cpu_rows.append(cells)
-    width = max(len(r) for r in cpu_rows)
-    print_table(['CPU ms/step (median)'] + [''] * (width - 1),
-                [r + [''] * (width - len(r)) for r in cpu_rows])
+        medians = [statistics.median(r.cpu_ms_per_step[n] for r in results[kind])
+                   for n in names]
+        totals = [sum(r.cpu_ms_per_step.values()) for r in results[kind]]
+        cpu_rows.append([kind] + [f'{v:.3f}' for v in medians]
+                        + [f'{statistics.median(totals):.3f}'])
+    print('CPU time (user + system, all threads) per step over the window, median of runs:')
+    print_table(['CPU ms/step', *roles, 'total'], cpu_rows)
     verdict = 'met' if statistics.median(ratios) <= 1.5 else 'NOT met'
     print(f'\ngoal suite/relay <= 1.5: {verdict} (median {statistics.median(ratios):.2f})')
 

@@ -76,11 +76,12 @@ class LyapunovRedesignLaw(NormalFormLaw):
         self.nominal = nominal
         design = double_integrator_lqr(self.name, params)
         q = np.diag([float(v) for v in params['q_diagonal']])
+        linearising_gain = hurwitz_gain(self.name, params)    # checked even when unused
         if nominal == 'lqr':
             self.nominal_gain = design.gain[0]
             self.riccati = design.riccati
         else:
-            self.nominal_gain = hurwitz_gain(self.name, params)
+            self.nominal_gain = linearising_gain
             closed = DOUBLE_INTEGRATOR_A - DOUBLE_INTEGRATOR_B @ self.nominal_gain[None, :]
             self.riccati = scipy.linalg.solve_continuous_lyapunov(closed.T, -q)
         self.riccati = 0.5 * (self.riccati + self.riccati.T)

@@ -35,6 +35,7 @@ from typing import ClassVar, Mapping, Sequence
 import numpy as np
 
 from auv_model.analysis import observability_matrix
+from auv_model.design import zoh_discretize
 from auv_model.integrate import rk4_integrate
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamValue
@@ -107,12 +108,18 @@ def integrate_model(model: DivingPlaneModel, x: np.ndarray, command: float,
 
 
 class SampledHighGainObserver(StateObserver, ABC):
-    """Predictor-corrector HGO with matched poles (module docstring). Subclasses define the
-    internal coordinates s (y = s[output_index]), the continuous poles, the linearised
-    prediction at the origin, and the maps between s and the saturated estimate x."""
+    """Predictor-corrector HGO with matched poles (module docstring). A subclass defines the
+    internal coordinates s (y = s[output_index]), the continuous poles, the maps between s
+    and the saturated estimate x, and their linearisation at the origin:
+    x = to_x s + measured_to_x [pitch, pitch rate], s = from_x x."""
 
     state_size: ClassVar[int]
     output_index: ClassVar[int]
+    _to_x: np.ndarray
+    _measured_to_x: np.ndarray
+    _from_x: np.ndarray
+    _state: np.ndarray
+    _measurement: Measurement
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
                  sample_period: float) -> None:
@@ -120,7 +127,8 @@ class SampledHighGainObserver(StateObserver, ABC):
         if not math.isfinite(sample_period) or sample_period <= 0.0:
             raise ObserverConfigError(f'{self.name}: sample period {sample_period!r} s must be '
                                       '> 0')
-        self._gains: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._a, self._b = model.linearize()
+        self._designs: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # --- subclass interface --------------------------------------------------------------
     @property
@@ -129,34 +137,43 @@ class SampledHighGainObserver(StateObserver, ABC):
         """Poles of the continuous observer's error dynamics (1/s)."""
 
     @abstractmethod
-    def linear_prediction(self, dt: float) -> np.ndarray:
-        """Jacobian of the prediction at the origin (the sampled linearised model)."""
-
-    @abstractmethod
     def _saturated(self, state: np.ndarray, measurement: Measurement) -> np.ndarray:
         """The estimate x the controller sees for internal state s."""
+
+    @abstractmethod
+    def _within_bounds(self, state: np.ndarray) -> bool:
+        """True when s maps into the saturation bounds without clipping."""
 
     @abstractmethod
     def _coordinates(self, x: np.ndarray) -> np.ndarray:
         """Internal coordinates s of a state x (inverse of _saturated inside the bounds)."""
 
     # --- the sampled observer ------------------------------------------------------------
-    def _design(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """(Phi, L) for a sample interval dt, cached."""
+    def linear_prediction(self, dt: float) -> np.ndarray:
+        """Phi: the prediction linearised at the origin, from_x expm(A dt) to_x."""
+        return self._design(dt)[2]
+
+    def gain(self, dt: float) -> np.ndarray:
+        """L of the correction for a sample interval dt."""
+        return self._design(dt)[3]
+
+    def _design(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(Phi_x, Gamma_x, Phi, L) for a sample interval dt, cached."""
         key = round(dt / _GAIN_KEY)
-        if key not in self._gains:
-            if len(self._gains) >= _MAX_CACHED:
-                self._gains.clear()
+        if key not in self._designs:
+            if len(self._designs) >= _MAX_CACHED:
+                self._designs.clear()
             design_dt = key * _GAIN_KEY if key > 0 else dt
-            phi = self.linear_prediction(design_dt)
-            c = self._output_row()
+            phi_x, gamma_x = zoh_discretize(self._a, self._b, design_dt)
+            phi = self._from_x @ phi_x @ self._to_x
             try:
-                gain = matched_gain(phi, c[None, :], self.continuous_poles, design_dt)
+                gain = matched_gain(phi, self._output_row()[None, :], self.continuous_poles,
+                                    design_dt)
             except np.linalg.LinAlgError as exc:
                 raise ObserverConfigError(f'{self.name}: no gain at {1.0 / dt:g} Hz: '
                                           f'{exc}') from exc
-            self._gains[key] = (phi, gain)
-        return self._gains[key]
+            self._designs[key] = (phi_x, gamma_x[:, 0], phi, gain)
+        return self._designs[key]
 
     def _output_row(self) -> np.ndarray:
         c = np.zeros(self.state_size)
@@ -164,28 +181,29 @@ class SampledHighGainObserver(StateObserver, ABC):
         return c
 
     def _predict(self, state: np.ndarray, previous: Measurement, command: float,
-                 dt: float, phi: np.ndarray) -> np.ndarray:
-        """Model flow from the saturated estimate, extended linearly (by Phi) outside it."""
-        x_start = self._saturated(state, previous)
-        inside = self._coordinates(x_start)
-        x_end = integrate_model(self.model, x_start, command, dt)
-        return self._coordinates(x_end) + phi @ (state - inside)
+                 dt: float) -> np.ndarray:
+        """The model flow from the estimate inside the bounds; outside them (a peaking
+        transient) the flow of the linearisation at the origin, so that the transient is
+        governed by the designed error map and not by sec/tan of a peaking pitch."""
+        if self._within_bounds(state):
+            x_start = self._saturated(state, previous)
+            return self._coordinates(integrate_model(self.model, x_start, command, dt))
+        phi_x, gamma_x, _, _ = self._design(dt)
+        x_start = self._to_x @ state + self._measured_to_x @ np.array(
+            [previous.pitch, previous.pitch_rate])
+        return self._from_x @ (phi_x @ x_start + gamma_x * command)
 
     def _step(self, state: np.ndarray, previous: Measurement, measurement: Measurement,
               command: float, dt: float) -> np.ndarray:
-        phi, gain = self._design(dt)
-        predicted = self._predict(state, previous, command, dt, phi)
-        return predicted + gain * (measurement.depth - predicted[self.output_index])
+        predicted = self._predict(state, previous, command, dt)
+        return predicted + self.gain(dt) * (measurement.depth - predicted[self.output_index])
 
     def one_step_jacobian(self, dt: float, step: float = 1e-6) -> np.ndarray:
         """Central-difference Jacobian of the implemented update at the origin (x = 0,
         d = 0, y = 0): the linearised error map of the discrete observer."""
         rest = Measurement(0.0, 0.0, 0.0)
-        n = self.state_size
         columns = []
-        for i in range(n):
-            delta = np.zeros(n)
-            delta[i] = step
+        for delta in np.eye(self.state_size) * step:
             plus = self._step(delta, rest, rest, 0.0, dt)
             minus = self._step(-delta, rest, rest, 0.0, dt)
             columns.append((plus - minus) / (2.0 * step))
@@ -212,6 +230,3 @@ class SampledHighGainObserver(StateObserver, ABC):
     def observer_state(self) -> np.ndarray:
         """The internal (unsaturated) observer state s."""
         return self._state.copy()
-
-    _state: np.ndarray
-    _measurement: Measurement

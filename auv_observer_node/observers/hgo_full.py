@@ -20,7 +20,6 @@ import math
 from typing import Mapping
 
 import numpy as np
-import scipy.linalg
 
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.normal_form import from_normal_form, to_normal_form
@@ -35,7 +34,7 @@ class FullHighGainObserver(SampledHighGainObserver):
     summary = ('full-order high-gain observer in normal-form coordinates (thesis 4.97), '
                'depth only, error polynomial s^4 + a1/eps s^3 + ... + a4/eps^4')
     parameters = (
-        ParamSpec('eps', 'double', 0.02,
+        ParamSpec('eps', 'double', 0.1,
                   'high-gain parameter eps (s): alpha_i = a_i / eps^i, observer poles = '
                   'roots(a) / eps (thesis 4.97)', minimum=1e-4, maximum=1.0),
         ParamSpec('coefficients', 'double_array', [4.0, 6.0, 4.0, 1.0],
@@ -73,7 +72,9 @@ class FullHighGainObserver(SampledHighGainObserver):
                       [0.0, 0.0, 1.0 / model.B31, -1.0 / model.B41],
                       [1.0, 0.0, 0.0, 0.0],
                       [0.0, -model.u, 1.0, 0.0]])
-        self.normal_form_matrix = t @ a @ np.linalg.inv(t)
+        self._from_x, self._to_x = t, np.linalg.inv(t)
+        self._measured_to_x = np.zeros((4, 2))
+        self.normal_form_matrix = t @ a @ self._to_x
         self.spectral_radius = self.check_discretisation(sample_period)
         self._state = np.zeros(4)
         self._measurement = Measurement(0.0, 0.0, 0.0)
@@ -92,13 +93,16 @@ class FullHighGainObserver(SampledHighGainObserver):
             polynomial = polynomial @ a + coefficient * np.eye(4)
         return polynomial @ np.linalg.solve(obs, np.eye(4)[:, -1])
 
-    def linear_prediction(self, dt: float) -> np.ndarray:
-        return scipy.linalg.expm(self.normal_form_matrix * dt)
-
     def _saturated(self, state: np.ndarray, measurement: Measurement) -> np.ndarray:
         eta = np.array([np.clip(state[0], -self.bounds[1], self.bounds[1]), state[1]])
         x = from_normal_form(self.model, eta, state[2:])
         return np.clip(x, -self.bounds, self.bounds)
+
+    def _within_bounds(self, state: np.ndarray) -> bool:
+        if abs(state[0]) > self.bounds[1]:
+            return False
+        x = from_normal_form(self.model, state[:2], state[2:])
+        return bool(np.all(np.abs(x) <= self.bounds))
 
     def _coordinates(self, x: np.ndarray) -> np.ndarray:
         eta, xi = to_normal_form(self.model, x)
@@ -117,7 +121,7 @@ class FullHighGainObserver(SampledHighGainObserver):
         self._state = self._coordinates(x0)
 
     def describe(self) -> str:
-        _, gain = self._design(self.sample_period)
+        gain = self.gain(self.sample_period)
         roots = ', '.join(f'{p.real:.4g}{p.imag:+.3g}j' for p in self._poles)
         return (f'{self.name}: eps = {self.eps:g}, a = {self.coefficients.tolist()}, poles '
                 f'{roots} 1/s; sampled gain L = {np.array2string(gain, precision=4)}, '

@@ -18,7 +18,6 @@ import math
 from typing import Mapping
 
 import numpy as np
-import scipy.linalg
 
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
@@ -56,11 +55,10 @@ class ReducedHighGainObserver(SampledHighGainObserver):
                                   ('depth m', 'depth rate m/s'))
         self.h1, self.h2 = 2.0 / self.eps, 1.0 / self.eps ** 2        # (4.95)
         self._poles = np.roots([1.0, self.h1, self.h2])
-        a, _ = model.linearize()
-        self._a = a
-        # At the origin with theta and q measured: x = E xi, xi = P x (4.11/4.15 linearised).
-        self._from_xi = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
-        self._to_xi = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, -model.u, 1.0, 0.0]])
+        # Linearised at the origin (4.11/4.15): x = [xi1, theta, xi2 + u theta, q].
+        self._to_x = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+        self._measured_to_x = np.array([[0.0, 0.0], [1.0, 0.0], [model.u, 0.0], [0.0, 1.0]])
+        self._from_x = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, -model.u, 1.0, 0.0]])
         self.spectral_radius = self.check_discretisation(sample_period)
         self._state = np.zeros(2)
         self._measurement = Measurement(0.0, 0.0, 0.0)
@@ -68,9 +66,6 @@ class ReducedHighGainObserver(SampledHighGainObserver):
     @property
     def continuous_poles(self) -> np.ndarray:
         return self._poles
-
-    def linear_prediction(self, dt: float) -> np.ndarray:
-        return self._to_xi @ scipy.linalg.expm(self._a * dt) @ self._from_xi
 
     def _heave(self, xi2: float, pitch: float) -> float:
         """w from xi2 = w cos(theta) - u sin(theta) (4.12/4.15), |cos| guarded."""
@@ -82,6 +77,9 @@ class ReducedHighGainObserver(SampledHighGainObserver):
         z, xi2 = np.clip(state, -self.bounds, self.bounds)
         pitch = measurement.pitch
         return np.array([z, pitch, self._heave(xi2, pitch), measurement.pitch_rate])
+
+    def _within_bounds(self, state: np.ndarray) -> bool:
+        return bool(np.all(np.abs(state) <= self.bounds))
 
     def _coordinates(self, x: np.ndarray) -> np.ndarray:
         return np.array([x[0], x[2] * math.cos(x[1]) - self.model.u * math.sin(x[1])])
@@ -101,7 +99,7 @@ class ReducedHighGainObserver(SampledHighGainObserver):
         self._state = self._coordinates(np.array([depth, measurement.pitch, heave, 0.0]))
 
     def describe(self) -> str:
-        _, gain = self._design(self.sample_period)
+        gain = self.gain(self.sample_period)
         return (f'{self.name}: eps = {self.eps:g}, h1 = {self.h1:g}, h2 = {self.h2:g} (poles '
                 f'-1/eps = {-1.0 / self.eps:g} 1/s); sampled gain L = '
                 f'{np.array2string(gain, precision=4)}, spectral radius '
