@@ -22,7 +22,7 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -36,8 +36,8 @@ from auv_model.params import ParamSpec
 from auv_model.profiles import ProfileError, load_profile
 from auv_controller_node.supervisor import Envelope, guard_refusal
 from auv_model.reference import REFERENCE_TYPES, Reference, ReferenceSpec
-from auv_tools.messages import (SUITE_QOS, WORLD_FRAME, ns_to_stamp, odometry_to_state,
-                                stamp_to_ns, stern_plane_message)
+from auv_tools.messages import (SUITE_QOS, WORLD_FRAME, diagnostic_array, ns_to_stamp,
+                                odometry_to_state, stamp_to_ns, stern_plane_message)
 from auv_tools.ros_main import run_node
 from auv_tools.ros_params import (ConfigurationError, ParameterSet, short_names,
                                   validate_selection)
@@ -333,25 +333,20 @@ class ControllerNode(Node):
 
     def publish_diagnostics(self) -> None:
         """One status: which law runs and why (OK, WARN on fallback, ERROR when stale)."""
-        status = DiagnosticStatus(name='auv_controller', hardware_id='auv_diving_plane')
         if self.stale:
-            status.level = DiagnosticStatus.ERROR
-            status.message = 'state input stale: commanding neutral'
+            level, message = DiagnosticStatus.ERROR, 'state input stale: commanding neutral'
         elif self.fallback_reason is not None:
-            status.level = DiagnosticStatus.WARN
-            status.message = (f'running fallback {self.law.name} instead of '
-                              f'{self.selected.name}: {self.fallback_reason}')
+            level = DiagnosticStatus.WARN
+            message = (f'running fallback {self.law.name} instead of {self.selected.name}: '
+                       f'{self.fallback_reason}')
         else:
-            status.level = DiagnosticStatus.OK
-            status.message = f'running {self.law.name}'
-        status.values = [KeyValue(key='selected', value=self.selected.name),
-                         KeyValue(key='running', value=self.law.name),
-                         KeyValue(key='vehicle_profile', value=self.profile.name),
-                         KeyValue(key='reference', value=self.reference_spec.kind),
-                         KeyValue(key='rejected_inputs', value=str(dict(self.rejected)))]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+            level, message = DiagnosticStatus.OK, f'running {self.law.name}'
+        self.diagnostics_pub.publish(diagnostic_array(
+            'auv_controller', level, message,
+            {'selected': self.selected.name, 'running': self.law.name,
+             'vehicle_profile': self.profile.name, 'reference': self.reference_spec.kind,
+             'rejected_inputs': dict(self.rejected)},
+            self.get_clock().now().to_msg()))
 
     def report(self) -> None:
         self.get_logger().info(f'controller {self.law.name} stopped; rejected inputs '

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -26,7 +27,8 @@ from auv_observer_node.observers import (NO_OBSERVER, OBSERVERS, ObserverConfigE
                                          StateObserver, make_observer)
 from auv_observer_node.runner import EstimatorRunner
 from auv_sim_node.plant import check_command
-from auv_tools.messages import SUITE_QOS, quaternion_to_pitch, stamp_to_ns, state_to_odometry
+from auv_tools.messages import (SUITE_QOS, diagnostic_array, quaternion_to_pitch, stamp_to_ns,
+                                state_to_odometry)
 from auv_tools.ros_main import run_node
 from auv_tools.ros_params import ConfigurationError, ParameterSet, validate_selection
 
@@ -90,6 +92,8 @@ class ObserverNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         if not self.event_driven:
             self.create_timer(self.period, self._on_timer)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(1.0, self._publish_diagnostics)
         self._log_observer(observer)
 
     # --- configuration --------------------------------------------------------------------
@@ -195,6 +199,19 @@ class ObserverNode(Node):
         latest = self.runner.latest()
         if latest is not None and self.observer_name != NO_OBSERVER:
             self.estimate_pub.publish(state_to_odometry(latest[1], latest[0]))
+
+    def _publish_diagnostics(self) -> None:
+        """Once a second (node clock): which observer runs, what it rejected."""
+        if self.observer_name == NO_OBSERVER:
+            level, message = DiagnosticStatus.OK, 'observer none: no estimate published'
+        elif self.runner.latest() is None:
+            level, message = DiagnosticStatus.WARN, f'{self.observer_name}: no measurement yet'
+        else:
+            level, message = DiagnosticStatus.OK, f'running {self.observer_name}'
+        self.diagnostics_pub.publish(diagnostic_array(
+            'auv_observer', level, message,
+            {'observer': self.observer_name, 'rejected_inputs': dict(self.rejected)},
+            self.get_clock().now().to_msg()))
 
     def report(self) -> None:
         self.get_logger().info(f'observer {self.observer_name} stopped; rejected inputs '

@@ -18,6 +18,7 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -28,7 +29,7 @@ from auv_model.params import ParamSpec
 from auv_model.profiles import (HYDRODYNAMIC_COEFFICIENTS, ProfileError, load_profile,
                                 perturbation_factors)
 from auv_sim_node.plant import PlantConfig, PlantSimulator, check_command
-from auv_tools.messages import (BODY_FRAME, SUITE_QOS, WORLD_FRAME, ns_to_stamp,
+from auv_tools.messages import (BODY_FRAME, SUITE_QOS, WORLD_FRAME, diagnostic_array, ns_to_stamp,
                                 pitch_to_quaternion, stamp_to_ns, state_to_odometry,
                                 stern_plane_message)
 from auv_tools.ros_main import run_node
@@ -141,6 +142,9 @@ class SimNode(Node):
         self.fin_pub = self.create_publisher(JointState, 'stern_plane', SUITE_QOS)
         self.create_subscription(JointState, 'stern_plane_cmd', self._on_command, SUITE_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._sample: list = []
         self._waiting_since = 0.0
         self._last_sent = 0.0
@@ -281,6 +285,24 @@ class SimNode(Node):
             self.lockstep_timeout = next(p.value for p in parameters
                                          if p.name == 'lockstep_timeout')
         return SetParametersResult(successful=True)
+
+    def _publish_diagnostics(self) -> None:
+        """Once a second (wall time): where the simulation is and what it refused."""
+        if self.finished:
+            level, message = DiagnosticStatus.OK, 'end_time reached'
+        elif self.misses or self.rejected:
+            level = DiagnosticStatus.WARN
+            message = f'{self.misses} lockstep misses, rejected commands {dict(self.rejected)}'
+        else:
+            level, message = DiagnosticStatus.OK, 'running'
+        self.diagnostics_pub.publish(diagnostic_array(
+            'auv_sim', level, message,
+            {'time': f'{self.sample_time_ns() * 1e-9:.3f}', 'steps': self.step,
+             'lockstep': self.lockstep, 'misses': self.misses, 'saturated': self.saturated,
+             'rejected_commands': dict(self.rejected),
+             'vehicle_factors': {k: round(v, 4) for k, v in self.factors.items()}},
+            ns_to_stamp(self.sample_time_ns()) if self.lockstep
+            else self.get_clock().now().to_msg()))
 
     def report(self) -> None:
         """Counters at shutdown."""

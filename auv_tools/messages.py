@@ -8,6 +8,7 @@ import math
 from typing import Sequence
 
 from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -65,3 +66,14 @@ def stern_plane_message(angle: float, stamp_ns: int, joint: str = 'stern_plane')
     msg.name = [joint]
     msg.position = [float(angle)]
     return msg
+
+
+def diagnostic_array(name: str, level: bytes, message: str, values: dict,
+                     stamp: TimeMsg) -> DiagnosticArray:
+    """One node's status for /diagnostics (diagnostic_msgs levels OK, WARN, ERROR, STALE)."""
+    status = DiagnosticStatus(name=name, hardware_id='auv_diving_plane', level=level,
+                              message=message,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = stamp
+    return array

@@ -11,6 +11,15 @@ import time
 from auv_tools.messages import stamp_to_ns
 from auv_tools.monitor import LoopMonitor
 
+_TICKS = os.sysconf('SC_CLK_TCK')
+
+
+def cpu_seconds(pid: int | str = 'self') -> float:
+    """User + system CPU time of a process (all its threads) from /proc."""
+    with open(f'/proc/{pid}/stat') as handle:
+        fields = handle.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / _TICKS
+
 
 def _version(distribution: str) -> str:
     try:

@@ -27,19 +27,11 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from auv_tools.launching import NodeProcess, isolate_this_process, start_node
-from bench_common import TimedMonitor, print_machine_info, print_table
+from bench_common import TimedMonitor, cpu_seconds, print_machine_info, print_table
 
 HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / 'config'
 PERIOD_NS = 10_000_000                       # 100 Hz
-_TICKS = os.sysconf('SC_CLK_TCK')
-
-
-def cpu_seconds(pid: int | str = 'self') -> float:
-    """User + system CPU time of a process (all its threads) from /proc."""
-    with open(f'/proc/{pid}/stat') as handle:
-        fields = handle.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / _TICKS
 
 
 @dataclass

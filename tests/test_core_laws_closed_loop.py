@@ -20,6 +20,7 @@ from auv_controller_node.laws import make_law
 from auv_controller_node.laws.base import ControlLaw
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.metrics import overshoot_percent, settling_time
+from auv_model.normal_form import lie_derivatives
 from auv_model.profiles import HYDRODYNAMIC_COEFFICIENTS
 from auv_model.reference import Reference
 from auv_sim_node.plant import PlantConfig, PlantSimulator
@@ -113,6 +114,26 @@ def test_inverse_optimal_overshoot_is_that_of_s2_s_1(min_phase: DivingPlaneModel
     expected = 100.0 * math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta ** 2))
     run = simulate(make_law('inverse_optimal', min_phase), min_phase, X0, 5.0)
     assert overshoot_percent(run.x[:, 0], 0.0) == pytest.approx(expected, abs=0.1)
+
+
+class _Printed429(ControlLaw):
+    """(4.29) taken literally: -f1 xi1 - f2 xi2 added to the angle outside 1/(C15 cos)."""
+
+    name = 'printed_4_29'
+    summary = 'the dimensionally inconsistent printed form'
+
+    def command(self, x: np.ndarray, reference: Reference) -> float:
+        lf_h, lf2_h, lg_lf_h = lie_derivatives(self.model, x)
+        return -lf2_h / lg_lf_h - 8.0 * (x[0] - reference.depth) - 6.0 * lf_h
+
+
+def test_printed_4_29_diverges_on_min_phase(min_phase: DivingPlaneModel) -> None:
+    """The printed form gives xi2' = B31 cos(x2) (-f1 xi1 - f2 xi2): with B31 < 0 that is
+    positive feedback. Measured: depth runs from 1 m to 1.94 m while |pitch| passes 60 deg at
+    1.37 s; the divided form (feedback_linearization) settles in 2.3 s."""
+    run = simulate(_Printed429(min_phase, {}), min_phase, X0, 3.0, stop_pitch=math.radians(60))
+    assert run.t[-1] < 2.0
+    assert run.x[-1, 0] > 1.5
 
 
 # --- Full-state designs stabilise the non-minimum-phase vehicle -----------------------------

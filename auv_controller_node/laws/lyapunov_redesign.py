@@ -56,7 +56,7 @@ class LyapunovRedesignLaw(NormalFormLaw):
                   'feedback_linearization: psi = -f1 xi1 - f2 xi2, P from its Lyapunov '
                   'equation with Q = diag(q_diagonal)'),
         *lqr_params((1.0, 1.0), 1.0),
-        *outer_gain_params(),
+        *outer_gain_params(note=' for nominal feedback_linearization'),
         ParamSpec('kappa0', 'double', 0.5, 'uncertainty bound |delta| <= rho + kappa0 |v| '
                   '(thesis 4.57): 0 <= kappa0 < 1', minimum=0.0, maximum=0.999999),
         ParamSpec('rho1', 'double', 2.0, 'uncertainty growth rho <= rho1 |xi| (thesis 4.72, '

@@ -13,6 +13,8 @@ Erratum (4.24/4.29-4.51): the thesis prints -f1 xi1 - f2 xi2 (and the SMC, optim
 outside the factor 1/(C15 cos eta1). That adds an acceleration (m/s^2) to an angle (rad) and does
 not give xi'' = v; the linearising law divides v by Lg Lf h = C15 cos eta1 as well, which is what
 is implemented here (and is the form of (4.6): u = chi(x) + beta(x) v with beta = 1/(Lg Lf h)).
+Taken literally the printed form gives xi2' = B31 cos(x2) (-f1 xi1 - f2 xi2), positive feedback
+for B31 < 0: it diverges even on remus_min_phase (tests/test_core_laws_closed_loop.py).
 
 These laws cancel the zero dynamics (cancels_zero_dynamics) and divide by cos(pitch)
 (divides_by_cos_pitch): they are valid only on a minimum-phase vehicle and for |pitch| < 90 deg.
@@ -21,6 +23,7 @@ These laws cancel the zero dynamics (cancels_zero_dynamics) and divide by cos(pi
 from __future__ import annotations
 
 import math
+import numbers
 from abc import ABC, abstractmethod
 from typing import Mapping, Sequence
 
@@ -47,7 +50,7 @@ def real_param(law: str, params: Mapping[str, ParamValue], name: str, *,
                minimum: float | None = None, strict: bool = False) -> float:
     """A finite real parameter, >= minimum (> minimum if strict); LawConfigError naming it."""
     value = params.get(name)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) \
             or not math.isfinite(value):
         raise LawConfigError(f'{law}.{name} = {value!r}: must be a finite real number')
     value = float(value)
@@ -64,7 +67,7 @@ def array_param(law: str, params: Mapping[str, ParamValue], name: str,
     if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
         raise LawConfigError(f'{law}.{name} = {value!r}: must be a list of {length} numbers')
     items = list(value)
-    if len(items) != length or any(isinstance(v, bool) or not isinstance(v, (int, float))
+    if len(items) != length or any(isinstance(v, bool) or not isinstance(v, numbers.Real)
                                    for v in items):
         raise LawConfigError(f'{law}.{name} = {items!r}: must be a list of {length} numbers')
     result = np.array(items, dtype=float)
@@ -73,13 +76,14 @@ def array_param(law: str, params: Mapping[str, ParamValue], name: str,
     return result
 
 
-def outer_gain_params(f1: float = 8.0, f2: float = 6.0) -> tuple[ParamSpec, ...]:
+def outer_gain_params(f1: float = 8.0, f2: float = 6.0,
+                      note: str = '') -> tuple[ParamSpec, ...]:
     return (
         ParamSpec('f1', 'double', f1, 'depth-error gain f1 of v = -f1 xi1 - f2 xi2 (1/s^2, '
-                  'thesis 4.29); s^2 + f2 s + f1 must be Hurwitz (f1 > 0)',
+                  f'thesis 4.29){note}; s^2 + f2 s + f1 must be Hurwitz (f1 > 0)',
                   minimum=1e-6, maximum=1e6),
         ParamSpec('f2', 'double', f2, 'depth-rate gain f2 of v = -f1 xi1 - f2 xi2 (1/s, '
-                  'thesis 4.29); s^2 + f2 s + f1 must be Hurwitz (f2 > 0)',
+                  f'thesis 4.29){note}; s^2 + f2 s + f1 must be Hurwitz (f2 > 0)',
                   minimum=1e-6, maximum=1e6),
     )
 

@@ -1,0 +1,181 @@
+"""Real-time measurement-to-command latency of the closed loop at 100 Hz.
+
+auv_sim runs in this process (auv_sim_node.node.SimNode, the entry point's code, on a private
+rclpy Context with a SingleThreadedExecutor spun in the main thread); auv_observer_node
+(luenberger) and auv_controller_node (lqr) run as subprocesses from their entry points, with
+the default trigger (input) and, for comparison, trigger:=timer. The sim records, per command,
+receipt time - header stamp (= the stamp of the measurement it answers) and counts the periods
+that ended without a new command; the first second after the first command (discovery) is
+left out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import pstats
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from auv_sim_node.node import SimNode
+from auv_tools.launching import NodeProcess, isolate_this_process, start_node
+from bench_common import cpu_seconds, print_machine_info, print_table
+
+
+@dataclass
+class LatencyResult:
+    trigger: str
+    latencies_ms: np.ndarray
+    periods: int
+    missed: int
+    cpu_ms_per_period: dict[str, float]
+    exit_codes: dict[str, int]
+
+    def row(self) -> list[str]:
+        p50, p90, p99 = np.percentile(self.latencies_ms, [50, 90, 99])
+        cpu = ' / '.join(f'{v:.2f}' for v in self.cpu_ms_per_period.values())
+        return [self.trigger, str(len(self.latencies_ms)), f'{p50:.2f}', f'{p90:.2f}',
+                f'{p99:.2f}', f'{self.latencies_ms.max():.2f}',
+                f'{self.missed} / {self.periods}', cpu]
+
+
+def run_realtime(trigger: str, steps: int, skip: float, log_dir: Path,
+                 profile_path: Path | None = None) -> LatencyResult:
+    """One run: `steps` sim periods after the first command, measured after the skip."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    sim = SimNode(context=context)            # real time (lockstep false), the defaults
+    executor.add_node(sim)
+    extra = {} if trigger == 'input' else {'trigger': trigger}
+    processes = [
+        start_node('auv_observer_node', {'observer': 'luenberger', **extra}, log_dir=log_dir),
+        start_node('auv_controller_node', {'controller': 'lqr', **extra}, log_dir=log_dir),
+    ]
+    wall_timeout = 60.0 + 3.0 * steps * sim.period
+    profiler = cProfile.Profile() if profile_path else None
+    begin = time.monotonic()
+    first_at = None
+    first_step = skip_index = skip_missed = skip_step = 0
+    cpu_start: dict[str, float] = {}
+    next_check = begin
+    try:
+        while True:
+            executor.spin_once()               # the sim's 100 Hz timer wakes it at least
+            now = time.monotonic()
+            if first_at is None:
+                if sim.command_latencies_ns:
+                    first_at, first_step = now, sim.step
+            elif not cpu_start and now - first_at >= skip:
+                skip_index = len(sim.command_latencies_ns)
+                skip_missed, skip_step = sim.periods_without_command, sim.step
+                cpu_start = {p.name: cpu_seconds(p.process.pid) for p in processes}
+                cpu_start['sim'] = cpu_seconds()
+                if profiler:
+                    profiler.enable()
+            elif cpu_start and sim.step - first_step >= steps:
+                break
+            if now >= next_check:
+                next_check = now + 0.5
+                if now - begin > wall_timeout:
+                    raise TimeoutError(f'{steps} steps not done within {wall_timeout:.0f} s')
+                dead = [p for p in processes if p.process.poll() is not None]
+                if dead:
+                    raise RuntimeError(f'{dead[0].name} exited with '
+                                       f'{dead[0].process.returncode}:\n'
+                                       f'{dead[0].output()[-2000:]}')
+        if profiler:
+            profiler.disable()
+        cpu_end = {p.name: cpu_seconds(p.process.pid) for p in processes}
+        cpu_end['sim'] = cpu_seconds()
+        latencies = np.array(list(sim.command_latencies_ns)[skip_index:], dtype=float) * 1e-6
+        periods = sim.step - skip_step
+        missed = sim.periods_without_command - skip_missed
+    finally:
+        codes = stop_all(processes, executor)
+        sim.report()
+        executor.shutdown()
+        sim.destroy_node()
+        rclpy.try_shutdown(context=context)
+    if profiler and profile_path:
+        profiler.dump_stats(str(profile_path))
+        text = io.StringIO()
+        pstats.Stats(profiler, stream=text).sort_stats('tottime').print_stats(25)
+        print(text.getvalue())
+    order = ['sim', 'auv_observer_node', 'auv_controller_node']
+    cpu = {n: (cpu_end[n] - cpu_start[n]) * 1e3 / periods for n in order}
+    return LatencyResult(trigger, latencies, periods, missed, cpu, codes)
+
+
+def stop_all(processes: list[NodeProcess], executor: SingleThreadedExecutor) -> dict[str, int]:
+    """SIGINT to the subprocesses while the sim keeps publishing (an input-triggered observer
+    has no timer: only a message wakes it to see the signal), then NodeProcess.stop (reaps,
+    or escalates to SIGKILL after its timeout)."""
+    for process in processes:
+        if process.process.poll() is None:
+            process.process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + 10.0
+    try:
+        while time.monotonic() < deadline and any(p.process.poll() is None for p in processes):
+            executor.spin_once(timeout_sec=0.02)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    return {p.name: p.stop() for p in processes}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--steps', type=int, default=10500,
+                        help='sim periods after the first command (default 10500, ~105 s)')
+    parser.add_argument('--skip', type=float, default=1.0,
+                        help='s after the first command left out (default 1)')
+    parser.add_argument('--trigger', choices=['both', 'input', 'timer'], default='both')
+    parser.add_argument('--profile', type=Path, default=None,
+                        help='cProfile the in-process sim over the window into this file '
+                             '(adds overhead; not for the reported numbers)')
+    parser.add_argument('--log-dir', type=Path, default=None)
+    args = parser.parse_args(argv)
+    domain = isolate_this_process()
+    log_root = args.log_dir or Path(tempfile.mkdtemp(prefix='auv_bench_realtime_'))
+    triggers = ['input', 'timer'] if args.trigger == 'both' else [args.trigger]
+    print(f'real-time latency on ROS_DOMAIN_ID {domain}: 100 Hz, sim in process, observer '
+          f'(luenberger) and controller (lqr) from their entry points; {args.steps} periods '
+          f'after the first command, the first {args.skip:g} s of them left out; trigger '
+          f'{", ".join(triggers)}; logs in {log_root}')
+    print('machine:')
+    print_machine_info()
+    results = []
+    for trigger in triggers:
+        log_dir = log_root / trigger
+        profile = None
+        if args.profile:
+            profile = args.profile.with_name(f'{args.profile.stem}_{trigger}'
+                                             f'{args.profile.suffix}')
+        result = run_realtime(trigger, args.steps, args.skip, log_dir, profile)
+        results.append(result)
+        print(f'  trigger {trigger}: exit codes {result.exit_codes}', flush=True)
+    print()
+    print_table(['trigger', 'commands', 'p50 ms', 'p90 ms', 'p99 ms', 'max ms',
+                 'missed / periods', 'CPU ms/period sim / obs / ctrl'],
+                [r.row() for r in results])
+    for result in results:
+        p99 = float(np.percentile(result.latencies_ms, 99))
+        verdict = 'met' if p99 < 5.0 and result.missed == 0 else 'NOT met'
+        print(f'goal p99 < 5 ms and no missed periods, trigger {result.trigger}: {verdict}')
+    unclean = [r.exit_codes for r in results if any(c != 0 for c in r.exit_codes.values())]
+    if unclean:
+        print(f'unclean exits: {unclean}', file=sys.stderr)
+    return 1 if unclean else 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
