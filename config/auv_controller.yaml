@@ -3,7 +3,9 @@
 #   --ros-args --params-file config/auv_controller.yaml
 auv_controller:
   ros__parameters:
-    # control law: one of ['lqr', 'neutral', 'pole_placement']
+    # control law: one of ['feedback_linearization', 'feedback_linearization_smc',
+    #   'full_state_smc', 'inverse_optimal', 'lqr', 'lyapunov_redesign', 'neutral',
+    #   'optimal', 'optimal_smc', 'pole_placement', 'robust_optimal_tracking', 'smc']
     controller: lqr
     # nominal vehicle model the gains are designed on (name or YAML path) [read-only]
     vehicle_profile: remus_thesis
@@ -31,3 +33,107 @@ auv_controller:
       q_diagonal: [1.0, 1.0, 1.0, 1.0]
       # input weight R > 0 (thesis 3.28)
       r: 1.0
+    feedback_linearization:
+      # depth-error gain f1 of v = -f1 xi1 - f2 xi2 (1/s^2, thesis 4.29); s^2 + f2 s + f1
+      #   must be Hurwitz (f1 > 0)
+      f1: 8.0
+      # depth-rate gain f2 of v = -f1 xi1 - f2 xi2 (1/s, thesis 4.29); s^2 + f2 s + f1 must
+      #   be Hurwitz (f2 > 0)
+      f2: 6.0
+    smc:
+      # sliding surface sigma = c1 xi1 + c2 xi2 (thesis 4.49): [c1, c2], both > 0 (stable
+      #   sliding motion xi1' = -(c1/c2) xi1)
+      sigma_coefficients: [0.5, 1.5]
+      # boundary-layer width of sat(sigma/eps), in the units of sigma (thesis 4.45-4.48), >
+      #   0
+      eps: 0.5
+      # gain k of -k sat(sigma/eps) in v (m/s^2; thesis 4.47/4.48: rho^2 |(S^T B)^-1| = 1)
+      switching_gain: 1.0
+    feedback_linearization_smc:
+      # depth-error gain f1 of v = -f1 xi1 - f2 xi2 (1/s^2, thesis 4.29); s^2 + f2 s + f1
+      #   must be Hurwitz (f1 > 0)
+      f1: 8.0
+      # depth-rate gain f2 of v = -f1 xi1 - f2 xi2 (1/s, thesis 4.29); s^2 + f2 s + f1 must
+      #   be Hurwitz (f2 > 0)
+      f2: 6.0
+      # sliding surface sigma = c1 xi1 + c2 xi2 (thesis 4.49): [c1, c2], both > 0 (stable
+      #   sliding motion xi1' = -(c1/c2) xi1)
+      sigma_coefficients: [0.5, 1.5]
+      # boundary-layer width of sat(sigma/eps), in the units of sigma (thesis 4.45-4.48), >
+      #   0
+      eps: 0.5
+      # gain k of -k sat(sigma/eps) in v (m/s^2; thesis 4.47/4.48: rho^2 |(S^T B)^-1| = 1)
+      switching_gain: 1.0
+    optimal:
+      # diagonal of the state weight Q on [xi1, xi2] of the double-integrator LQR (thesis
+      #   4.50 / 3.28): 2 numbers, q1 > 0 and q2 >= 0
+      q_diagonal: [0.1, 0.1]
+      # input weight R of the double-integrator LQR, > 0
+      r: 1.0
+    optimal_smc:
+      # diagonal of the state weight Q on [xi1, xi2] of the double-integrator LQR (thesis
+      #   4.50 / 3.28): 2 numbers, q1 > 0 and q2 >= 0
+      q_diagonal: [0.1, 0.1]
+      # input weight R of the double-integrator LQR, > 0
+      r: 1.0
+      # sliding surface sigma = c1 xi1 + c2 xi2 (thesis 4.49): [c1, c2], both > 0 (stable
+      #   sliding motion xi1' = -(c1/c2) xi1)
+      sigma_coefficients: [0.5, 1.5]
+      # boundary-layer width of sat(sigma/eps), in the units of sigma (thesis 4.45-4.48), >
+      #   0
+      eps: 0.5
+      # gain k of -k sat(sigma/eps) in v (m/s^2; thesis 4.47/4.48: rho^2 |(S^T B)^-1| = 1)
+      switching_gain: 1.0
+    lyapunov_redesign:
+      # nominal stabilising law psi: one of ['lqr', 'feedback_linearization']; lqr: psi =
+      #   -R^-1 B^T P xi with P of the Riccati equation (q_diagonal, r);
+      #   feedback_linearization: psi = -f1 xi1 - f2 xi2, P from its Lyapunov equation with
+      #   Q = diag(q_diagonal)
+      nominal: lqr
+      # diagonal of the state weight Q on [xi1, xi2] of the double-integrator LQR (thesis
+      #   4.50 / 3.28): 2 numbers, q1 > 0 and q2 >= 0
+      q_diagonal: [1.0, 1.0]
+      # input weight R of the double-integrator LQR, > 0
+      r: 1.0
+      # depth-error gain f1 of v = -f1 xi1 - f2 xi2 (1/s^2, thesis 4.29) for nominal
+      #   feedback_linearization; s^2 + f2 s + f1 must be Hurwitz (f1 > 0)
+      f1: 8.0
+      # depth-rate gain f2 of v = -f1 xi1 - f2 xi2 (1/s, thesis 4.29) for nominal
+      #   feedback_linearization; s^2 + f2 s + f1 must be Hurwitz (f2 > 0)
+      f2: 6.0
+      # uncertainty bound |delta| <= rho + kappa0 |v| (thesis 4.57): 0 <= kappa0 < 1
+      kappa0: 0.5
+      # uncertainty growth rho <= rho1 |xi| (thesis 4.72, m/s^2 per unit |xi|), >= 0
+      rho1: 2.0
+      # constant part of eta = eta0 + rho1 |xi| / (1 - kappa0) (thesis 4.71/4.73, m/s^2), >
+      #   0
+      eta0: 1.0
+      # width of the continuous region eta |w| < eps of (4.68), > 0
+      eps: 0.5
+    inverse_optimal:
+      # state cost q = q11 xi1^2 + q22 xi2^2 of Sontag's formula (thesis 4.81-4.89): [q11,
+      #   q22] with q11 >= -1, q22 > 0; [-1, 1] (q = xi2^2 - xi1^2) gives v = -xi1 - xi2
+      #   (4.89)
+      q_coefficients: [-1.0, 1.0]
+    robust_optimal_tracking:
+      # state cost q = q11 xi1^2 + q22 xi2^2 of Sontag's formula (thesis 4.81-4.89): [q11,
+      #   q22] with q11 >= -1, q22 > 0; [-1, 1] (q = xi2^2 - xi1^2) gives v = -xi1 - xi2
+      #   (4.89)
+      q_coefficients: [-1.0, 1.0]
+      # sliding surface sigma = c1 xi1 + c2 xi2 (thesis 4.49): [c1, c2], both > 0 (stable
+      #   sliding motion xi1' = -(c1/c2) xi1)
+      sigma_coefficients: [0.5, 1.5]
+      # boundary-layer width of sat(sigma/eps), in the units of sigma (thesis 4.45-4.48), >
+      #   0
+      eps: 0.5
+      # gain k of -k sat(sigma/eps) in v (m/s^2; thesis 4.47/4.48: rho^2 |(S^T B)^-1| = 1)
+      switching_gain: 1.0
+    full_state_smc:
+      # the three poles of A - B F besides 0 (1/s; the sliding dynamics): 3 real numbers <
+      #   0
+      poles: [-1.0, -3.0, -4.0]
+      # gain k of -k sat(sigma/eps) / (S^T B) (thesis 4.45: rho^2), > 0; the boundary-layer
+      #   pole is -k/eps
+      switching_gain: 1.0
+      # boundary-layer width of sat(sigma/eps), in the units of sigma (m, S[0] = 1), > 0
+      eps: 0.5

@@ -3,8 +3,8 @@
 #   --ros-args --params-file config/auv_observer.yaml
 auv_observer:
   ros__parameters:
-    # state observer: one of ['luenberger', 'none'] (none publishes nothing; remap the
-    #   controller to ground_truth)
+    # state observer: one of ['hgo_full', 'hgo_reduced', 'luenberger', 'none'] (none
+    #   publishes nothing; remap the controller to ground_truth)
     observer: luenberger
     # nominal vehicle model the observer uses (name or YAML path) [read-only]
     vehicle_profile: remus_thesis
@@ -22,3 +22,20 @@ auv_observer:
     luenberger:
       # observer poles, eig(A - L C) (1/s): 4 real numbers < 0 (thesis 3.6.1)
       poles: [-1.5, -2.5, -3.5, -4.5]
+    hgo_reduced:
+      # high-gain parameter eps (s): h1 = 2/eps, h2 = 1/eps^2, observer poles -1/eps
+      #   (thesis 4.95; the thesis uses 0.001..0.05)
+      eps: 0.005
+      # bounds on |depth| (m) and |depth rate| (m/s) of the estimate the controller sees,
+      #   against peaking (thesis 4.8): 2 numbers > 0
+      saturation: [1000.0, 5.0]
+    hgo_full:
+      # high-gain parameter eps (s): alpha_i = a_i / eps^i, observer poles = roots(a) / eps
+      #   (thesis 4.97)
+      eps: 0.1
+      # a1..a4 of s^4 + a1 s^3 + a2 s^2 + a3 s + a4, must be Hurwitz (the thesis's 1, 2, 3,
+      #   4 are not); default (s + 1)^4
+      coefficients: [4.0, 6.0, 4.0, 1.0]
+      # bounds on |depth| (m), |pitch| (rad, < pi/2), |heave velocity| (m/s), |pitch rate|
+      #   (rad/s) of the estimate the controller sees, against peaking (thesis 4.8)
+      saturation: [1000.0, 1.2, 5.0, 3.0]

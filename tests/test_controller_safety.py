@@ -17,7 +17,7 @@ from auv_controller_node.node import ControllerNode
 from auv_tools.messages import stamp_to_ns
 from auv_tools.monitor import LoopMonitor
 from auv_tools.ros_params import ConfigurationError
-from harness import controller_node, lockstep_sim, loop, overrides
+from auv_tools.inprocess import controller_node, lockstep_sim, loop, overrides
 
 pytestmark = pytest.mark.ros
 NORMAL_FORM_LAWS = sorted(n for n, c in LAWS.items() if c.cancels_zero_dynamics)

@@ -284,6 +284,6 @@ def test_make_law_unknown_name_lists_valid_laws(thesis_model) -> None:
         make_law('nope', thesis_model)
     message = str(info.value)
     assert 'nope' in message
-    assert set(LAWS) == {'neutral', 'pole_placement', 'lqr'}
+    assert {'neutral', 'pole_placement', 'lqr'} <= set(LAWS)
     for valid in LAWS:
         assert valid in message, message

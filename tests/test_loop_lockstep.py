@@ -18,7 +18,7 @@ from geometry_msgs.msg import PointStamped
 
 from auv_tools.messages import SUITE_QOS, stamp_to_ns, stern_plane_message
 from auv_tools.monitor import LoopMonitor
-from harness import controller_node, lockstep_sim, loop, observer_node, run_full_loop
+from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node, run_full_loop
 
 pytestmark = pytest.mark.ros
 

@@ -9,7 +9,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from auv_tools.monitor import LoopMonitor
-from harness import controller_node, lockstep_sim, loop, observer_node
+from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
 
 pytestmark = pytest.mark.ros
 

@@ -1,5 +1,6 @@
-"""In-process lockstep runs for the integration tests: the three nodes (or any subset plus test
-stand-ins) on one context and one executor, driven until the sim reaches a vehicle time."""
+"""In-process lockstep runs (integration tests, results): the three nodes (or any subset plus
+stand-ins) on one private context and one executor, driven until the sim reaches a vehicle
+time. The same node classes as the entry points, without process start-up."""
 
 from __future__ import annotations
 
@@ -94,7 +95,8 @@ def run_full_loop(duration: float, sim: dict | None = None, observer: dict | Non
         else:
             observer_node(harness, **(observer or {}))
         controller_node(harness, remap, **(controller or {}))
-        harness.spin_until(lambda: monitor.latest_truth_time() >= duration - 1e-9)
+        harness.spin_until(lambda: monitor.latest_truth_time() >= duration - 1e-9,
+                           wall_timeout=max(60.0, duration * 5.0))
         harness.spin_until(lambda: True)
         monitor.sim_misses = sim_node.misses
         monitor.sim_rejected = dict(sim_node.rejected)
