@@ -6,10 +6,17 @@ import datetime
 import importlib.metadata
 import os
 import platform
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
+from auv_tools.launching import NodeProcess
 from auv_tools.messages import stamp_to_ns
 from auv_tools.monitor import LoopMonitor
+
+HERE = Path(__file__).resolve().parent
 
 _TICKS = os.sysconf('SC_CLK_TCK')
 
@@ -19,6 +26,21 @@ def cpu_seconds(pid: int | str = 'self') -> float:
     with open(f'/proc/{pid}/stat') as handle:
         fields = handle.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / _TICKS
+
+
+def start_relay(role: str, log_dir: Path, steps: int = 0, bare: bool = False,
+                realtime: bool = False) -> NodeProcess:
+    """benchmarks/relay_nodes.py `role` as a subprocess in the /relay namespace."""
+    args = [sys.executable, str(HERE / 'relay_nodes.py'), role, '--steps', str(steps)]
+    args += (['--bare'] if bare else []) + (['--realtime'] if realtime else [])
+    args += ['--ros-args', '-r', '__ns:=/relay']
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log_path = log_dir / f'relay_{role}{"_bare" if bare else ""}.log'
+    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    with open(log_path, 'w') as log:
+        process = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                   stdin=subprocess.DEVNULL)
+    return NodeProcess(f'relay_{role}', process, log_path)
 
 
 def _version(distribution: str) -> str:
@@ -40,20 +62,38 @@ def cpu_model() -> str:
     return platform.processor() or 'unknown'
 
 
+def code_version() -> str:
+    """The suite's git commit (and whether its work tree outside benchmarks/ differs)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(['git', '-C', str(root), 'rev-parse', '--short', 'HEAD'],
+                                capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(['git', '-C', str(root), 'status', '--porcelain',
+                                '--untracked-files=no', '--', '.', ':!benchmarks'],
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return 'unknown'
+    return commit + (' (modified work tree)' if dirty else '')
+
+
+def load_average() -> str:
+    return ', '.join(f'{v:.2f}' for v in os.getloadavg())
+
+
 def machine_info() -> list[tuple[str, str]]:
     """(label, value) rows describing this machine and the ROS stack."""
     from rclpy.utilities import get_rmw_implementation_identifier
-    load = ', '.join(f'{v:.2f}' for v in os.getloadavg())
     return [
         ('date', datetime.datetime.now().astimezone().isoformat(timespec='seconds')),
         ('nproc', f'{len(os.sched_getaffinity(0))} (os.cpu_count {os.cpu_count()})'),
         ('cpu', cpu_model()),
-        ('load average at start', load),
+        ('load average at start', load_average()),
         ('python', f'{platform.python_version()} ({platform.python_implementation()})'),
         ('rclpy', f'{_version("rclpy")} (wheel ros-rclpy {_version("ros-rclpy")})'),
         ('rmw', f'{get_rmw_implementation_identifier()} (ros-fastrtps '
                 f'{_version("ros-fastrtps")})'),
         ('kernel', platform.release()),
+        ('suite commit', code_version()),
     ]
 
 
@@ -104,6 +144,15 @@ class TimedMonitor(LoopMonitor):
         first, last = self.window(start_ns, end_ns)
         wall = self.truth_receipt_ns[last] - self.truth_receipt_ns[first]
         return wall * 1e-6 / ((last - first) // period_ns)
+
+    def median_interval_ms(self, start_ns: int, end_ns: int, period_ns: int) -> float:
+        """Median wall time between the receipts of consecutive samples in the window (less
+        sensitive than the mean to bursts of load from other processes)."""
+        first, last = self.window(start_ns, end_ns)
+        receipts = self.truth_receipt_ns
+        gaps = [receipts[s + period_ns] - receipts[s] for s in range(first, last, period_ns)
+                if s in receipts and s + period_ns in receipts]
+        return statistics.median(gaps) * 1e-6
 
     def fraction_received(self, start_ns: int, end_ns: int, period_ns: int) -> float:
         """Share of the window's samples the monitor received."""

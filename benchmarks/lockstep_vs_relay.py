@@ -12,11 +12,9 @@ give the wall time per step. The CPU time each process uses over that window is 
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -27,7 +25,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from auv_tools.launching import NodeProcess, isolate_this_process, start_node
-from bench_common import TimedMonitor, cpu_seconds, print_machine_info, print_table
+from bench_common import (TimedMonitor, cpu_seconds, load_average, print_machine_info,
+                          print_table, start_relay)
 
 HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / 'config'
@@ -37,23 +36,10 @@ PERIOD_NS = 10_000_000                       # 100 Hz
 @dataclass
 class RunResult:
     ms_per_step: float
+    median_interval_ms: float
     cpu_ms_per_step: dict[str, float]
     exit_codes: dict[str, int]
     notes: list[str] = field(default_factory=list)
-
-
-def start_relay(role: str, steps: int, bare: bool, log_dir: Path) -> NodeProcess:
-    """benchmarks/relay_nodes.py `role` as a subprocess in the /relay namespace."""
-    args = [sys.executable, str(HERE / 'relay_nodes.py'), role, '--steps', str(steps)]
-    args += ['--bare'] if bare else []
-    args += ['--ros-args', '-r', '__ns:=/relay']
-    log_dir.mkdir(parents=True, exist_ok=True)
-    log_path = log_dir / f'relay_{role}{"_bare" if bare else ""}.log'
-    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
-    with open(log_path, 'w') as log:
-        process = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                   stdin=subprocess.DEVNULL)
-    return NodeProcess(f'relay_{role}', process, log_path)
 
 
 def drive(processes: list[NodeProcess], monitor: TimedMonitor,
@@ -110,9 +96,10 @@ def run(kind: str, duration: float, skip: float, log_dir: Path,
                            params_file=params_file),
             ]
         else:
-            processes = [start_relay(role, steps, kind == 'bare', log_dir)
+            processes = [start_relay(role, log_dir, steps=steps, bare=kind == 'bare')
                          for role in 'abc']
         ms, cpu = drive(processes, monitor, executor, start_ns, end_ns, wall_timeout)
+        median = monitor.median_interval_ms(start_ns, end_ns, PERIOD_NS)
         notes.append(f'monitor received '
                      f'{monitor.fraction_received(start_ns, end_ns, PERIOD_NS):.1%} of samples')
         for _ in range(5):
@@ -125,7 +112,7 @@ def run(kind: str, duration: float, skip: float, log_dir: Path,
     if kind == 'suite':
         match = re.search(r'lockstep misses (\d+)', processes[0].output())
         notes.append(f'sim lockstep misses {match.group(1) if match else "?"}')
-    return RunResult(ms, cpu, codes, notes)
+    return RunResult(ms, median, cpu, codes, notes)
 
 
 def stop_all(processes: list[NodeProcess], kind: str,
@@ -184,9 +171,11 @@ def main(argv: list[str] | None = None) -> int:
             result = run(kind, args.duration, args.skip, log_dir, args.wall_timeout)
             results[kind].append(result)
             cpu = ', '.join(f'{n} {v:.3f}' for n, v in result.cpu_ms_per_step.items())
-            print(f'  run {index + 1} {kind:<5}: {result.ms_per_step:.3f} ms/step; CPU ms/step '
+            print(f'  run {index + 1} {kind:<5}: {result.ms_per_step:.3f} ms/step (median step '
+                  f'{result.median_interval_ms:.3f}); CPU ms/step '
                   f'{cpu}; exit codes {result.exit_codes}'
-                  + ''.join(f'; {n}' for n in result.notes), flush=True)
+                  + ''.join(f'; {n}' for n in result.notes) + f'; load {load_average()}',
+                  flush=True)
     print_results(results, kinds, args.repeat)
     unclean = [(k, r.exit_codes) for k in kinds for r in results[k]
                if any(c != 0 for c in r.exit_codes.values())]
@@ -237,6 +226,14 @@ def print_results(results: dict[str, list[RunResult]], kinds: list[str], repeat:
                         + [f'{statistics.median(totals):.3f}'])
     print('CPU time (user + system, all threads) per step over the window, median of runs:')
     print_table(['CPU ms/step', *roles, 'total'], cpu_rows)
+    robust = {k: [r.median_interval_ms for r in results[k]] for k in kinds}
+    robust_ratios = [s / r for s, r in zip(robust['suite'], robust['relay'])]
+    print(f'\nmedian per-step interval (less sensitive to load bursts): suite '
+          f'{statistics.median(robust["suite"]):.3f} ms, relay '
+          f'{statistics.median(robust["relay"]):.3f} ms'
+          + (f', bare {statistics.median(robust["bare"]):.3f} ms' if 'bare' in robust else '')
+          + f'; suite/relay {statistics.median(robust_ratios):.2f} '
+          f'({min(robust_ratios):.2f}-{max(robust_ratios):.2f})')
     verdict = 'met' if statistics.median(ratios) <= 1.5 else 'NOT met'
     print(f'\ngoal suite/relay <= 1.5: {verdict} (median {statistics.median(ratios):.2f})')
 

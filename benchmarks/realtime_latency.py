@@ -6,7 +6,10 @@ rclpy Context with a SingleThreadedExecutor spun in the main thread); auv_observ
 the default trigger (input) and, for comparison, trigger:=timer. The sim records, per command,
 receipt time - header stamp (= the stamp of the measurement it answers) and counts the periods
 that ended without a new command; the first second after the first command (discovery) is
-left out.
+left out. For reference, the same is measured on a three-hop relay without computation
+(benchmarks/relay_nodes.py --realtime: a in this process in place of the sim, b and c as
+subprocesses with the observer's and the controller's subscriptions), which shows the latency
+the machine and DDS alone give under the current load.
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from auv_sim_node.node import SimNode
 from auv_tools.launching import NodeProcess, isolate_this_process, start_node
-from bench_common import cpu_seconds, print_machine_info, print_table
+from bench_common import cpu_seconds, load_average, print_machine_info, print_table, start_relay
+from relay_nodes import RealtimeHopA
 
 
 @dataclass
@@ -50,17 +54,24 @@ class LatencyResult:
 
 def run_realtime(trigger: str, steps: int, skip: float, log_dir: Path,
                  profile_path: Path | None = None) -> LatencyResult:
-    """One run: `steps` sim periods after the first command, measured after the skip."""
+    """One run: `steps` sim periods after the first command, measured after the skip.
+    trigger: input or timer (the suite), or relay (the baseline without computation)."""
     context = rclpy.Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    sim = SimNode(context=context)            # real time (lockstep false), the defaults
+    if trigger == 'relay':
+        sim = RealtimeHopA(context=context, namespace='/relay')
+        processes = [start_relay(role, log_dir, realtime=True) for role in 'bc']
+    else:
+        sim = SimNode(context=context)        # real time (lockstep false), the defaults
+        extra = {} if trigger == 'input' else {'trigger': trigger}
+        processes = [
+            start_node('auv_observer_node', {'observer': 'luenberger', **extra},
+                       log_dir=log_dir),
+            start_node('auv_controller_node', {'controller': 'lqr', **extra},
+                       log_dir=log_dir),
+        ]
     executor.add_node(sim)
-    extra = {} if trigger == 'input' else {'trigger': trigger}
-    processes = [
-        start_node('auv_observer_node', {'observer': 'luenberger', **extra}, log_dir=log_dir),
-        start_node('auv_controller_node', {'controller': 'lqr', **extra}, log_dir=log_dir),
-    ]
     wall_timeout = 60.0 + 3.0 * steps * sim.period
     profiler = cProfile.Profile() if profile_path else None
     begin = time.monotonic()
@@ -111,8 +122,8 @@ def run_realtime(trigger: str, steps: int, skip: float, log_dir: Path,
         text = io.StringIO()
         pstats.Stats(profiler, stream=text).sort_stats('tottime').print_stats(25)
         print(text.getvalue())
-    order = ['sim', 'auv_observer_node', 'auv_controller_node']
-    cpu = {n: (cpu_end[n] - cpu_start[n]) * 1e3 / periods for n in order}
+    cpu = {n: (cpu_end[n] - cpu_start[n]) * 1e3 / periods
+           for n in ['sim', *(p.name for p in processes)]}
     return LatencyResult(trigger, latencies, periods, missed, cpu, codes)
 
 
@@ -139,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--skip', type=float, default=1.0,
                         help='s after the first command left out (default 1)')
     parser.add_argument('--trigger', choices=['both', 'input', 'timer'], default='both')
+    parser.add_argument('--no-relay', action='store_true',
+                        help='skip the relay baseline (no computation)')
     parser.add_argument('--profile', type=Path, default=None,
                         help='cProfile the in-process sim over the window into this file '
                              '(adds overhead; not for the reported numbers)')
@@ -147,14 +160,16 @@ def main(argv: list[str] | None = None) -> int:
     domain = isolate_this_process()
     log_root = args.log_dir or Path(tempfile.mkdtemp(prefix='auv_bench_realtime_'))
     triggers = ['input', 'timer'] if args.trigger == 'both' else [args.trigger]
+    runs = triggers + ([] if args.no_relay else ['relay'])
     print(f'real-time latency on ROS_DOMAIN_ID {domain}: 100 Hz, sim in process, observer '
           f'(luenberger) and controller (lqr) from their entry points; {args.steps} periods '
           f'after the first command, the first {args.skip:g} s of them left out; trigger '
-          f'{", ".join(triggers)}; logs in {log_root}')
+          f'{", ".join(triggers)}{"" if args.no_relay else ", then the relay baseline"}; '
+          f'logs in {log_root}')
     print('machine:')
     print_machine_info()
     results = []
-    for trigger in triggers:
+    for trigger in runs:
         log_dir = log_root / trigger
         profile = None
         if args.profile:
@@ -162,12 +177,15 @@ def main(argv: list[str] | None = None) -> int:
                                              f'{args.profile.suffix}')
         result = run_realtime(trigger, args.steps, args.skip, log_dir, profile)
         results.append(result)
-        print(f'  trigger {trigger}: exit codes {result.exit_codes}', flush=True)
+        print(f'  trigger {trigger}: exit codes {result.exit_codes}; load {load_average()}',
+              flush=True)
     print()
     print_table(['trigger', 'commands', 'p50 ms', 'p90 ms', 'p99 ms', 'max ms',
-                 'missed / periods', 'CPU ms/period sim / obs / ctrl'],
+                 'missed / periods', 'CPU ms/period sim / obs / ctrl (a / b / c)'],
                 [r.row() for r in results])
     for result in results:
+        if result.trigger == 'relay':
+            continue
         p99 = float(np.percentile(result.latencies_ms, 99))
         verdict = 'met' if p99 < 5.0 and result.missed == 0 else 'NOT met'
         print(f'goal p99 < 5 ms and no missed periods, trigger {result.trigger}: {verdict}')

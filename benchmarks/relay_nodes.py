@@ -1,7 +1,7 @@
 """A bare three-hop DDS relay with the message types, QoS and executor of the lockstep suite,
 and no computation: the reference the suite's lockstep step time is compared with.
 
-    python benchmarks/relay_nodes.py a|b|c --steps N [--bare] [--ros-args ...]
+    python benchmarks/relay_nodes.py a|b|c --steps N [--bare] [--realtime] [--ros-args ...]
 
 a (in place of auv_sim): publishes per step a Clock (/clock), PointStamped (depth), Imu (imu),
   Odometry (ground_truth) and JointState (stern_plane) stamped step * 10 ms, and publishes the
@@ -17,6 +17,12 @@ that do nothing: b imu, stern_plane_cmd and (use_sim_time) /clock; c depth_setpo
 difference to the suite is what the suite's callbacks compute. Messages are built once and
 only their stamps are set per step. Each node exits on its own after the last step (a after
 the answer to step N, b and c after relaying it, then 0.5 s of draining) or on SIGINT.
+
+--realtime (the baseline of realtime_latency.py): a publishes its sample (no /clock) on a
+100 Hz wall-clock timer stamped with the current time, as auv_sim in real time, and records
+receipt - stamp of each new answer and the periods without one, in the attributes auv_sim
+uses (command_latencies_ns, periods_without_command); b and c do not use sim time and run
+until SIGINT (--steps is ignored).
 """
 
 from __future__ import annotations
@@ -24,7 +30,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections import deque
 
+import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PointStamped
@@ -127,6 +135,65 @@ class HopA(RelayNode):
             self._send()
 
 
+class RealtimeHopA(Node):
+    """Real time: the sim's four messages on a wall-clock timer, latency of the answers."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('relay_a', **kwargs)
+        self.period = PERIOD_NS * 1e-9
+        self.step = 0
+        self.command_latencies_ns: deque[int] = deque(maxlen=1_000_000)
+        self.periods_without_command = 0
+        self._newest_command_stamp_ns = -1
+        self._command_stamp_at_tick = -1
+        self._published = False
+        self.depth = PointStamped()
+        self.depth.header.frame_id = WORLD_FRAME
+        self.imu = Imu()
+        self.imu.header.frame_id = BODY_FRAME
+        self.imu.orientation.w = 1.0
+        self.imu.linear_acceleration_covariance[0] = -1.0
+        self.truth = Odometry()
+        self.truth.header.frame_id = WORLD_FRAME
+        self.truth.child_frame_id = BODY_FRAME
+        self.truth.pose.pose.orientation.w = 1.0
+        self.fin = JointState()
+        self.fin.header.frame_id = BODY_FRAME
+        self.fin.name = ['stern_plane']
+        self.fin.position = [0.0]
+        self._messages = [
+            (self.create_publisher(PointStamped, 'depth', SUITE_QOS), self.depth),
+            (self.create_publisher(Imu, 'imu', SUITE_QOS), self.imu),
+            (self.create_publisher(Odometry, 'ground_truth', SUITE_QOS), self.truth),
+            (self.create_publisher(JointState, 'stern_plane', SUITE_QOS), self.fin)]
+        self.create_subscription(JointState, 'stern_plane_cmd', self._on_reply, SUITE_QOS)
+        self.create_timer(self.period, self._tick)
+
+    def _tick(self) -> None:
+        if self._published:
+            if 0 <= self._newest_command_stamp_ns <= self._command_stamp_at_tick:
+                self.periods_without_command += 1
+            self._command_stamp_at_tick = self._newest_command_stamp_ns
+            self.step += 1
+        stamp_ns = self.get_clock().now().nanoseconds
+        for publisher, message in self._messages:
+            _set_stamp(message.header.stamp, stamp_ns)
+            publisher.publish(message)
+        self._published = True
+
+    def _on_reply(self, msg: JointState) -> None:
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        if stamp_ns > self._newest_command_stamp_ns:
+            self.command_latencies_ns.append(self.get_clock().now().nanoseconds - stamp_ns)
+            self._newest_command_stamp_ns = stamp_ns
+
+    def report(self) -> None:
+        if self.command_latencies_ns:
+            p50, p99 = np.percentile(np.array(self.command_latencies_ns) * 1e-6, [50, 99])
+            self.get_logger().info(f'reply latency p50 {p50:.2f} ms, p99 {p99:.2f} ms; '
+                                   f'periods without a reply {self.periods_without_command}')
+
+
 class HopB(RelayNode):
     """depth (PointStamped) -> state_estimate (Odometry), same stamp."""
 
@@ -174,12 +241,15 @@ def _ignore(msg) -> None:
     """A subscription of the suite's topology whose data the relay does not need."""
 
 
-def make_node(role: str, steps: int, bare: bool, context: rclpy.Context | None = None
-              ) -> RelayNode:
+def make_node(role: str, steps: int, bare: bool, realtime: bool = False,
+              context: rclpy.Context | None = None) -> Node:
     if role == 'a':
-        return HopA(steps, context=context)
-    # The suite's observer and controller run on sim time: rclpy then subscribes /clock.
-    overrides = [] if bare else [Parameter('use_sim_time', value=True)]
+        return RealtimeHopA(context=context) if realtime else HopA(steps, context=context)
+    if realtime:
+        steps = 2 ** 62 // PERIOD_NS                  # stamps are wall-clock times: no end
+    # In lockstep the suite's observer and controller run on sim time: rclpy then subscribes
+    # /clock.
+    overrides = [] if bare or realtime else [Parameter('use_sim_time', value=True)]
     factory = HopB if role == 'b' else HopC
     return factory(steps, bare, context=context, parameter_overrides=overrides)
 
@@ -193,14 +263,16 @@ def main(argv: list[str] | None = None) -> int:
                         help='last step (stamp steps * 10 ms); default 6000')
     parser.add_argument('--bare', action='store_true',
                         help='only the relayed subscriptions (no suite-like extras)')
+    parser.add_argument('--realtime', action='store_true',
+                        help='a: 100 Hz wall-clock timer, latency recorded; b, c: no sim time')
     args = parser.parse_args(own)
     rclpy.init(args=argv)        # default signal handlers: SIGINT wakes the wait set
     node = None
     try:
-        node = make_node(args.role, args.steps, args.bare)
+        node = make_node(args.role, args.steps, args.bare, args.realtime)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while node.done_at is None:
+        while getattr(node, 'done_at', None) is None:
             executor.spin_once()
         while time.monotonic() - node.done_at < _DRAIN:
             executor.spin_once(timeout_sec=0.05)
@@ -208,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
         pass
     finally:
         if node is not None:
+            if isinstance(node, RealtimeHopA):
+                node.report()
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

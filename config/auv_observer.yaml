@@ -31,11 +31,12 @@ auv_observer:
       saturation: [1000.0, 5.0]
     hgo_full:
       # high-gain parameter eps (s): alpha_i = a_i / eps^i, observer poles = roots(a) / eps
-      #   (thesis 4.97)
-      eps: 0.1
+      #   (thesis 4.97); below ~0.03 convergence is only local and depth noise is amplified
+      #   ~1/eps^3 into pitch
+      eps: 0.05
       # a1..a4 of s^4 + a1 s^3 + a2 s^2 + a3 s + a4, must be Hurwitz (the thesis's 1, 2, 3,
       #   4 are not); default (s + 1)^4
       coefficients: [4.0, 6.0, 4.0, 1.0]
       # bounds on |depth| (m), |pitch| (rad, < pi/2), |heave velocity| (m/s), |pitch rate|
       #   (rad/s) of the estimate the controller sees, against peaking (thesis 4.8)
-      saturation: [1000.0, 1.2, 5.0, 3.0]
+      saturation: [1000.0, 1.0, 2.0, 2.0]

@@ -1,29 +1,33 @@
 """What the two high-gain observers (thesis 4.94/4.95 and 4.97) share: parameter checks and
 their sampled-data implementation.
 
-Sampled-data implementation. A continuous HGO has its error poles at p_i / eps (hundreds to
-thousands per second for the thesis's eps), at or above the Nyquist rate of a 100 Hz node. The
-depth is only known at the samples, so any discretisation has to say what y is between them;
-holding y (a zero-order hold, "exact ZOH of the error dynamics") makes the observer track a
-staircase: for eps << dt it converges inside each interval to the held value and reports a
-depth rate near zero (see tests/test_core_hgo_reduced.py). The observers therefore use the
-predictor-corrector form with matched poles:
+Sampled-data implementation. A continuous HGO has its error poles at p_i = r_i / eps (r_i the
+roots of its coefficient polynomial): -200 to -1000 1/s for the thesis's eps, at or above the
+Nyquist rate of a 100 Hz node. The depth is only known at the samples, so a discretisation has
+to say what y is between them. Holding y (an exact ZOH of the continuous error dynamics) makes
+the observer track a staircase: for eps << dt it settles inside each interval on the held
+value and reports a depth rate near zero (measured in tests/test_core_hgo_reduced.py). The
+observers therefore use the predictor-corrector form with matched poles:
 
-    predict:  s^- = flow of the model over dt from the estimate, command held
+    predict:  s^- = flow of the vehicle model over dt from the estimate, command held
     correct:  s^+ = s^- + L (y_k - C s^-)
 
-with L placed so that the linearised error map e^+ = (I - L C) Phi e has the eigenvalues
-exp(p_i dt / eps), the images under z = exp(s dt) of the continuous observer's poles. The
-prediction has no high gain in it (it is the vehicle model, integrated by RK4 with steps of at
-most 1 ms), so the implementation is stable for every eps > 0 at any rate; as eps -> 0 it tends
-to the deadbeat observer (a finite-difference reconstruction from the last samples).
+with L placed (Ackermann) so that the linearised error map e^+ = (I - L C) Phi e has the
+eigenvalues exp(p_i dt), the images under z = exp(s dt) of the continuous observer's poles.
+The prediction has no high gain in it (RK4 on thesis 3.2 with steps <= 1 ms), so the map is
+stable for every eps > 0 at any rate; as eps -> 0 it tends to the deadbeat observer (a
+finite-difference reconstruction from the last samples).
 
-Peaking (thesis 4.8). The internal state is never saturated (saturating it would change the
-designed error dynamics and can stop convergence). What the controller sees, estimate(), is
-the internal state mapped to x and clipped to the `saturation` bounds; the model in the
-prediction is evaluated at that saturated estimate and extended linearly outside it (Khalil's
-globally bounded nominal model), so a peaking transient never evaluates sec(pitch) near 90 deg
-and is governed by the designed linear error map.
+Peaking (thesis 4.8). The internal state s is never saturated: clipping it would change the
+designed error dynamics. estimate(), what the controller sees, is s mapped to x and clipped to
+the `saturation` bounds. While s lies outside the bounds (a peaking transient) the prediction
+uses the model linearised at the origin instead of the nonlinear one: the transient is then
+governed by the designed linear error map, and sec/tan of a peaking pitch are never
+evaluated. Evaluating the nonlinear model at the clipped estimate instead (a globally bounded
+nominal model) was tried: in normal-form coordinates the mismatch it leaves enters below the
+top of the observability chain, is amplified by the 1/eps^4-scale gains, and kept hgo_full
+from converging from a 0.1 m depth error for eps <= 0.07 (remus_thesis) and eps <= 0.1
+(remus_min_phase).
 """
 
 from __future__ import annotations
@@ -64,7 +68,7 @@ def check_array(observer: str, name: str, value: ParamValue, labels: Sequence[st
         raise ObserverConfigError(f'{observer}.{name} = {value!r}: must be {n} numbers > 0 '
                                   f'({", ".join(labels)})') from exc
     if values.shape != (n,) or not np.all(np.isfinite(values)) or np.any(values <= 0.0):
-        raise ObserverConfigError(f'{observer}.{name} = {list(np.ravel(values))}: must be {n} '
+        raise ObserverConfigError(f'{observer}.{name} = {np.ravel(values).tolist()}: must be {n} '
                                   f'finite numbers > 0 ({", ".join(labels)})')
     return values
 
@@ -110,13 +114,11 @@ def integrate_model(model: DivingPlaneModel, x: np.ndarray, command: float,
 class SampledHighGainObserver(StateObserver, ABC):
     """Predictor-corrector HGO with matched poles (module docstring). A subclass defines the
     internal coordinates s (y = s[output_index]), the continuous poles, the maps between s
-    and the saturated estimate x, and their linearisation at the origin:
-    x = to_x s + measured_to_x [pitch, pitch rate], s = from_x x."""
+    and the saturated estimate x, and their linearisation at the origin (_linear_state,
+    s = from_x x)."""
 
     state_size: ClassVar[int]
     output_index: ClassVar[int]
-    _to_x: np.ndarray
-    _measured_to_x: np.ndarray
     _from_x: np.ndarray
     _state: np.ndarray
     _measurement: Measurement
@@ -148,9 +150,13 @@ class SampledHighGainObserver(StateObserver, ABC):
     def _coordinates(self, x: np.ndarray) -> np.ndarray:
         """Internal coordinates s of a state x (inverse of _saturated inside the bounds)."""
 
+    @abstractmethod
+    def _linear_state(self, state: np.ndarray, measurement: Measurement) -> np.ndarray:
+        """x of internal state s by the map linearised at the origin (linear in s)."""
+
     # --- the sampled observer ------------------------------------------------------------
     def linear_prediction(self, dt: float) -> np.ndarray:
-        """Phi: the prediction linearised at the origin, from_x expm(A dt) to_x."""
+        """Phi: the prediction linearised at the origin, from_x expm(A dt) dx/ds."""
         return self._design(dt)[2]
 
     def gain(self, dt: float) -> np.ndarray:
@@ -165,7 +171,10 @@ class SampledHighGainObserver(StateObserver, ABC):
                 self._designs.clear()
             design_dt = key * _GAIN_KEY if key > 0 else dt
             phi_x, gamma_x = zoh_discretize(self._a, self._b, design_dt)
-            phi = self._from_x @ phi_x @ self._to_x
+            rest = Measurement(0.0, 0.0, 0.0)
+            to_x = np.column_stack([self._linear_state(column, rest)
+                                    for column in np.eye(self.state_size)])
+            phi = self._from_x @ phi_x @ to_x
             try:
                 gain = matched_gain(phi, self._output_row()[None, :], self.continuous_poles,
                                     design_dt)
@@ -189,8 +198,7 @@ class SampledHighGainObserver(StateObserver, ABC):
             x_start = self._saturated(state, previous)
             return self._coordinates(integrate_model(self.model, x_start, command, dt))
         phi_x, gamma_x, _, _ = self._design(dt)
-        x_start = self._to_x @ state + self._measured_to_x @ np.array(
-            [previous.pitch, previous.pitch_rate])
+        x_start = self._linear_state(state, previous)
         return self._from_x @ (phi_x @ x_start + gamma_x * command)
 
     def _step(self, state: np.ndarray, previous: Measurement, measurement: Measurement,

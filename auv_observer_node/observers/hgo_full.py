@@ -1,17 +1,27 @@
 """hgo_full: the full-order high-gain observer of thesis 4.97 in the normal-form coordinates
 s = [eta1, eta2, xi1, xi2] of 4.11, from depth alone.
 
-The model part of 4.97 is the normal form 4.22 (integrated in the original coordinates, which
-is the same flow: x = T^-1(s), RK4 on thesis 3.2, s = T(x)). The output injection is not the
-printed one. 4.97 injects a1/eps into eta1', a2/eps^2 into eta2', a3/eps^3 into xi1' and
-a4/eps^4 into xi2'; the characteristic polynomial of that error system is not
-s^4 + alpha1 s^3 + ... + alpha4, and as eps -> 0 two of its roots tend to the zero dynamics
-(eta is reached only through xi2' = ...), which are unstable on the chapter-3 vehicle: on
-remus_thesis the printed structure is unstable for every eps (see the tests). Here the gain
-is placed on the linearised normal form at the origin so that the error dynamics have exactly
-the characteristic polynomial s^4 + alpha1 s^3 + alpha2 s^2 + alpha3 s + alpha4,
-alpha_i = a_i / eps^i (poles = roots of the a-polynomial / eps), on any observable vehicle;
-sampled with matched poles (hgo_common).
+Model part: the normal form 4.22, integrated as the same flow in the original coordinates
+(x = T^-1(s) by 4.13-4.16, RK4 on thesis 3.2, s = T(x)), which avoids the C1..C15 errata.
+
+Output injection: not the printed one. 4.97 injects a1/eps into eta1', a2/eps^2 into eta2',
+a3/eps^3 into xi1' and a4/eps^4 into xi2'. Linearised at the origin, the characteristic
+polynomial of that error system is not s^4 + alpha1 s^3 + ... + alpha4: as eps -> 0 two
+roots go to -inf with xi and the other two tend to the zero dynamics (eta is reached only
+through xi2'). On remus_thesis (zero dynamics +10.80, -2.16) the printed structure is
+unstable for every eps; on remus_min_phase it is stable but eta converges only at the
+zero-dynamics rate (-0.92 1/s). Here L is placed (Ackermann) on the normal form linearised
+at the origin, so that the error dynamics have exactly s^4 + alpha1 s^3 + alpha2 s^2 +
+alpha3 s + alpha4, alpha_i = a_i / eps^i (poles roots(a) / eps), on any observable vehicle,
+and sampled with matched poles (hgo_common).
+
+eps: with the default 0.05 (poles -20 1/s, 7x the fastest LQR pole) the error converged in
+all 64 trials from random errors up to [0.5 m, 0.3 rad, 0.3 m/s, 0.3 rad/s] (both profiles,
+LQR on the estimate and on the true state; likewise for 0.03..0.06). With smaller eps the
+gains into eta grow as 1/eps^4 (|L| ~ 1e6 at 0.001) and convergence becomes local: at
+eps = 0.01 and 0.005, 1 to 6 of 16 such trials per case did not converge. Depth noise is
+amplified accordingly: per 1 cm of depth noise the pitch estimate has a standard deviation of
+1.6 rad at eps = 0.05, 0.14 rad at 0.1, 0.02 rad at 0.2 (steady state, linearised).
 """
 
 from __future__ import annotations
@@ -34,13 +44,14 @@ class FullHighGainObserver(SampledHighGainObserver):
     summary = ('full-order high-gain observer in normal-form coordinates (thesis 4.97), '
                'depth only, error polynomial s^4 + a1/eps s^3 + ... + a4/eps^4')
     parameters = (
-        ParamSpec('eps', 'double', 0.1,
+        ParamSpec('eps', 'double', 0.05,
                   'high-gain parameter eps (s): alpha_i = a_i / eps^i, observer poles = '
-                  'roots(a) / eps (thesis 4.97)', minimum=1e-4, maximum=1.0),
+                  'roots(a) / eps (thesis 4.97); below ~0.03 convergence is only local and '
+                  'depth noise is amplified ~1/eps^3 into pitch', minimum=1e-4, maximum=1.0),
         ParamSpec('coefficients', 'double_array', [4.0, 6.0, 4.0, 1.0],
                   'a1..a4 of s^4 + a1 s^3 + a2 s^2 + a3 s + a4, must be Hurwitz (the thesis\'s '
                   '1, 2, 3, 4 are not); default (s + 1)^4'),
-        ParamSpec('saturation', 'double_array', [1000.0, 1.2, 5.0, 3.0],
+        ParamSpec('saturation', 'double_array', [1000.0, 1.0, 2.0, 2.0],
                   'bounds on |depth| (m), |pitch| (rad, < pi/2), |heave velocity| (m/s), '
                   '|pitch rate| (rad/s) of the estimate the controller sees, against peaking '
                   '(thesis 4.8)'),
@@ -73,7 +84,6 @@ class FullHighGainObserver(SampledHighGainObserver):
                       [1.0, 0.0, 0.0, 0.0],
                       [0.0, -model.u, 1.0, 0.0]])
         self._from_x, self._to_x = t, np.linalg.inv(t)
-        self._measured_to_x = np.zeros((4, 2))
         self.normal_form_matrix = t @ a @ self._to_x
         self.spectral_radius = self.check_discretisation(sample_period)
         self._state = np.zeros(4)
@@ -104,6 +114,9 @@ class FullHighGainObserver(SampledHighGainObserver):
         x = from_normal_form(self.model, state[:2], state[2:])
         return bool(np.all(np.abs(x) <= self.bounds))
 
+    def _linear_state(self, state: np.ndarray, measurement: Measurement) -> np.ndarray:
+        return self._to_x @ state
+
     def _coordinates(self, x: np.ndarray) -> np.ndarray:
         eta, xi = to_normal_form(self.model, x)
         return np.concatenate([eta, xi])
@@ -122,8 +135,8 @@ class FullHighGainObserver(SampledHighGainObserver):
 
     def describe(self) -> str:
         gain = self.gain(self.sample_period)
-        roots = ', '.join(f'{p.real:.4g}{p.imag:+.3g}j' for p in self._poles)
-        return (f'{self.name}: eps = {self.eps:g}, a = {self.coefficients.tolist()}, poles '
-                f'{roots} 1/s; sampled gain L = {np.array2string(gain, precision=4)}, '
-                f'spectral radius {self.spectral_radius:.3g}; saturation '
-                f'{self.bounds.tolist()}')
+        return (f'{self.name}: eps = {self.eps:g}, a = {self.coefficients.tolist()}, alpha = '
+                f'{np.array2string(self.alpha, precision=4)} (poles roots(a)/eps, slowest '
+                f'real part {np.max(self._poles.real):.4g} 1/s); sampled gain L = '
+                f'{np.array2string(gain, precision=4)}, spectral radius '
+                f'{self.spectral_radius:.3g}; saturation {self.bounds.tolist()}')

@@ -55,9 +55,7 @@ class ReducedHighGainObserver(SampledHighGainObserver):
                                   ('depth m', 'depth rate m/s'))
         self.h1, self.h2 = 2.0 / self.eps, 1.0 / self.eps ** 2        # (4.95)
         self._poles = np.roots([1.0, self.h1, self.h2])
-        # Linearised at the origin (4.11/4.15): x = [xi1, theta, xi2 + u theta, q].
-        self._to_x = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
-        self._measured_to_x = np.array([[0.0, 0.0], [1.0, 0.0], [model.u, 0.0], [0.0, 1.0]])
+        # xi = [x1, x3 - u x2] linearised at the origin (4.11).
         self._from_x = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, -model.u, 1.0, 0.0]])
         self.spectral_radius = self.check_discretisation(sample_period)
         self._state = np.zeros(2)
@@ -80,6 +78,12 @@ class ReducedHighGainObserver(SampledHighGainObserver):
 
     def _within_bounds(self, state: np.ndarray) -> bool:
         return bool(np.all(np.abs(state) <= self.bounds))
+
+    def _linear_state(self, state: np.ndarray, measurement: Measurement) -> np.ndarray:
+        """x = [xi1, theta, xi2 + u theta, q]: 4.15 linearised at the origin."""
+        pitch = measurement.pitch
+        return np.array([state[0], pitch, state[1] + self.model.u * pitch,
+                         measurement.pitch_rate])
 
     def _coordinates(self, x: np.ndarray) -> np.ndarray:
         return np.array([x[0], x[2] * math.cos(x[1]) - self.model.u * math.sin(x[1])])

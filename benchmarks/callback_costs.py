@@ -1,0 +1,218 @@
+"""Per-callback cost of the suite's node code, in-process, without DDS peers: the profiling aid
+behind the numbers of lockstep_vs_relay.py and realtime_latency.py.
+
+The real node classes are built on a private rclpy Context (their publishers have no
+subscribers) and their callbacks are called directly with the messages the loop would send.
+For each callback: wall time per call (median, p90) and the CPU time of the whole process per
+call (all threads: a BLAS worker thread that spins shows up here, not in the wall time). The
+rclpy executor's cost per wake-up (wait set built, waited on, one callback dispatched) is
+measured with a guard condition on each node.
+
+    .venv/bin/python benchmarks/callback_costs.py [--calls 2000]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/callback_costs.py   # for comparison
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from typing import Callable
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Imu, JointState
+
+from auv_controller_node.node import ControllerNode
+from auv_observer_node.node import ObserverNode
+from auv_sim_node.node import SimNode
+from auv_tools.messages import (SUITE_QOS, ns_to_stamp, pitch_to_quaternion, state_to_odometry,
+                                stern_plane_message)
+from bench_common import print_machine_info, print_table
+
+PERIOD_NS = 10_000_000
+
+
+class Timing:
+    """Collects (label, wall per call, CPU per call) rows."""
+
+    def __init__(self, calls: int) -> None:
+        self.calls = calls
+        self.rows: list[list[str]] = []
+
+    def measure(self, label: str, call: Callable[[int], object], warmup: int = 50) -> float:
+        """Time `call(k)` for k = 0, 1, ...; returns the median wall time (us)."""
+        for k in range(warmup):
+            call(k)
+        walls = np.empty(self.calls)
+        cpu_start = time.process_time_ns()
+        for i in range(self.calls):
+            start = time.perf_counter_ns()
+            call(warmup + i)
+            walls[i] = time.perf_counter_ns() - start
+        cpu = (time.process_time_ns() - cpu_start) / self.calls
+        median, p90 = np.percentile(walls, [50, 90]) * 1e-3
+        self.rows.append([label, f'{median:.1f}', f'{p90:.1f}', f'{cpu * 1e-3:.1f}'])
+        return median
+
+
+def params(values: dict) -> list[Parameter]:
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+def sim_costs(t: Timing, context: rclpy.Context) -> None:
+    sim = SimNode(context=context, parameter_overrides=params({'lockstep': True}))
+    command = stern_plane_message(0.01, 0)
+    t.measure('sim plant.advance (10 RK4 steps of 1 ms)',
+              lambda k: sim.plant.advance(sim.period, 0.01))
+    t.measure('sim plant.measure', lambda k: sim.plant.measure())
+    t.measure('sim _publish_sample (5 messages built, 5 published)',
+              lambda k: sim._publish_sample())
+    t.measure('  Imu() + fields', lambda k: _imu(k))
+    t.measure('  state_to_odometry', lambda k: state_to_odometry(sim.plant.state, k))
+    t.measure('  stern_plane_message', lambda k: stern_plane_message(0.0, k))
+    t.measure('  ClockMsg(clock=ns_to_stamp)', lambda k: ClockMsg(clock=ns_to_stamp(k)))
+    odometry = state_to_odometry(sim.plant.state, 0)
+    t.measure('  publish Odometry (no subscriber)', lambda k: sim.truth_pub.publish(odometry))
+
+    def on_command(k: int) -> None:
+        command.header.stamp = ns_to_stamp(sim._sample_stamp_ns)
+        sim._on_command(command)
+    t.measure('sim _on_command, lockstep (check, advance, publish sample)', on_command)
+    sim.destroy_node()
+
+
+def _imu(k: int) -> Imu:
+    imu = Imu()
+    imu.header.stamp = ns_to_stamp(k)
+    imu.orientation = pitch_to_quaternion(0.01)
+    imu.angular_velocity.y = 0.0
+    imu.orientation_covariance[4] = 0.0
+    imu.angular_velocity_covariance[4] = 0.0
+    imu.linear_acceleration_covariance[0] = -1.0
+    return imu
+
+
+def observer_costs(t: Timing, context: rclpy.Context, lockstep: bool) -> None:
+    mode = 'lockstep' if lockstep else 'real time'
+    node = ObserverNode(context=context, parameter_overrides=params(
+        {'use_sim_time': lockstep, 'observer': 'luenberger'}))
+    depth, imu, command = PointStamped(), Imu(), stern_plane_message(0.0, 0)
+    depth.point.z = 1.0
+    imu.orientation.w = 1.0
+    rng = np.random.default_rng(0)
+    # Real time: stamps are wall-clock receipt times, so the gap jitters (here +-0.5 ms).
+    jitter = np.zeros(100_000, dtype=np.int64) if lockstep else \
+        rng.integers(-500_000, 500_000, 100_000)
+
+    def stamp(k: int) -> int:
+        return 1_000_000_000 + k * PERIOD_NS + int(jitter[k % len(jitter)])
+
+    def step(k: int) -> None:
+        command.header.stamp = ns_to_stamp(stamp(k - 1))
+        node._on_command(command)
+        depth.header.stamp = imu.header.stamp = ns_to_stamp(stamp(k))
+        node._on_depth(depth)
+        node._on_imu(imu)
+    t.measure(f'observer one sample, {mode} (_on_command k-1, _on_depth k, _on_imu k)', step)
+    base = 10_000_000
+
+    def depth_only(k: int) -> None:
+        command.header.stamp = ns_to_stamp(stamp(base + k - 1))
+        node.runner.add_command(stamp(base + k - 1), 0.0)
+        depth.header.stamp = ns_to_stamp(stamp(base + k))
+        node._on_depth(depth)
+    t.measure(f'  _on_depth (estimate + publish), {mode}', depth_only)
+    observer = node.runner.observer
+    dt = 0.01 + (0.0 if lockstep else 0.0003)
+    t.measure(f'  luenberger._discretization({dt * 1e3:g} ms) + update',
+              lambda k: observer.update(node.runner._last_measurement, 0.0,
+                                        dt + (0.0 if lockstep else k * 1e-9)))
+    node.destroy_node()
+
+
+def controller_costs(t: Timing, context: rclpy.Context) -> None:
+    node = ControllerNode(context=context, parameter_overrides=params(
+        {'use_sim_time': True, 'controller': 'lqr'}))
+
+    def on_state(k: int) -> None:
+        node._on_state(state_to_odometry([0.5, 0.01, 0.0, 0.0], 1_000_000_000 + k * PERIOD_NS))
+    t.measure('controller _on_state incl. building the Odometry (law, publish)', on_state)
+    t.measure('  state_to_odometry (the part of the line above that is not the node)',
+              lambda k: state_to_odometry([0.5, 0.01, 0.0, 0.0], k))
+    t.measure('controller _on_timer (staleness check)', lambda k: node._on_timer())
+    node.destroy_node()
+
+
+def executor_costs(t: Timing, context: rclpy.Context) -> None:
+    """One wake-up of a SingleThreadedExecutor holding one node, dispatching a no-op."""
+    nodes = {
+        'sim (lockstep)': lambda: SimNode(context=context,
+                                          parameter_overrides=params({'lockstep': True})),
+        'observer (use_sim_time)': lambda: ObserverNode(
+            context=context, parameter_overrides=params({'use_sim_time': True})),
+        'controller (use_sim_time)': lambda: ControllerNode(
+            context=context, parameter_overrides=params({'use_sim_time': True})),
+        'bare node, 1 subscription': lambda: _bare(context),
+    }
+    for label, factory in nodes.items():
+        node = factory()
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        guard = node.create_guard_condition(lambda: None)
+
+        def wake(k: int) -> None:
+            guard.trigger()
+            executor.spin_once(timeout_sec=0)
+        entities = (len(list(node.subscriptions)), len(list(node.timers)),
+                    len(list(node.services)), len(list(node.guards)))
+        t.measure(f'executor wake-up, {label}: subs/timers/services/guards {entities}', wake)
+        executor.shutdown()
+        node.destroy_node()
+
+
+def _bare(context: rclpy.Context) -> Node:
+    node = Node('bare_relay', context=context)
+    node.create_subscription(Odometry, 'state_estimate', lambda msg: None, SUITE_QOS)
+    node.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS)
+    return node
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--calls', type=int, default=2000, help='timed calls per item')
+    args = parser.parse_args(argv)
+    print('per-callback costs (us), in-process, no DDS peers; OPENBLAS_NUM_THREADS='
+          f'{os.environ.get("OPENBLAS_NUM_THREADS", "unset")}')
+    print('machine:')
+    print_machine_info()
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=_private_domain())
+    timing = Timing(args.calls)
+    try:
+        sim_costs(timing, context)
+        observer_costs(timing, context, lockstep=True)
+        observer_costs(timing, context, lockstep=False)
+        controller_costs(timing, context)
+        executor_costs(timing, context)
+    finally:
+        rclpy.try_shutdown(context=context)
+    print()
+    print_table(['callback', 'wall median us', 'wall p90 us', 'CPU us/call (all threads)'],
+                timing.rows)
+    return 0
+
+
+def _private_domain() -> int:
+    from auv_tools.launching import isolate_this_process
+    return isolate_this_process()
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
