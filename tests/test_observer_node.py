@@ -35,7 +35,13 @@ def test_observer_parameters_are_validated_and_switching_reinitialises():
         assert not result.successful and 'left half plane' in result.reason
         result = set_many(observer='kalman')
         assert not result.successful and 'luenberger' in result.reason and 'none' in result.reason
+        # The thesis's full-order HGO coefficients (4.97) are not Hurwitz: refused with roots.
+        result = set_many(hgo_full__coefficients=[1, 2, 3, 4])
+        assert not result.successful and '0.5085' in result.reason, result.reason
+        result = set_many(observer='hgo_full', hgo_full__eps=0.0)
+        assert not result.successful and 'hgo_full.eps' in result.reason, result.reason
         np.testing.assert_array_equal(observer.runner.observer.gain, gain)
+        assert observer.observer_name == 'luenberger'
 
         harness.spin_until(lambda: monitor.latest_truth_time() >= 0.2)
         assert set_many(luenberger__poles=[-3, -4, -5, -6]).successful   # integers accepted
