@@ -318,8 +318,8 @@ class ControllerNode(Node):
     def _check_envelope(self, law: ControlLaw) -> ControlLaw:
         """The law to use for this state: the running one, or the fallback (latched) when the
         running one has left the envelope."""
-        if law is self.fallback:
-            return law
+        if law is self.fallback or law.name == self.fallback.name:
+            return law                        # nothing else to fall back to
         reason = self.envelope.violation(law, self.state)
         if reason is None:
             return law
