@@ -47,6 +47,9 @@ class Comparison:
 
 
 SINE = (1.0, 20.0)
+OFF_BY_HALF_METRE = {'initialize_from_measurement': False,
+                     'initial_estimate': [0.5, 0.0, 0.0, 0.0]}
+THESIS_4_15_GAINS = {'feedback_linearization.f1': 0.3, 'feedback_linearization.f2': 0.8}
 COMPARISONS = (
     Comparison('3.10 / 3.11', 'Linear designs, state feedback and with the Luenberger observer',
                'remus_thesis', (
@@ -108,23 +111,32 @@ COMPARISONS = (
              'tracking error is measured after 15 s.'),
     Comparison('4.11 - 4.13', 'Reduced-order HGO (4.94) with depth, pitch and pitch rate',
                'remus_min_phase', tuple(
-                   Run(f'{law} + hgo_reduced eps {eps}', law, 'hgo_reduced',
-                       observer_params={'hgo_reduced.eps': eps},
-                       claim=claim if eps == best else '')
-                   for law, best, claim in (
+                   run for law, best, claim in (
                        ('inverse_optimal', 0.005, 'most accurate at eps = 0.005 (4.12)'),
                        ('smc', 0.001, 'most accurate at eps = 0.001 (4.13)'),
                        ('robust_optimal_tracking', 0.05, 'most accurate at eps = 0.05 (4.14)'))
-                   for eps in (0.05, 0.005, 0.001))),
+                   for run in (Run(f'{law}, true state', law), *(
+                       Run(f'{law} + hgo_reduced eps {eps}', law, 'hgo_reduced',
+                           observer_params={'hgo_reduced.eps': eps, **OFF_BY_HALF_METRE},
+                           claim=claim if eps == best else '')
+                       for eps in (0.05, 0.005, 0.001)))),
+               note='The observers start 0.5 m off in depth (x_hat(0) = [0.5, 0, 0, 0]); '
+                    'started from the measurement they are exact at once in this noise-free '
+                    'setting, which makes the comparison empty.'),
     Comparison('4.14 / 4.15', 'Full-order HGO (4.97) from depth alone', 'remus_min_phase', (
+        Run('v = -0.3 xi1 - 0.8 xi2, true state', 'feedback_linearization',
+            controller_params=THESIS_4_15_GAINS),
         Run('v = -0.3 xi1 - 0.8 xi2 + hgo_full', 'feedback_linearization', 'hgo_full',
-            controller_params={'feedback_linearization.f1': 0.3,
-                               'feedback_linearization.f2': 0.8},
+            controller_params=THESIS_4_15_GAINS, observer_params=OFF_BY_HALF_METRE,
             claim='stabilises in 15 s'),
         Run('SMC + inverse optimal + hgo_full', 'robust_optimal_tracking', 'hgo_full',
-            claim='stabilises in 10 s'),
+            observer_params=OFF_BY_HALF_METRE, claim='stabilises in 10 s'),
+        Run('SMC + inverse optimal + hgo_full, 1 m off', 'robust_optimal_tracking', 'hgo_full',
+            observer_params={'initialize_from_measurement': False,
+                             'initial_estimate': [0.0, 0.0, 0.0, 0.0]}),
     ), note='The thesis\'s coefficients a = 1, 2, 3, 4 are not Hurwitz and are refused; the '
-            'runs use the default coefficients of hgo_full (docs/model.md).'),
+            'runs use the default coefficients (s + 1)^4 with eps = 0.05 (docs/observers.md). '
+            'The observer starts 0.5 m off in depth, and in the last run 1 m off.'),
 )
 
 
@@ -147,6 +159,7 @@ def measure(comparison: Comparison, run: Run) -> dict:
            'max_pitch_deg': float(np.degrees(np.abs(truth[:, 1]).max())),
            'peak': peak_abs(d), 'effort': float(np.sum(d ** 2) * (t[1] - t[0])),
            'final': float(abs(depth[-1]))}
+    row['diverged'] = bool(abs(depth[-1]) > 0.5 or not np.all(np.isfinite(depth)))
     if comparison.sine is None:
         row['settling'] = settling_time(t, depth, 0.0)
         row['overshoot'] = overshoot_percent(depth, 0.0)
@@ -183,6 +196,11 @@ def table(comparison: Comparison, rows: list[dict]) -> list[str]:
                 if 'estimate_rms' in row else 'true state'
             first = [_fmt(row['tracking_percent'], 3, ' %')] if tracking else [
                 _fmt(row['settling'], 2, ' s'), _fmt(row['overshoot'], 1, ' %')]
+            if row['diverged']:
+                first[0] = f'DIVERGED (final depth {row["final"]:.3g} m)'
+            elif row['max_pitch_deg'] > 60.0:
+                first[0] += ' (pitch past the 60 deg envelope: fallback engaged)'
+
             cells = [run.label, *first, _fmt(row['peak'], 2, ' rad'),
                      _fmt(row['effort'], 2, ' rad^2 s'), _fmt(row['max_pitch_deg'], 1, ' deg'),
                      estimate, run.claim]
