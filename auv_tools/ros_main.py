@@ -31,7 +31,10 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         node = factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        # A bounded wait returns to the interpreter at least every 0.1 s, so the signal handler
+        # runs even when nothing arrives (a stopped lockstep sim freezes the sim clock).
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigurationError as exc:

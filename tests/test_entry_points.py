@@ -78,3 +78,13 @@ def test_a_node_refuses_a_bad_configuration_without_a_traceback(tmp_path):
                          log_dir=tmp_path)
     assert process.process.wait(timeout=30) == 2
     assert 'expected 4 poles' in process.output()
+
+
+def test_the_demo_runs_the_lockstep_loop_from_the_entry_points_and_stops_cleanly(capsys):
+    """`make demo`'s path, shortened: after the sim stops, the sim clock is frozen and nothing
+    arrives; Ctrl-C must still stop every node with exit code 0."""
+    from auv_tools.demo import main as demo_main
+    assert demo_main(['--duration', '3']) == 0
+    table = capsys.readouterr().out
+    assert '300 control steps' in table
+    assert '| lqr        | luenberger |' in table
