@@ -3,6 +3,7 @@ remaps and a namespace; one real-time run at 100 Hz (no timing thresholds assert
 
 from __future__ import annotations
 
+import subprocess
 import time
 from pathlib import Path
 
@@ -68,15 +69,24 @@ def test_real_time_loop_closes_at_100_hz(tmp_path):
     assert codes == [0, 0, 0]
 
 
+def exit_code(process, timeout: float = 30.0) -> int | None:
+    """The exit code, or None (and the process stopped) if it is still running."""
+    try:
+        return process.process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.stop()
+        return None
+
+
 def test_a_node_refuses_a_bad_configuration_without_a_traceback(tmp_path):
     process = start_node('auv_sim_node', {'vehicle_profile': 'remus_9000'}, log_dir=tmp_path)
-    assert process.process.wait(timeout=30) == 2
+    assert exit_code(process) == 2
     output = process.output()
     assert 'unknown vehicle profile' in output and 'remus_thesis' in output
     assert 'Traceback' not in output
     process = start_node('auv_controller_node', {'pole_placement.poles': [1.0, 2.0]},
                          log_dir=tmp_path)
-    assert process.process.wait(timeout=30) == 2
+    assert exit_code(process) == 2
     assert 'expected 4 poles' in process.output()
 
 
