@@ -11,7 +11,7 @@ from setuptools import find_packages, setup
 
 package_name = 'auv_diving_control'
 python_packages = ['auv_model', 'auv_sim_node', 'auv_observer_node', 'auv_controller_node',
-                   'auv_tools']
+                   'auv_tools', 'auv_bag']
 here = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -51,6 +51,7 @@ setup(
             'auv_observer_node = auv_observer_node.node:main',
             'auv_controller_node = auv_controller_node.node:main',
             'auv_demo = auv_tools.demo:main',
+            'auv_bag = auv_bag.cli:main',
         ],
     },
 )

@@ -1,0 +1,184 @@
+"""`auv_bag` as a user runs it: refusals, SIGINT (clean close) and SIGKILL (salvage), and
+`info`/`reindex` on truncated and corrupted files."""
+
+from __future__ import annotations
+
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+import yaml
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from auv_bag.bag_info import info_text, load, reindex
+from auv_bag.bagfile import BagWriter
+from auv_bag.scan import OP_CHUNK, iter_records, scan
+from auv_tools.launching import entry_point
+from auv_tools.messages import SUITE_QOS, stern_plane_message
+
+
+def auv_bag(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
+    return subprocess.run([entry_point('auv_bag'), *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.fixture()
+def written_bag(tmp_path) -> Path:
+    """A 40-chunk bag written without ROS (2000 messages on one topic)."""
+    writer = BagWriter(tmp_path / 'bag', chunk_size=4096)
+    writer.add_topic('/stern_plane', 'sensor_msgs/msg/JointState', [])
+    from rclpy.serialization import serialize_message
+    for i in range(2000):
+        data = serialize_message(stern_plane_message(0.001 * i, i * 10_000_000))
+        writer.write('/stern_plane', data, i * 10_000_000 + 5, i * 10_000_000)
+    writer.close()
+    return tmp_path / 'bag'
+
+
+def test_refuses_existing_output(tmp_path):
+    (tmp_path / 'taken').mkdir()
+    (tmp_path / 'taken' / 'keep.txt').write_text('mine')
+    result = auv_bag('record', '-o', str(tmp_path / 'taken'))
+    assert result.returncode != 0
+    assert 'already exists' in result.stderr
+    assert [p.name for p in (tmp_path / 'taken').iterdir()] == ['keep.txt']
+
+
+def test_refuses_unknown_topic_and_unwritable_directory(tmp_path):
+    result = auv_bag('record', '-o', str(tmp_path / 'new'), '--topics', 'depth', 'nonsense')
+    assert result.returncode != 0
+    assert "unknown topic 'nonsense'" in result.stderr
+    result = auv_bag('record', '-o', str(tmp_path / 'missing' / 'new'))
+    assert result.returncode != 0 and 'does not exist' in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_truncated_file_is_salvaged(written_bag, tmp_path):
+    data = (written_bag / 'bag_0.mcap').read_bytes()
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes(data[:int(len(data) * 0.6)])
+    result = auv_bag('info', str(cut))
+    assert result.returncode == 0, result.stderr
+    salvaged = scan(cut).message_count
+    assert 0 < salvaged < 2000
+    assert f'file truncated after {salvaged} messages' in result.stdout
+    assert 'the last chunk is incomplete' in result.stdout
+    # A bag directory without metadata.yaml: reindex rebuilds it from what is left.
+    shutil.copytree(written_bag, tmp_path / 'dir')
+    (tmp_path / 'dir' / 'metadata.yaml').unlink()
+    (tmp_path / 'dir' / 'bag_0.mcap').write_bytes(data[:int(len(data) * 0.6)])
+    assert 'no metadata.yaml' in info_text(load(tmp_path / 'dir'))
+    assert auv_bag('reindex', str(tmp_path / 'dir')).returncode == 0
+    info = yaml.safe_load((tmp_path / 'dir' / 'metadata.yaml').read_text())
+    assert info['rosbag2_bagfile_information']['message_count'] == salvaged
+
+
+def test_corrupted_chunk_is_reported_and_the_rest_salvaged(written_bag, tmp_path):
+    data = bytearray((written_bag / 'bag_0.mcap').read_bytes())
+    chunks = [(begin, end) for _, opcode, begin, end in iter_records(data, 8, len(data))
+              if opcode == OP_CHUNK]
+    assert len(chunks) > 10
+    begin, end = chunks[len(chunks) // 2]
+    middle = (begin + end) // 2                   # inside the compressed records
+    data[middle:middle + 32] = bytes(b ^ 0xFF for b in data[middle:middle + 32])
+    broken = tmp_path / 'broken.mcap'
+    broken.write_bytes(bytes(data))
+    result = auv_bag('info', str(broken))
+    assert result.returncode == 0, result.stderr
+    assert f'chunk at byte {begin - 9} is corrupt' in result.stdout
+    salvaged = scan(broken).message_count
+    assert 1900 < salvaged < 2000                 # only that chunk is lost
+    not_mcap = tmp_path / 'junk.mcap'
+    not_mcap.write_bytes(b'not an mcap file at all')
+    result = auv_bag('info', str(not_mcap))
+    assert result.returncode != 0 and 'not an MCAP file' in result.stderr
+
+
+class Talker(Node):
+    def __init__(self, context) -> None:
+        super().__init__('bag_test_talker', context=context)
+        self.publisher = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS)
+        self.sent = 0
+        self.create_timer(0.002, self.tick)
+
+    def tick(self) -> None:
+        self.sent += 1
+        self.publisher.publish(stern_plane_message(0.01 * self.sent, self.sent * 1_000_000))
+
+
+def _record_while_talking(tmp_path: Path, stop: signal.Signals) -> tuple[Path, int, str]:
+    bag = tmp_path / 'live'
+    process = subprocess.Popen([entry_point('auv_bag'), 'record', '-o', str(bag),
+                                '--topics', 'stern_plane_cmd', '--chunk-size', '2048'],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    talker = Talker(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(talker)
+    try:
+        start = time.monotonic()
+        while time.monotonic() - start < 20.0:
+            executor.spin_once(timeout_sec=0.01)
+            if talker.publisher.get_subscription_count() and talker.sent > 1200:
+                break
+        assert talker.publisher.get_subscription_count() == 1, 'the recorder never subscribed'
+        process.send_signal(stop)
+        output, _ = process.communicate(timeout=20)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        executor.shutdown()
+        talker.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return bag, process.returncode, output
+
+
+@pytest.mark.ros
+def test_sigint_closes_the_bag(tmp_path):
+    bag, code, output = _record_while_talking(tmp_path, signal.SIGINT)
+    assert code == 0, output
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    written = info['message_count']
+    assert written > 100
+    assert f'written {written:>7}' in output
+    result = scan(bag / 'live_0.mcap')
+    assert result.complete and not result.problems and result.message_count == written
+
+
+@pytest.mark.ros
+def test_sigkill_leaves_salvageable_chunks(tmp_path):
+    bag, code, output = _record_while_talking(tmp_path, signal.SIGKILL)
+    assert code == -signal.SIGKILL
+    assert not (bag / 'metadata.yaml').exists()
+    result = auv_bag('info', str(bag))
+    assert result.returncode == 0, result.stderr
+    assert 'no metadata.yaml' in result.stdout and 'file truncated after' in result.stdout
+    salvaged = scan(bag / 'live_0.mcap').message_count
+    assert salvaged > 100
+    metadata = reindex(bag)
+    assert metadata.message_count == salvaged
+    assert metadata.topics[0].name == '/stern_plane_cmd'
+    assert metadata.topics[0].type_description_hash.startswith('RIHS01_')
+
+
+def test_split_by_size_reads_back_with_rosbags(tmp_path):
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import Reader
+    writer = BagWriter(tmp_path / 'split', compression='none', chunk_size=2048,
+                       max_bag_size=20_000)
+    writer.add_topic('/stern_plane', 'sensor_msgs/msg/JointState', [])
+    for i in range(1000):
+        writer.write('/stern_plane', serialize_message(stern_plane_message(0.0, i)), i, i)
+    metadata = writer.close()
+    names = [f.path for f in metadata.files]
+    assert len(names) > 2 and names[:2] == ['split_0.mcap', 'split_1.mcap']
+    assert sum(f.message_count for f in metadata.files) == 1000
+    with Reader(tmp_path / 'split') as reader:
+        assert sum(1 for _ in reader.messages()) == 1000
