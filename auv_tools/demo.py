@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -14,19 +16,21 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from auv_model.metrics import step_metrics
-from auv_tools.launching import NodeProcess, isolate_this_process, start_node
+from auv_tools.launching import NodeProcess, entry_point, isolate_this_process, start_node
 from auv_tools.monitor import LoopMonitor
 
-CONFIG = Path(__file__).resolve().parent.parent / 'config'
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / 'config'
 
 
 def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Path,
-                    wall_timeout: float = 300.0, sim_parameters: dict | None = None
-                    ) -> tuple[LoopMonitor, list[NodeProcess], float]:
-    """Run the loop in lockstep until the sim reaches `duration`; returns the monitor (still
-    holding its data), the stopped processes and the wall time of the run."""
-    sim = {'lockstep': True, 'end_time': duration, 'lockstep_min_subscribers': 1,
-           **(sim_parameters or {})}
+                    wall_timeout: float = 300.0, sim_parameters: dict | None = None,
+                    bag: Path | None = None) -> tuple[LoopMonitor, list[NodeProcess], float]:
+    """Run the loop in lockstep until the sim reaches `duration`, recording it to `bag` if
+    given; returns the monitor (still holding its data), the stopped processes and the wall
+    time of the run."""
+    sim = {'lockstep': True, 'end_time': duration,
+           'lockstep_min_subscribers': 1 if bag is None else 2, **(sim_parameters or {})}
     params_file = str(CONFIG / 'lockstep.yaml')
     remaps = {} if observer != 'none' else {'state_estimate': 'ground_truth'}
     context = rclpy.Context()
@@ -34,7 +38,8 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
     monitor = LoopMonitor(context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(monitor)
-    processes = [
+    processes = [] if bag is None else [start_recorder(bag, log_dir)]
+    processes += [
         start_node('auv_sim_node', sim, log_dir=log_dir, params_file=params_file),
         start_node('auv_observer_node', {'observer': observer}, log_dir=log_dir,
                    params_file=params_file),
@@ -56,12 +61,23 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
         for _ in range(5):                           # drain what is still in flight
             executor.spin_once(timeout_sec=0.05)
     finally:
-        for process in processes:
+        for process in reversed(processes):          # the recorder last: it sees everything
             process.stop()
         executor.shutdown()
         monitor.destroy_node()
         rclpy.try_shutdown(context=context)
     return monitor, processes, wall
+
+
+def start_recorder(bag: Path, log_dir: Path) -> NodeProcess:
+    """`auv_bag record -o BAG --use-sim-time` as a subprocess (its log in log_dir)."""
+    log_path = log_dir / 'auv_bag_record.log'
+    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    with open(log_path, 'w') as log:
+        process = subprocess.Popen([entry_point('auv_bag'), 'record', '-o', str(bag),
+                                    '--use-sim-time'], stdout=log, stderr=subprocess.STDOUT,
+                                   env=env, stdin=subprocess.DEVNULL)
+    return NodeProcess('auv_bag record', process, log_path)
 
 
 def metrics_row(monitor: LoopMonitor, controller: str, observer: str) -> list[str]:
@@ -92,7 +108,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--controller', default='lqr')
     parser.add_argument('--observer', default='luenberger')
     parser.add_argument('--duration', type=float, default=30.0, help='vehicle time (s)')
+    parser.add_argument('--bag', help='record the run into this bag directory (default: '
+                        'runs/demo-<date>-<time>; "none" to not record)')
     args = parser.parse_args(argv)
+    if args.bag is None:
+        args.bag = str(ROOT / 'runs' / time.strftime('demo-%Y%m%d-%H%M%S'))
+    bag = None if args.bag == 'none' else Path(args.bag)
+    if bag is not None:
+        bag.parent.mkdir(parents=True, exist_ok=True)
     domain = isolate_this_process()
     log_dir = Path(tempfile.mkdtemp(prefix='auv_demo_'))
     print(f'lockstep run on ROS_DOMAIN_ID {domain}: {args.controller} + {args.observer}, '
@@ -100,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
           f'noise, no fin limit); node logs in {log_dir}', flush=True)
     try:
         monitor, processes, wall = run_closed_loop(args.controller, args.observer,
-                                                   args.duration, log_dir)
+                                                   args.duration, log_dir, bag=bag)
     except (TimeoutError, RuntimeError) as exc:
         print(f'demo failed: {exc}', file=sys.stderr)
         return 1
@@ -112,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'{steps} control steps in {wall:.2f} s wall ({wall / max(steps, 1) * 1e3:.2f} ms '
           'per step)\n')
     print_table([metrics_row(monitor, args.controller, args.observer)])
+    if bag is not None:
+        print(f'\nrecorded to {bag} (inspect with `.venv/bin/auv_bag info {bag}`)')
     bad = [p for p in processes if p.returncode != 0]
     for process in bad:
         print(f'{process.name} exited with {process.returncode}; see {process.log_path}',

@@ -44,6 +44,7 @@ class Comparison:
     duration: float = 30.0
     note: str = ''
     sine: tuple[float, float] | None = None      # (amplitude, period) of a tracked sine
+    findings: str = ''                           # where the measurement and the thesis differ
 
 
 SINE = (1.0, 20.0)
@@ -68,7 +69,14 @@ COMPARISONS = (
                ),
                note='The observer starts from the first depth measurement (the node default), '
                     'or at x_hat = 0 (a 1 m depth error) where stated; the thesis gives no '
-                    'initial estimate.'),
+                    'initial estimate.',
+               findings='Pole placement settles faster than the thesis says and LQR overshoots '
+                        'far less than its 17-18 %; the thesis\'s initial state and sample rate '
+                        'are unknown. The ranking of effort holds (LQR uses about 1/25 of pole '
+                        'placement\'s integral effort). Started from the measurement the '
+                        'observer changes nothing visible; started 1 m off, the nonlinear '
+                        'transient is violent (pitch near 90 deg): the linear observer is only '
+                        'accurate near the origin.'),
     Comparison('4.3 / 4.4', 'Normal-form laws, state feedback', 'remus_min_phase', (
         Run('feedback linearization', 'feedback_linearization',
             claim='40 s, overshoot about 1 % (4.4; 4.3.1 says 35 s, 0.63 %)'),
@@ -77,7 +85,11 @@ COMPARISONS = (
             claim='overshoot 1.9 %, within 15 s'),
         Run('optimal', 'optimal', claim='40 s, about 1 %; least effort'),
         Run('optimal + SMC', 'optimal_smc', claim='overshoot 2.1 %, within 15 s; "the best"'),
-    )),
+    ), findings='The normal-form laws settle much faster than the thesis\'s 35-40 s (f1 = 8, '
+                'f2 = 6 place the xi poles at -2 and -4: 2.3 s), with no overshoot, at the '
+                'price of tens of radians of stern plane (no fin limit). SMC alone does not '
+                'overshoot either. The printed 4.24-4.51 put v outside 1/(C15 cos eta1), '
+                'which would diverge (docs/control_laws.md); these runs use the corrected law.'),
     Comparison('4.5 - 4.7', 'Lyapunov redesign, without and with input uncertainty',
                'remus_min_phase', (
                    Run('Lyapunov redesign', 'lyapunov_redesign',
@@ -90,11 +102,15 @@ COMPARISONS = (
                        sim_params={'input_uncertainty': 0.1,
                                    'parameter_uncertainty_percent': 20.0, 'seed': 1},
                        claim='(not in the thesis)'),
-               )),
+               ), findings='Faster (6.6 s) and without overshoot; the input uncertainty of 0.1 '
+                           'rad leaves a residual of about 0.1 mm, far inside the 4 % claimed. '
+                           'Its effort is the largest of all laws here (no fin limit).'),
     Comparison('4.8 / 4.9', 'Inverse optimal vs Lyapunov redesign', 'remus_min_phase', (
         Run('inverse optimal', 'inverse_optimal', claim='8 s, overshoot < 0.6 %, low effort'),
         Run('Lyapunov redesign', 'lyapunov_redesign', claim='8 s, overshoot 1.2 %'),
-    )),
+    ), findings='Inverse optimal with the thesis\'s q is v = -xi1 - xi2, whose closed loop '
+                's^2 + s + 1 must overshoot 16.3 %: the claimed < 0.6 % is impossible. It does '
+                'use far less effort than the Lyapunov redesign, as claimed.'),
     Comparison('4.10', 'Tracking a sine with the robust optimal law (4.91)', 'remus_min_phase', (
         Run('robust optimal tracking', 'robust_optimal_tracking',
             controller_params={'reference.type': 'sine', 'reference.amplitude': SINE[0],
@@ -108,7 +124,10 @@ COMPARISONS = (
             claim='(not in the thesis)'),
     ), duration=40.0, sine=SINE,
         note='Reference r = 1 m sin(2 pi t / 20 s) from the controller\'s generator; the '
-             'tracking error is measured after 15 s.'),
+             'tracking error is measured after 15 s.',
+        findings='The claim holds with a wide margin once the law uses the tracking error and '
+                 'r\'\' (4.91 as printed uses xi2 and no r\'\', and lags by 55 % of the '
+                 'amplitude). LQR, a regulator, follows with a large phase lag.'),
     Comparison('4.11 - 4.13', 'Reduced-order HGO (4.94) with depth, pitch and pitch rate',
                'remus_min_phase', tuple(
                    run for law, best, claim in (
@@ -122,7 +141,12 @@ COMPARISONS = (
                        for eps in (0.05, 0.005, 0.001)))),
                note='The observers start 0.5 m off in depth (x_hat(0) = [0.5, 0, 0, 0]); '
                     'started from the measurement they are exact at once in this noise-free '
-                    'setting, which makes the comparison empty.'),
+                    'setting, which makes the comparison empty.',
+               findings='With pitch and pitch rate measured, the reduced HGO recovers the state '
+                        'feedback response for every eps tried; smaller eps gives a smaller '
+                        'estimation error (no noise here), so the thesis\'s preference for '
+                        'eps = 0.05 with the robust law (4.14) is not reproduced. The peaking '
+                        'shows in the peak stern plane of the SMC runs.'),
     Comparison('4.14 / 4.15', 'Full-order HGO (4.97) from depth alone', 'remus_min_phase', (
         Run('v = -0.3 xi1 - 0.8 xi2, true state', 'feedback_linearization',
             controller_params=THESIS_4_15_GAINS),
@@ -136,7 +160,12 @@ COMPARISONS = (
                              'initial_estimate': [0.0, 0.0, 0.0, 0.0]}),
     ), note='The thesis\'s coefficients a = 1, 2, 3, 4 are not Hurwitz and are refused; the '
             'runs use the default coefficients (s + 1)^4 with eps = 0.05 (docs/observers.md). '
-            'The observer starts 0.5 m off in depth, and in the last run 1 m off.'),
+            'The observer starts 0.5 m off in depth, and in the last run 1 m off.',
+        findings='hgo_full is only locally convergent in closed loop: from a 0.5 m depth error '
+                 'the slow law of 4.15 loses the vehicle during the peaking transient, and from '
+                 '1 m the robust law does too (docs/observers.md has the analysis). Started '
+                 'from the measurement, every law converges with it '
+                 '(tests/test_law_observer_matrix.py).'),
 )
 
 
@@ -159,7 +188,7 @@ def measure(comparison: Comparison, run: Run) -> dict:
            'max_pitch_deg': float(np.degrees(np.abs(truth[:, 1]).max())),
            'peak': peak_abs(d), 'effort': float(np.sum(d ** 2) * (t[1] - t[0])),
            'final': float(abs(depth[-1]))}
-    row['diverged'] = bool(abs(depth[-1]) > 0.5 or not np.all(np.isfinite(depth)))
+    row['diverged'] = bool(not np.all(np.isfinite(truth)) or np.abs(depth).max() > 10.0)
     if comparison.sine is None:
         row['settling'] = settling_time(t, depth, 0.0)
         row['overshoot'] = overshoot_percent(depth, 0.0)
@@ -233,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
         out += [f'## Figures {comparison.figures}: {comparison.title}', '',
                 f'Vehicle `{comparison.profile}`, {comparison.duration:g} s of vehicle time.'
                 + (f' {comparison.note}' if comparison.note else ''), '',
-                *table(comparison, rows), '']
+                *table(comparison, rows), '',
+                *([comparison.findings, ''] if comparison.findings else [])]
     Path(args.output).write_text('\n'.join(out) + '\n')
     print(f'wrote {args.output}', file=sys.stderr)
     return 0

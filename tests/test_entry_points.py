@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from rclpy.executors import SingleThreadedExecutor
 
 from auv_tools.launching import start_node
@@ -90,11 +91,20 @@ def test_a_node_refuses_a_bad_configuration_without_a_traceback(tmp_path):
     assert 'expected 4 poles' in process.output()
 
 
-def test_the_demo_runs_the_lockstep_loop_from_the_entry_points_and_stops_cleanly(capsys):
+def test_the_demo_runs_the_lockstep_loop_from_the_entry_points_and_stops_cleanly(capsys,
+                                                                                 tmp_path):
     """`make demo`'s path, shortened: after the sim stops, the sim clock is frozen and nothing
-    arrives; Ctrl-C must still stop every node with exit code 0."""
+    arrives; Ctrl-C must still stop every node (and the recorder) with exit code 0."""
     from auv_tools.demo import main as demo_main
-    assert demo_main(['--duration', '3']) == 0
+    bag = tmp_path / 'demo_bag'
+    assert demo_main(['--duration', '3', '--bag', str(bag)]) == 0
     table = capsys.readouterr().out
     assert '300 control steps' in table
     assert '| lqr        | luenberger |' in table
+    assert f'recorded to {bag}' in table
+    metadata = yaml.safe_load((bag / 'metadata.yaml').read_text())
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in metadata['rosbag2_bagfile_information']['topics_with_message_count']}
+    # 301 samples; the t = 0 sample is re-sent every 0.2 s until the loop closes, so a few
+    # identical repeats of it are recorded too.
+    assert 301 <= counts['/ground_truth'] <= 340 and counts['/stern_plane_cmd'] >= 300
