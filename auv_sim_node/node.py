@@ -90,6 +90,11 @@ SIM_PARAMETERS = (
               'lockstep: stay at t = 0 until ground_truth has at least this many subscribers '
               '(so a recorder or monitor sees the whole run)', minimum=0, maximum=100,
               read_only=True),
+    ParamSpec('lockstep_start_delay', 'double', 0.0,
+              'lockstep: once the loop has closed at t = 0, keep re-sending the first sample '
+              'for this many wall seconds before advancing, so that late DDS matches (a '
+              'recorder\'s subscription to the commands) complete first', minimum=0.0,
+              maximum=60.0, read_only=True),
     ParamSpec('end_time', 'double', 0.0,
               'vehicle time (s) at which the simulation stops advancing; 0 = never',
               minimum=0.0, maximum=1e9, read_only=True),
@@ -123,6 +128,8 @@ class SimNode(Node):
         self.lockstep = p('lockstep')
         self.lockstep_timeout = p('lockstep_timeout')
         self.min_subscribers = p('lockstep_min_subscribers')
+        self.start_delay = p('lockstep_start_delay')
+        self._loop_closed_at: float | None = None     # wall time the t = 0 answer came
         self.step = 0
         self.command = 0.0                 # last valid command, held (zero-order hold)
         self.rejected: Counter[str] = Counter()
@@ -275,7 +282,14 @@ class SimNode(Node):
             self._lockstep_advance()
 
     def _audience_ready(self) -> bool:
-        return self.truth_pub.get_subscription_count() >= self.min_subscribers
+        """At t = 0: enough ground_truth subscribers, and the start delay has passed since the
+        loop first closed."""
+        if self.truth_pub.get_subscription_count() < self.min_subscribers:
+            return False
+        now = time.monotonic()
+        if self._loop_closed_at is None:
+            self._loop_closed_at = now
+        return now - self._loop_closed_at >= self.start_delay
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         changes = {p.name: p.value for p in parameters if p.name in _PLANT_TUNABLES}

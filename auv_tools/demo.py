@@ -30,7 +30,8 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
     given; returns the monitor (still holding its data), the stopped processes and the wall
     time of the run."""
     sim = {'lockstep': True, 'end_time': duration,
-           'lockstep_min_subscribers': 1 if bag is None else 2, **(sim_parameters or {})}
+           'lockstep_min_subscribers': 1 if bag is None else 2,
+           'lockstep_start_delay': 0.0 if bag is None else 1.0, **(sim_parameters or {})}
     params_file = str(CONFIG / 'lockstep.yaml')
     remaps = {} if observer != 'none' else {'state_estimate': 'ground_truth'}
     context = rclpy.Context()

@@ -41,5 +41,9 @@ auv_sim:
     # lockstep: stay at t = 0 until ground_truth has at least this many subscribers (so a
     #   recorder or monitor sees the whole run) [read-only]
     lockstep_min_subscribers: 0
+    # lockstep: once the loop has closed at t = 0, keep re-sending the first sample for this
+    #   many wall seconds before advancing, so that late DDS matches (a recorder's
+    #   subscription to the commands) complete first [read-only]
+    lockstep_start_delay: 0.0
     # vehicle time (s) at which the simulation stops advancing; 0 = never [read-only]
     end_time: 0.0
