@@ -1,4 +1,4 @@
-"""`auv_bag record|info|reindex`: the command-line front end."""
+"""`auv_bag record|info|reindex|play|reestimate`: the command-line front end."""
 
 from __future__ import annotations
 
@@ -39,7 +39,96 @@ def _parser() -> argparse.ArgumentParser:
     info.add_argument('bag')
     reindex = verbs.add_parser('reindex', help='rebuild metadata.yaml from the .mcap files')
     reindex.add_argument('bag')
+    play = verbs.add_parser('play', help='republish a rosbag2 MCAP bag with its recorded timing',
+                            epilog='ROS arguments follow --ros-args (e.g. -r __ns:=/auv1).')
+    play.add_argument('bag', help='bag directory or .mcap file')
+    play.add_argument('--rate', type=float, default=1.0, help='playback speed (default 1)')
+    play.add_argument('--loop', action='store_true', help='repeat until Ctrl-C')
+    play.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics')
+    play.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
+                      help='publish topic FROM as TO (repeatable)')
+    play.add_argument('--start-offset', type=float, default=0.0, metavar='SECONDS',
+                      help='start this many seconds (bag time) after the first message')
+    play.add_argument('--clock', type=float, nargs='?', const=100.0, default=0.0,
+                      metavar='HZ', help='publish /clock from the bag time at HZ of wall time '
+                      '(default 100) and before each message; the recorded /clock is not '
+                      'replayed')
+    play.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
+                      help='wait (up to 10 s) until every topic has N subscribers')
+    from auv_bag import analyze, campaign
+    analyze.add_parser(verbs)
+    campaign.add_parser(verbs)
+    again = verbs.add_parser(
+        'reestimate', help='re-run an observer over a bag without DDS, write its estimates '
+        'into a new bag and print the error RMS against ground_truth')
+    again.add_argument('bag', help='bag directory or .mcap file')
+    again.add_argument('--observer', help='observer to run (default: the recorded observer '
+                       'parameter of the observer node, else luenberger)')
+    again.add_argument('-p', '--param', action='append', default=[], metavar='NAME:=VALUE',
+                       help='observer parameter (eps:=0.002) or observer node parameter '
+                       '(initialize_from_measurement, initial_estimate, publish_rate); '
+                       'repeatable; default: the values recorded in /parameter_events')
+    again.add_argument('-o', '--output', help='bag to create (default: BAG_reestimated)')
+    again.add_argument('--topic', default='state_estimate_reestimated',
+                       help='estimate topic in the new bag (default %(default)s)')
+    again.add_argument('--vehicle-profile', help='vehicle profile (default: the observer '
+                       "node's recorded vehicle_profile, else remus_thesis)")
+    again.add_argument('--namespace', default='', help='namespace of the recorded topics')
+    again.add_argument('--observer-node', default='/auv_observer',
+                       help='node whose recorded parameters give the defaults')
+    again.add_argument('--no-wait-for-command', action='store_true',
+                       help='do not wait for the command answering the previous sample '
+                       '(a real-time bag; the default is the lockstep rule)')
     return parser
+
+
+def _reestimate(options: argparse.Namespace) -> int:
+    from auv_bag.reestimate import parse_assignments, reestimate
+
+    result = reestimate(options.bag, options.observer, parse_assignments(options.param),
+                        options.output, options.topic, options.vehicle_profile,
+                        options.namespace, options.observer_node,
+                        not options.no_wait_for_command)
+    print(result.report())
+    return 0
+
+
+def _play(options: argparse.Namespace, ros_args: list[str]) -> int:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from auv_bag.player import BagPlayer, parse_remaps
+
+    remaps = parse_remaps(options.remap)
+    stop = []
+
+    def interrupt(signum, frame) -> None:
+        stop.append(signum)
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
+    rclpy.init(args=['auv_bag', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = BagPlayer(options.bag, options.rate, options.loop, options.topics, remaps,
+                         options.start_offset, options.clock)
+        print(f'playing {len(node.messages)} messages on {len(node.publishers_by_topic)} '
+              'topic(s); Ctrl-C stops', flush=True)
+        if options.wait_for_subscribers:
+            node.wait_for_subscribers(options.wait_for_subscribers)
+        node.start()
+        # The playback thread publishes; this thread only waits for it or for a signal.
+        while not stop and not node.wait(0.1):
+            pass
+        node.stop()
+        print(node.summary(), flush=True)
+        if node.error is not None:
+            print(f'auv_bag play: error: {node.error}', file=sys.stderr)
+            return 1
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
@@ -106,6 +195,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if options.verb == 'record':
             return _record(options, ros_args)
+        if options.verb == 'play':
+            return _play(options, ros_args)
+        if options.verb == 'reestimate':
+            return _reestimate(options)
+        if hasattr(options, 'run'):                     # analyze, campaign
+            return options.run(options)
         from auv_bag.bag_info import info_text, load, reindex
         if options.verb == 'info':
             print(info_text(load(options.bag)))

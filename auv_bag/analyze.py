@@ -1,0 +1,398 @@
+"""`auv_bag analyze`: which controller and observer ran (and when they switched), and the step,
+effort, cost, estimation, latency and health metrics of each recorded run."""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from auv_bag.bag_info import mcap_files
+from auv_bag.definitions import message_class
+from auv_bag.scan import read_messages
+from auv_model import metrics
+
+STATES = ('z', 'theta', 'w', 'q')
+PARAMETERS = {('auv_controller', 'controller'), ('auv_observer', 'observer'),
+              ('auv_sim', 'stern_plane_limit'), ('auv_controller', 'depth_setpoint'),
+              ('auv_sim', 'vehicle_profile'), ('auv_controller', 'vehicle_profile')}
+DIVERGED_ERROR = 0.5        # m: a final |depth error| beyond this (and the initial one) diverged
+UNKNOWN = 'unknown'
+
+
+@dataclass
+class Signal:
+    """Samples by header stamp: t in s (sorted), values one row per stamp."""
+
+    t: np.ndarray
+    values: np.ndarray
+
+    @classmethod
+    def build(cls, samples: dict[int, tuple], width: int) -> 'Signal':
+        stamps = sorted(samples)
+        values = np.array([samples[s] for s in stamps], dtype=float).reshape(-1, width)
+        return cls(np.array(stamps, dtype=float) * 1e-9, values)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+@dataclass
+class ParameterChange:
+    node: str
+    name: str
+    value: object
+    time: float              # s, the event's stamp
+    initial: bool            # a declaration (new_parameters) rather than a change
+
+
+@dataclass
+class BagData:
+    """What analyze needs from one bag, decoded."""
+
+    path: Path
+    truth: Signal
+    estimate: Signal
+    fin: Signal
+    command: Signal
+    setpoint: Signal
+    parameters: list[ParameterChange] = field(default_factory=list)
+    diagnostics: dict[str, dict[str, str]] = field(default_factory=dict)
+    command_latency_ns: list[int] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def _parameter_value(value) -> object:
+    """The Python value of an rcl_interfaces/ParameterValue."""
+    fields = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
+              5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
+              8: 'double_array_value', 9: 'string_array_value'}
+    name = fields.get(value.type)
+    if name is None:
+        return None
+    result = getattr(value, name)
+    return list(result) if name.endswith('array_value') else result
+
+
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _pitch(q) -> float:
+    return math.atan2(2.0 * (q.w * q.y - q.x * q.z), 1.0 - 2.0 * (q.x * q.x + q.y * q.y))
+
+
+def load_bag(path: str | Path) -> BagData:
+    """Decode the topics analyze uses from every .mcap file of a bag (salvaging, as info)."""
+    from rclpy.serialization import deserialize_message
+
+    path = Path(path)
+    samples: dict[str, dict[int, tuple]] = {k: {} for k in (
+        'truth', 'estimate', 'fin', 'command', 'setpoint')}
+    data = BagData(path, *(Signal(np.zeros(0), np.zeros((0, 1))) for _ in range(5)))
+    topics = {'ground_truth': 'truth', 'state_estimate': 'estimate', 'stern_plane': 'fin',
+              'stern_plane_cmd': 'command', 'depth_setpoint': 'setpoint'}
+    classes: dict[str, type] = {}
+    for file in mcap_files(path):
+        result, messages = read_messages(file)
+        data.notes += [f'{file.name}: {p}' for p in result.problems]
+        for message in messages:
+            channel = result.channels.get(message.channel_id)
+            if channel is None:
+                continue
+            schema = result.schemas.get(channel.schema_id)
+            if schema is None:
+                continue
+            base = channel.topic.rsplit('/', 1)[-1]
+            key = topics.get(base)
+            if key is None and channel.topic not in ('/parameter_events', '/diagnostics'):
+                continue
+            if schema.name not in classes:
+                classes[schema.name] = message_class(schema.name)
+            msg = deserialize_message(message.data, classes[schema.name])
+            if key in ('truth', 'estimate'):
+                pose, twist = msg.pose.pose, msg.twist.twist
+                samples[key].setdefault(_stamp_ns(msg.header.stamp), (
+                    pose.position.z, _pitch(pose.orientation), twist.linear.z,
+                    twist.angular.y))
+            elif key in ('fin', 'command'):
+                stamp = _stamp_ns(msg.header.stamp)
+                value = float(msg.position[0]) if len(msg.position) else math.nan
+                if key == 'command' and stamp not in samples[key]:
+                    data.command_latency_ns.append(message.log_time - stamp)
+                samples[key].setdefault(stamp, (value,))
+            elif key == 'setpoint':
+                samples[key].setdefault(_stamp_ns(msg.header.stamp), (msg.point.z,))
+            elif channel.topic == '/parameter_events':
+                _parameter_event(data, msg)
+            else:
+                for status in msg.status:
+                    name = status.name.rsplit('/', 1)[-1]
+                    data.diagnostics[name] = {kv.key: kv.value for kv in status.values}
+    data.truth = Signal.build(samples['truth'], 4)
+    data.estimate = Signal.build(samples['estimate'], 4)
+    data.fin = Signal.build(samples['fin'], 1)
+    data.command = Signal.build(samples['command'], 1)
+    data.setpoint = Signal.build(samples['setpoint'], 1)
+    return data
+
+
+def _parameter_event(data: BagData, msg) -> None:
+    node = msg.node.rsplit('/', 1)[-1]
+    for initial, parameters in ((True, msg.new_parameters), (False, msg.changed_parameters)):
+        for parameter in parameters:
+            if (node, parameter.name) in PARAMETERS:
+                change = ParameterChange(node, parameter.name,
+                                         _parameter_value(parameter.value),
+                                         _stamp_ns(msg.stamp) * 1e-9, initial)
+                if change not in data.parameters:          # one event per publisher seen
+                    data.parameters.append(change)
+
+
+@dataclass
+class Analysis:
+    """One bag's row: laws in force, switches, metrics (NaN where not measurable)."""
+
+    bag: str
+    controller: str = UNKNOWN
+    observer: str = UNKNOWN
+    switches: list[str] = field(default_factory=list)
+    reference: str = '0'
+    duration: float = math.nan
+    settling_time: float = math.nan
+    overshoot_percent: float = math.nan
+    rise_time: float = math.nan
+    steady_state_error: float = math.nan
+    iae: float = math.nan
+    ise: float = math.nan
+    effort: float = math.nan
+    peak_stern_plane: float = math.nan
+    stern_plane_limit: float = 0.0
+    time_at_limit: float = math.nan
+    cost_j: float = math.nan
+    estimate_rms: tuple[float, ...] = (math.nan,) * 4
+    latency_ms: tuple[float, float, float] = (math.nan,) * 3
+    lockstep_misses: str = 'n/a'
+    rejected: str = 'n/a'
+    diverged: bool = False
+    notes: list[str] = field(default_factory=list)
+    data: BagData | None = field(default=None, repr=False)
+
+
+def _laws(data: BagData, result: Analysis) -> None:
+    for node, name, attribute in (('auv_controller', 'controller', 'controller'),
+                                  ('auv_observer', 'observer', 'observer')):
+        events = sorted((p for p in data.parameters if p.node == node and p.name == name),
+                        key=lambda p: p.time)
+        if events:
+            setattr(result, attribute, str(events[0].value))
+            for previous, event in zip(events, events[1:]):
+                if event.value != previous.value:
+                    result.switches.append(f'{name} {previous.value} -> {event.value} at '
+                                           f't = {event.time:.3f} s')
+            if not events[0].initial:
+                result.notes.append(f'{name}: first seen as a change at t = '
+                                    f'{events[0].time:.3f} s (declaration not recorded)')
+            continue
+        # No parameter event: the node's own /diagnostics say which one runs.
+        diagnostics = data.diagnostics.get(node, {})
+        value = diagnostics.get('selected' if name == 'controller' else 'observer')
+        if value:
+            setattr(result, attribute, value)
+            result.notes.append(f'{name} from /diagnostics (no parameter event recorded)')
+    running = data.diagnostics.get('auv_controller', {}).get('running')
+    selected = data.diagnostics.get('auv_controller', {}).get('selected')
+    if running and selected and running != selected:
+        result.notes.append(f'controller fallback engaged: running {running} instead of '
+                            f'{selected}')
+
+
+def _last_parameter(data: BagData, node: str, name: str):
+    values = [p for p in sorted(data.parameters, key=lambda p: p.time)
+              if p.node == node and p.name == name]
+    return values[-1].value if values else None
+
+
+def _health(data: BagData, result: Analysis) -> None:
+    sim = data.diagnostics.get('auv_sim', {})
+    if 'misses' in sim:
+        result.lockstep_misses = sim['misses']
+    rejected = []
+    for node, key in (('auv_sim', 'rejected_commands'), ('auv_controller', 'rejected_inputs'),
+                      ('auv_observer', 'rejected_inputs')):
+        value = data.diagnostics.get(node, {}).get(key)
+        if value is not None:
+            rejected.append(f'{node.split("_", 1)[1]} {value}')
+    if rejected:
+        result.rejected = '; '.join(rejected)
+
+
+def analyze(path: str | Path) -> Analysis:
+    """Decode one bag and compute its row."""
+    data = load_bag(path)
+    result = Analysis(Path(path).name, data=data)
+    result.notes += data.notes
+    _laws(data, result)
+    _health(data, result)
+    limit = _last_parameter(data, 'auv_sim', 'stern_plane_limit')
+    result.stern_plane_limit = float(limit) if isinstance(limit, (int, float)) else 0.0
+    if data.command_latency_ns:
+        latency = np.array(data.command_latency_ns, dtype=float) * 1e-6
+        if abs(np.median(latency)) > 1e9:
+            result.notes.append('command latency not measurable: the recorder stamped receive '
+                                'times on another clock (record with --use-sim-time)')
+        else:
+            p50, p99 = np.percentile(latency, [50, 99])
+            result.latency_ms = (float(p50), float(p99), float(latency.max()))
+    truth = data.truth
+    if len(truth) < 2:
+        result.notes.append('fewer than 2 ground_truth samples: no step metrics')
+        return result
+    t, depth = truth.t, truth.values[:, 0]
+    result.duration = float(t[-1] - t[0])
+    if len(data.setpoint):
+        reference = np.interp(t, data.setpoint.t, data.setpoint.values[:, 0])
+        result.reference = 'depth_setpoint topic'
+    else:
+        constant = _last_parameter(data, 'auv_controller', 'depth_setpoint')
+        constant = float(constant) if isinstance(constant, (int, float)) else 0.0
+        reference = np.full_like(t, constant)
+        result.reference = f'{constant:g} m'
+    target = float(reference[-1])
+    error = depth - reference
+    result.settling_time = metrics.settling_time(t, depth, target)
+    result.overshoot_percent = metrics.overshoot_percent(depth, target)
+    result.rise_time = metrics.rise_time(t, depth, target)
+    result.steady_state_error = metrics.steady_state_error(t, error)
+    result.iae = metrics.iae(t, error)
+    result.ise = metrics.ise(t, error)
+    result.diverged = bool(not np.all(np.isfinite(depth))
+                           or abs(error[-1]) > max(DIVERGED_ERROR, abs(error[0])))
+    if len(data.fin):
+        d = np.interp(t, data.fin.t, data.fin.values[:, 0])
+        result.effort = metrics.control_effort(data.fin.t, data.fin.values[:, 0])
+        result.peak_stern_plane = metrics.peak_abs(data.fin.values[:, 0])
+        result.time_at_limit = metrics.time_at_limit(data.fin.t, data.fin.values[:, 0],
+                                                     result.stern_plane_limit)
+        deviation = truth.values - np.column_stack([reference, np.zeros((len(t), 3))])
+        result.cost_j = metrics.quadratic_cost(t, deviation, d)
+    if len(data.estimate):
+        common, ti, ei = np.intersect1d(truth.t, data.estimate.t, return_indices=True)
+        if common.size:
+            diff = truth.values[ti] - data.estimate.values[ei]
+            result.estimate_rms = tuple(metrics.rms(diff[:, i]) for i in range(4))
+    return result
+
+
+# --- output -----------------------------------------------------------------------------
+
+COLUMNS = ('bag', 'controller', 'observer', 'settling 2 % (s)', 'overshoot (%)',
+           'rise 10-90 (s)', 'ss error (m)', 'IAE (m s)', 'ISE (m^2 s)', 'effort (rad^2 s)',
+           'peak |d| (rad)', 'at limit (s)', 'J (3.28)', 'est RMS z/theta/w/q',
+           'latency p50/p99/max (ms)', 'misses', 'rejected', 'status')
+
+
+def _num(value: float, digits: int = 3) -> str:
+    return 'n/a' if value is None or math.isnan(value) else f'{value:.{digits}g}'
+
+
+def status(result: Analysis) -> str:
+    if result.diverged:
+        return 'DIVERGED'
+    if result.data is not None and len(result.data.truth) < 2:
+        return 'NO DATA'
+    return 'ok'
+
+
+def row(result: Analysis) -> list[str]:
+    return [result.bag, result.controller, result.observer,
+            'not settled' if math.isnan(result.settling_time) else
+            f'{result.settling_time:.2f}',
+            _num(result.overshoot_percent), _num(result.rise_time),
+            _num(result.steady_state_error), _num(result.iae), _num(result.ise),
+            _num(result.effort), _num(result.peak_stern_plane),
+            _num(result.time_at_limit) if result.stern_plane_limit > 0 else 'no limit',
+            _num(result.cost_j), '/'.join(_num(v, 2) for v in result.estimate_rms),
+            '/'.join(_num(v, 3) for v in result.latency_ms), result.lockstep_misses,
+            result.rejected, status(result)]
+
+
+def text_table(results: list[Analysis]) -> str:
+    rows = [list(COLUMNS)] + [row(r) for r in results]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(COLUMNS))]
+    lines = ['  '.join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip() for r in rows]
+    lines.insert(1, '  '.join('-' * w for w in widths))
+    for result in results:
+        for item in result.switches + result.notes:
+            lines.append(f'{result.bag}: {item}')
+    return '\n'.join(lines)
+
+
+def markdown_table(results: list[Analysis], columns: tuple[str, ...] = COLUMNS) -> list[str]:
+    index = [COLUMNS.index(c) for c in columns]
+
+    def escape(cell: str) -> str:
+        return cell.replace('|', '\\|')
+    lines = ['| ' + ' | '.join(escape(c) for c in columns) + ' |',
+             '|' + ' --- |' * len(columns)]
+    for result in results:
+        cells = row(result)
+        lines.append('| ' + ' | '.join(escape(cells[i]) for i in index) + ' |')
+    return lines
+
+
+def markdown_report(results: list[Analysis]) -> str:
+    lines = ['# Bag analysis', ''] + markdown_table(results) + ['']
+    for result in results:
+        if result.switches or result.notes:
+            lines += [f'- `{result.bag}`: ' + '; '.join(result.switches + result.notes)]
+    return '\n'.join(lines) + '\n'
+
+
+CSV_FIELDS = ('bag', 'controller', 'observer', 'reference', 'duration', 'settling_time',
+              'overshoot_percent', 'rise_time', 'steady_state_error', 'iae', 'ise', 'effort',
+              'peak_stern_plane', 'stern_plane_limit', 'time_at_limit', 'cost_j')
+
+
+def write_csv(results: list[Analysis], path: str | Path) -> None:
+    with open(path, 'w', newline='') as stream:
+        writer = csv.writer(stream)
+        writer.writerow([*CSV_FIELDS, *(f'estimate_rms_{s}' for s in STATES),
+                         'latency_p50_ms', 'latency_p99_ms', 'latency_max_ms',
+                         'lockstep_misses', 'rejected', 'diverged', 'switches', 'notes'])
+        for r in results:
+            writer.writerow([getattr(r, name) for name in CSV_FIELDS] + list(r.estimate_rms)
+                            + list(r.latency_ms) + [r.lockstep_misses, r.rejected, r.diverged,
+                                                    '; '.join(r.switches), '; '.join(r.notes)])
+
+
+# --- command line -------------------------------------------------------------------------
+
+def add_parser(verbs) -> None:
+    """The `analyze` subcommand of auv_bag."""
+    parser = verbs.add_parser('analyze', help='metrics, laws in force and plots of bags')
+    parser.add_argument('bags', nargs='+', metavar='BAG')
+    parser.add_argument('--csv', metavar='OUT.csv', help='write the rows as CSV')
+    parser.add_argument('--markdown', metavar='OUT.md', help='write a Markdown report')
+    parser.add_argument('--plots', metavar='DIR', help='write PNG plots into DIR')
+    parser.add_argument('--overlay', action='store_true',
+                        help='draw every bag on the same axes (with --plots)')
+    parser.set_defaults(run=run)
+
+
+def run(options) -> int:
+    """`auv_bag analyze`: the table on stdout, then the requested files."""
+    results = [analyze(bag) for bag in options.bags]
+    print(text_table(results))
+    if options.csv:
+        write_csv(results, options.csv)
+    if options.markdown:
+        Path(options.markdown).write_text(markdown_report(results))
+    if options.plots:
+        from auv_bag.plots import write_plots
+        for path in write_plots(results, options.plots, options.overlay):
+            print(f'wrote {path}')
+    return 0

@@ -1,0 +1,12 @@
+# A tiny campaign for the tests: 2 laws x 1 observer x 1 scenario, 5 s each.
+#   auv_bag campaign config/campaigns/smoke.yaml -j 2
+name: smoke
+duration: 5.0
+profile: remus_thesis
+groups:
+  - name: Linear designs with the Luenberger observer
+    controllers: [pole_placement, lqr]
+    observers: [luenberger]
+    scenarios:
+      - name: x0 1 m
+        initial_state: [1.0, 0.0, 0.0, 0.0]
