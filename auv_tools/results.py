@@ -228,7 +228,7 @@ def table(comparison: Comparison, rows: list[dict]) -> list[str]:
             if row['diverged']:
                 first[0] = f'DIVERGED (final depth {row["final"]:.3g} m)'
             elif row['max_pitch_deg'] > 60.0:
-                first[0] += ' (pitch past the 60 deg envelope: fallback engaged)'
+                first[0] += ' (\\|pitch\\| > 60 deg at some point)'
 
             cells = [run.label, *first, _fmt(row['peak'], 2, ' rad'),
                      _fmt(row['effort'], 2, ' rad^2 s'), _fmt(row['max_pitch_deg'], 1, ' deg'),
