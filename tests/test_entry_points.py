@@ -49,17 +49,19 @@ def test_real_time_loop_closes_at_100_hz(tmp_path):
         rclpy.try_shutdown(context=context)
     assert len(monitor.command.values) >= 1200, 'the loop did not close'
     stamps, truth = monitor.truth.arrays()
-    _, commands = monitor.command.arrays()
-    _, applied = monitor.fin.arrays()
+    command_stamps, commands = monitor.command.arrays()
+    fin_stamps, applied = monitor.fin.arrays()
     assert np.abs(commands).max() > 0.1               # the law acted on the estimates
     # The loop is closed: what the sim applied is what the controller commanded (no
     # convergence threshold: on a loaded machine real time may lag; lockstep tests that).
-    # (The monitor is not part of the loop: on a loaded machine it may miss a message, so a
-    # few applied values may lack their command in its record.)
+    # The monitor is not part of the loop and may match the controller's publisher later
+    # than the sim's, so compare from 0.1 s after the first command it saw; and it may miss a
+    # message on a loaded machine, hence 95 %.
     commanded = set(commands[:, 0])
-    applied_nonzero = [a for a in applied[:, 0] if a != 0.0]
+    recent = fin_stamps > command_stamps[0] + 100_000_000
+    applied_nonzero = [a for a in applied[recent, 0] if a != 0.0]
     matched = sum(a in commanded for a in applied_nonzero)
-    assert applied_nonzero and matched >= 0.95 * len(applied_nonzero)
+    assert len(applied_nonzero) > 500 and matched >= 0.95 * len(applied_nonzero)
     est_stamps, _ = monitor.estimate.arrays()
     # Estimates carry the stamps of measurements.
     assert est_stamps.size > 100 and set(est_stamps) <= set(stamps)
