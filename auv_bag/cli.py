@@ -15,6 +15,22 @@ from auv_bag.scan import ScanError
 EXIT_USAGE = 2
 
 
+def _init_ros(ros_args: list[str]) -> list[int]:
+    """rclpy.init without rclpy's signal handler: SIGINT and SIGTERM only append to the
+    returned list, so a signal never lands in the middle of a write."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: list[int] = []
+
+    def interrupt(signum, frame) -> None:
+        stop.append(signum)
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
+    rclpy.init(args=['auv_bag', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    return stop
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='auv_bag', description=__doc__)
     verbs = parser.add_subparsers(dest='verb', required=True)
@@ -95,18 +111,10 @@ def _reestimate(options: argparse.Namespace) -> int:
 
 def _play(options: argparse.Namespace, ros_args: list[str]) -> int:
     import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
     from auv_bag.player import BagPlayer, parse_remaps
 
     remaps = parse_remaps(options.remap)
-    stop = []
-
-    def interrupt(signum, frame) -> None:
-        stop.append(signum)
-    signal.signal(signal.SIGINT, interrupt)
-    signal.signal(signal.SIGTERM, interrupt)
-    rclpy.init(args=['auv_bag', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    stop = _init_ros(ros_args)
     node = None
     try:
         node = BagPlayer(options.bag, options.rate, options.loop, options.topics, remaps,
@@ -135,8 +143,6 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
-
     from auv_bag.recorder import BagRecorder, suite_topic
 
     output = Path(options.output or datetime.datetime.now().strftime(
@@ -150,13 +156,7 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
         suite_topic(topic)
     check_output(output)
 
-    stop = []
-
-    def interrupt(signum, frame) -> None:
-        stop.append(signum)
-    signal.signal(signal.SIGINT, interrupt)
-    signal.signal(signal.SIGTERM, interrupt)
-    rclpy.init(args=['auv_bag', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    stop = _init_ros(ros_args)
     node = None
     code = 0
     try:

@@ -178,3 +178,29 @@ def test_step_metrics_row() -> None:
     assert row.final_depth_error == pytest.approx(0.01)
     assert row.final_estimate_error == pytest.approx(0.05)
     assert math.isnan(step_metrics(t, depth, 1.0, fin).final_estimate_error)
+
+
+def test_luenberger_treats_stamp_jitter_as_one_period() -> None:
+    """Real-time stamps jitter; the sim integrates one period per sample, so intervals within
+    10 % of the period use the nominal discretisation (one cached expm, not one per sample)."""
+    from auv_model import DivingPlaneModel, Measurement, load_profile
+    from auv_observer_node.observers import make_observer
+    model = DivingPlaneModel.from_profile(load_profile('remus_thesis'))
+    jittered = make_observer('luenberger', model, 0.01)
+    nominal = make_observer('luenberger', model, 0.01)
+    start = Measurement(1.0, 0.0, 0.0)
+    jittered.reset(start, None)
+    nominal.reset(start, None)
+    rng = np.random.default_rng(0)
+    for k in range(500):
+        y = Measurement(1.0 - 0.001 * k, 0.0, 0.0)
+        jittered.update(y, 0.1, 0.01 + rng.uniform(-0.0009, 0.0009))
+        nominal.update(y, 0.1, 0.01)
+    np.testing.assert_array_equal(jittered.estimate(), nominal.estimate())
+    assert len(jittered._discrete) == 1
+    one, far = (make_observer('luenberger', model, 0.01) for _ in range(2))
+    for observer in (one, far):
+        observer.reset(start, None)
+    one.update(Measurement(0.9, 0.0, 0.0), 0.1, 0.01)
+    far.update(Measurement(0.9, 0.0, 0.0), 0.1, 0.02)     # a missed sample: exact 20 ms
+    assert np.abs(far.estimate() - one.estimate()).max() > 1e-3

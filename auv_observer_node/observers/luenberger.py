@@ -14,6 +14,9 @@ from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import ObserverConfigError, StateObserver
 
 
+_JITTER = 0.1      # a sample interval within +-10 % of the period counts as one period
+
+
 class LuenbergerObserver(StateObserver):
     name = 'luenberger'
     summary = 'Luenberger observer, x_hat\' = A x_hat + B d + L (y - C x_hat)'
@@ -58,6 +61,11 @@ class LuenbergerObserver(StateObserver):
             self._x = np.array(initial_estimate, dtype=float)
 
     def update(self, measurement: Measurement, command: float, dt: float) -> None:
+        if abs(dt - self.sample_period) <= _JITTER * self.sample_period:
+            # Real-time stamps jitter around the period, but the sim integrates exactly one
+            # period per sample: use the nominal discretisation (and do not compute an expm
+            # per sample for jitter).
+            dt = self.sample_period
         # d is the command held over the interval; y is held at the newest depth, the sample
         # that ends the interval (its stamp is the estimate's stamp). Phi does not depend on
         # which samples are held, so stability is that of exp((A - L C) dt).
