@@ -28,19 +28,27 @@ def cpu_seconds(pid: int | str = 'self') -> float:
     return (int(fields[11]) + int(fields[12])) / _TICKS
 
 
-def start_relay(role: str, log_dir: Path, steps: int = 0, bare: bool = False,
-                realtime: bool = False) -> NodeProcess:
-    """benchmarks/relay_nodes.py `role` as a subprocess in the /relay namespace."""
-    args = [sys.executable, str(HERE / 'relay_nodes.py'), role, '--steps', str(steps)]
-    args += (['--bare'] if bare else []) + (['--realtime'] if realtime else [])
-    args += ['--ros-args', '-r', '__ns:=/relay']
+def start_process(name: str, args: list[str], log_dir: Path) -> NodeProcess:
+    """A Python script of this directory as a subprocess (as start_node does for entry
+    points), its output in log_dir/name.log."""
     log_dir.mkdir(parents=True, exist_ok=True)
-    log_path = log_dir / f'relay_{role}{"_bare" if bare else ""}.log'
+    log_path = log_dir / f'{name}.log'
     env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
     with open(log_path, 'w') as log:
-        process = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                   stdin=subprocess.DEVNULL)
-    return NodeProcess(f'relay_{role}', process, log_path)
+        process = subprocess.Popen([sys.executable, *args], stdout=log,
+                                   stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL)
+    return NodeProcess(name, process, log_path)
+
+
+def start_relay(role: str, log_dir: Path, steps: int = 0, bare: bool = False,
+                realtime: bool = False, extra_args: list[str] | None = None,
+                executor: str = 'single') -> NodeProcess:
+    """benchmarks/relay_nodes.py `role` as a subprocess in the /relay namespace."""
+    args = [str(HERE / 'relay_nodes.py'), role, '--steps', str(steps)]
+    args += (['--bare'] if bare else []) + (['--realtime'] if realtime else [])
+    args += (extra_args or []) + ['--executor', executor]
+    args += ['--ros-args', '-r', '__ns:=/relay']
+    return start_process(f'relay_{role}', args, log_dir)
 
 
 def _version(distribution: str) -> str:
@@ -113,8 +121,8 @@ class TimedMonitor(LoopMonitor):
     """auv_tools.monitor.LoopMonitor that also notes the wall time (monotonic ns) of the first
     receipt of each ground_truth stamp; subscriptions and callbacks are otherwise the same.
 
-    With KEEP_LAST 10 a monitor that falls behind loses samples, so the window is measured
-    between the first samples received at or after its start and end stamps."""
+    With KEEP_LAST (SUITE_QOS) a monitor that falls behind loses samples, so the window is
+    measured between the first samples received at or after its start and end stamps."""
 
     def __init__(self, **kwargs) -> None:
         self.truth_receipt_ns: dict[int, int] = {}

@@ -24,9 +24,10 @@ from pathlib import Path
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from auv_tools.launching import NodeProcess, isolate_this_process, start_node
+from auv_tools.launching import (NodeProcess, format_parameter, isolate_this_process,
+                                 start_node)
 from bench_common import (TimedMonitor, cpu_seconds, load_average, print_machine_info,
-                          print_table, start_relay)
+                          print_table, start_process, start_relay)
 
 HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / 'config'
@@ -69,8 +70,29 @@ def drive(processes: list[NodeProcess], monitor: TimedMonitor,
     return monitor.ms_per_step(start_ns, end_ns, PERIOD_NS), cpu
 
 
-def run(kind: str, duration: float, skip: float, log_dir: Path,
-        wall_timeout: float) -> RunResult:
+def start_suite(log_dir: Path, executor: str) -> list[NodeProcess]:
+    """sim, observer, controller with config/lockstep.yaml: from their entry points, or with
+    --executor events through events_executor_trial.py (same parameters)."""
+    params_file = str(CONFIG / 'lockstep.yaml')
+    # No end_time: a finished sim stops publishing /clock, and the observer and the controller
+    # (no wall-clock timer) would then never wake to see SIGINT.
+    nodes = [('sim', {'lockstep': True, 'lockstep_min_subscribers': 1}),
+             ('observer', {'observer': 'luenberger'}), ('controller', {'controller': 'lqr'})]
+    if executor == 'single':
+        return [start_node(f'auv_{name}_node', parameters, log_dir=log_dir,
+                           params_file=params_file) for name, parameters in nodes]
+    processes = []
+    for name, parameters in nodes:
+        args = [str(HERE / 'events_executor_trial.py'), name, '--ros-args', '--params-file',
+                params_file]
+        for key, value in parameters.items():
+            args += ['-p', f'{key}:={format_parameter(value)}']
+        processes.append(start_process(f'auv_{name}_node', args, log_dir))
+    return processes
+
+
+def run(kind: str, duration: float, skip: float, log_dir: Path, wall_timeout: float,
+        executor_kind: str = 'single') -> RunResult:
     """One run: kind is suite, relay or bare (the relay without the suite-like extras)."""
     start_ns, end_ns = round(skip * 1e9), round(duration * 1e9)
     steps = end_ns // PERIOD_NS + 100         # the relay runs 1 s past the window
@@ -84,20 +106,10 @@ def run(kind: str, duration: float, skip: float, log_dir: Path,
     notes: list[str] = []
     try:
         if kind == 'suite':
-            params_file = str(CONFIG / 'lockstep.yaml')
-            # No end_time: a finished sim stops publishing /clock, and the observer and the
-            # controller (no wall-clock timer) would then never wake to see SIGINT.
-            processes = [
-                start_node('auv_sim_node', {'lockstep': True, 'lockstep_min_subscribers': 1},
-                           log_dir=log_dir, params_file=params_file),
-                start_node('auv_observer_node', {'observer': 'luenberger'}, log_dir=log_dir,
-                           params_file=params_file),
-                start_node('auv_controller_node', {'controller': 'lqr'}, log_dir=log_dir,
-                           params_file=params_file),
-            ]
+            processes = start_suite(log_dir, executor_kind)
         else:
-            processes = [start_relay(role, log_dir, steps=steps, bare=kind == 'bare')
-                         for role in 'abc']
+            processes = [start_relay(role, log_dir, steps=steps, bare=kind == 'bare',
+                                     executor=executor_kind) for role in 'abc']
         ms, cpu = drive(processes, monitor, executor, start_ns, end_ns, wall_timeout)
         median = monitor.median_interval_ms(start_ns, end_ns, PERIOD_NS)
         notes.append(f'monitor received '
@@ -144,6 +156,10 @@ def main(argv: list[str] | None = None) -> int:
                         help='start of the window (s vehicle time; default 1)')
     parser.add_argument('--no-bare', action='store_true',
                         help='skip the bare relay (no suite-like extra subscriptions)')
+    parser.add_argument('--executor', choices=['single', 'events'], default='single',
+                        help='single: SingleThreadedExecutor, the suite from its entry points '
+                             '(the benchmark); events: an experiment, every node (suite and '
+                             'relay) on rclpy.experimental.EventsExecutor')
     parser.add_argument('--wall-timeout', type=float, default=600.0)
     parser.add_argument('--log-dir', type=Path, default=None)
     args = parser.parse_args(argv)
@@ -154,6 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f'lockstep vs relay on ROS_DOMAIN_ID {domain}; window t = {args.skip:g} .. '
           f'{args.duration:g} s at 100 Hz ({round((args.duration - args.skip) * 100)} steps); '
           f'{args.repeat} repeats of {", ".join(kinds)}; logs in {log_root}')
+    if args.executor == 'events':
+        print('EXPERIMENT --executor events: every node on rclpy.experimental.EventsExecutor '
+              '(suite through benchmarks/events_executor_trial.py, not its entry points)')
     print('monitor: auv_tools.monitor.LoopMonitor in this process (SingleThreadedExecutor, '
           'spin_once 0.1 s) subscribes ground_truth, state_estimate, stern_plane and '
           'stern_plane_cmd in every run (suite and relay); ms/step = (receipt of t_end - '
@@ -168,7 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     for index in range(args.repeat):
         for kind in kinds:
             log_dir = log_root / f'{index + 1}_{kind}'
-            result = run(kind, args.duration, args.skip, log_dir, args.wall_timeout)
+            result = run(kind, args.duration, args.skip, log_dir, args.wall_timeout,
+                         args.executor)
             results[kind].append(result)
             cpu = ', '.join(f'{n} {v:.3f}' for n, v in result.cpu_ms_per_step.items())
             print(f'  run {index + 1} {kind:<5}: {result.ms_per_step:.3f} ms/step (median step '

@@ -39,6 +39,7 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -242,16 +243,17 @@ def _ignore(msg) -> None:
 
 
 def make_node(role: str, steps: int, bare: bool, realtime: bool = False,
-              context: rclpy.Context | None = None) -> Node:
+              min_subscribers: int = 1, **kwargs) -> Node:
+    """The node of `role`; kwargs (context, namespace) go to rclpy's Node."""
     if role == 'a':
-        return RealtimeHopA(context=context) if realtime else HopA(steps, context=context)
+        return RealtimeHopA(**kwargs) if realtime else HopA(steps, min_subscribers, **kwargs)
     if realtime:
         steps = 2 ** 62 // PERIOD_NS                  # stamps are wall-clock times: no end
     # In lockstep the suite's observer and controller run on sim time: rclpy then subscribes
     # /clock.
     overrides = [] if bare or realtime else [Parameter('use_sim_time', value=True)]
     factory = HopB if role == 'b' else HopC
-    return factory(steps, bare, context=context, parameter_overrides=overrides)
+    return factory(steps, bare, parameter_overrides=overrides, **kwargs)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -263,17 +265,24 @@ def main(argv: list[str] | None = None) -> int:
                         help='last step (stamp steps * 10 ms); default 6000')
     parser.add_argument('--bare', action='store_true',
                         help='only the relayed subscriptions (no suite-like extras)')
+    parser.add_argument('--min-subscribers', type=int, default=1,
+                        help='a: stay at step 0 until ground_truth has this many subscribers')
+    parser.add_argument('--executor', choices=['single', 'events'], default='single',
+                        help='SingleThreadedExecutor (as the suite) or, as an experiment, '
+                             'rclpy.experimental.EventsExecutor')
     parser.add_argument('--realtime', action='store_true',
                         help='a: 100 Hz wall-clock timer, latency recorded; b, c: no sim time')
     args = parser.parse_args(own)
     rclpy.init(args=argv)        # default signal handlers: SIGINT wakes the wait set
     node = None
     try:
-        node = make_node(args.role, args.steps, args.bare, args.realtime)
-        executor = SingleThreadedExecutor()
+        node = make_node(args.role, args.steps, args.bare, args.realtime, args.min_subscribers)
+        executor = SingleThreadedExecutor() if args.executor == 'single' else EventsExecutor()
         executor.add_node(node)
+        # spin_once() as spin() does; EventsExecutor (rclpy 7.1) needs a timeout to run timers.
+        timeout = None if args.executor == 'single' else 0.1
         while getattr(node, 'done_at', None) is None:
-            executor.spin_once()
+            executor.spin_once(timeout_sec=timeout)
         while time.monotonic() - node.done_at < _DRAIN:
             executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
