@@ -7,8 +7,6 @@ from __future__ import annotations
 import ast
 import configparser
 import os
-import re
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -24,30 +22,14 @@ EXEC_DEPENDS = {'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'nav_msgs',
                 'python3-yaml'}
 
 
-def _pyproject_regex(text: str) -> tuple[str, dict[str, str]]:
-    """The fallback for Python 3.10 (no tomllib): flat `key = "value"` lines per [section]."""
-    sections: dict[str, dict[str, str]] = {}
-    current = ''
-    for line in text.splitlines():
-        line = line.split('#', 1)[0].strip()
-        header = re.fullmatch(r'\[([^\]]+)\]', line)
-        if header:
-            current = header.group(1).strip()
-            continue
-        pair = re.fullmatch(r'([A-Za-z0-9_.-]+)\s*=\s*"([^"]*)"', line)
-        if pair:
-            sections.setdefault(current, {})[pair.group(1)] = pair.group(2)
-    return sections['project']['version'], sections.get('project.scripts', {})
-
-
 def _pyproject() -> tuple[str, dict[str, str]]:
-    """(version, [project.scripts]) of pyproject.toml; tomllib on 3.11+, a regex on 3.10."""
-    text = (REPO / 'pyproject.toml').read_text()
-    if sys.version_info >= (3, 11):
+    """(version, [project.scripts]) of pyproject.toml (tomllib; on 3.10 pip's vendored tomli)."""
+    try:
         import tomllib
-        data = tomllib.loads(text)
-        return data['project']['version'], dict(data['project'].get('scripts', {}))
-    return _pyproject_regex(text)
+    except ImportError:                                   # Python 3.10
+        from pip._vendor import tomli as tomllib
+    data = tomllib.loads((REPO / 'pyproject.toml').read_text())
+    return data['project']['version'], dict(data['project'].get('scripts', {}))
 
 
 def _setup_call() -> ast.Call:
@@ -103,11 +85,6 @@ def test_setup_name_matches_package_xml(package_xml):
     else:
         name_value = ast.literal_eval(name)
     assert name_value == package_xml.findtext('name') == PACKAGE_NAME
-
-
-@pytest.mark.skipif(sys.version_info < (3, 11), reason='needs tomllib to compare against')
-def test_regex_fallback_agrees_with_tomllib():
-    assert _pyproject_regex((REPO / 'pyproject.toml').read_text()) == _pyproject()
 
 
 def test_console_scripts_match_pyproject():
