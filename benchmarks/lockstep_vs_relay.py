@@ -154,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='vehicle time (s) of a run, end of the window (default 60)')
     parser.add_argument('--skip', type=float, default=1.0,
                         help='start of the window (s vehicle time; default 1)')
+    parser.add_argument('--warmup', type=float, default=10.0,
+                        help='vehicle time (s) of a suite run made first and not counted (the '
+                             'first suite run of a process was often slower); 0: none')
     parser.add_argument('--no-bare', action='store_true',
                         help='skip the bare relay (no suite-like extra subscriptions)')
     parser.add_argument('--executor', choices=['single', 'events'], default='single',
@@ -184,6 +187,12 @@ def main(argv: list[str] | None = None) -> int:
     print('machine:')
     print_machine_info()
     results: dict[str, list[RunResult]] = {kind: [] for kind in kinds}
+    if args.warmup > 0:
+        warm = run('suite', args.warmup, min(args.skip, args.warmup / 2), log_root / 'warmup',
+                   args.wall_timeout, args.executor)
+        print(f'  warm-up suite run ({args.warmup:g} s, not counted): '
+              f'{warm.ms_per_step:.3f} ms/step (median step {warm.median_interval_ms:.3f})',
+              flush=True)
     for index in range(args.repeat):
         for kind in kinds:
             log_dir = log_root / f'{index + 1}_{kind}'

@@ -16,7 +16,8 @@ that do nothing: b imu, stern_plane_cmd and (use_sim_time) /clock; c depth_setpo
 (use_sim_time) /clock. So every process wakes for the same messages as in the suite, and the
 difference to the suite is what the suite's callbacks compute. Messages are built once and
 only their stamps are set per step. Each node exits on its own after the last step (a after
-the answer to step N, b and c after relaying it, then 0.5 s of draining) or on SIGINT.
+publishing step N, as the sim at end_time, b and c after relaying it, then 0.5 s of
+draining) or on SIGINT.
 
 --realtime (the baseline of realtime_latency.py): a publishes its sample (no /clock) on a
 100 Hz wall-clock timer stamped with the current time, as auv_sim in real time, and records
@@ -125,11 +126,10 @@ class HopA(RelayNode):
             return
         if self.step == 0 and self.truth_pub.get_subscription_count() < self.min_subscribers:
             return
-        if self.stamp_ns >= self.last_stamp_ns:
-            self._finish()
-            return
         self.step += 1
         self._publish()
+        if self.stamp_ns >= self.last_stamp_ns:
+            self._finish()                 # as the sim at end_time: the last sample is out
 
     def _watchdog(self) -> None:
         if self.done_at is None and time.monotonic() - self._last_sent > _REPUBLISH_AFTER:
