@@ -155,8 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--skip', type=float, default=1.0,
                         help='start of the window (s vehicle time; default 1)')
     parser.add_argument('--warmup', type=float, default=10.0,
-                        help='vehicle time (s) of a suite run made first and not counted (the '
-                             'first suite run of a process was often slower); 0: none')
+                        help='vehicle time (s) of a suite run made first and not counted '
+                             '(start-up effects: page cache, DDS segments); 0: none')
     parser.add_argument('--no-bare', action='store_true',
                         help='skip the bare relay (no suite-like extra subscriptions)')
     parser.add_argument('--executor', choices=['single', 'events'], default='single',
