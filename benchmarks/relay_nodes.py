@@ -58,6 +58,25 @@ def _set_stamp(stamp: TimeMsg, stamp_ns: int) -> None:
     stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
 
 
+def sim_messages() -> tuple[PointStamped, Imu, Odometry, JointState]:
+    """The four sample messages the sim publishes, with their frames, to be reused per step."""
+    depth = PointStamped()
+    depth.header.frame_id = WORLD_FRAME
+    imu = Imu()
+    imu.header.frame_id = BODY_FRAME
+    imu.orientation.w = 1.0
+    imu.linear_acceleration_covariance[0] = -1.0
+    truth = Odometry()
+    truth.header.frame_id = WORLD_FRAME
+    truth.child_frame_id = BODY_FRAME
+    truth.pose.pose.orientation.w = 1.0
+    fin = JointState()
+    fin.header.frame_id = BODY_FRAME
+    fin.name = ['stern_plane']
+    fin.position = [0.0]
+    return depth, imu, truth, fin
+
+
 class RelayNode(Node):
     """Common part: a step budget and a `done` time."""
 
@@ -79,21 +98,8 @@ class HopA(RelayNode):
         self.min_subscribers = min_subscribers
         self.step = 0
         self.clock_msg = ClockMsg()
-        self.depth = PointStamped()
-        self.depth.header.frame_id = WORLD_FRAME
+        self.depth, self.imu, self.truth, self.fin = sim_messages()
         self.depth.point.z = 1.0
-        self.imu = Imu()
-        self.imu.header.frame_id = BODY_FRAME
-        self.imu.orientation.w = 1.0
-        self.imu.linear_acceleration_covariance[0] = -1.0
-        self.truth = Odometry()
-        self.truth.header.frame_id = WORLD_FRAME
-        self.truth.child_frame_id = BODY_FRAME
-        self.truth.pose.pose.orientation.w = 1.0
-        self.fin = JointState()
-        self.fin.header.frame_id = BODY_FRAME
-        self.fin.name = ['stern_plane']
-        self.fin.position = [0.0]
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS)
         self.depth_pub = self.create_publisher(PointStamped, 'depth', SUITE_QOS)
         self.imu_pub = self.create_publisher(Imu, 'imu', SUITE_QOS)
@@ -148,20 +154,7 @@ class RealtimeHopA(Node):
         self._newest_command_stamp_ns = -1
         self._command_stamp_at_tick = -1
         self._published = False
-        self.depth = PointStamped()
-        self.depth.header.frame_id = WORLD_FRAME
-        self.imu = Imu()
-        self.imu.header.frame_id = BODY_FRAME
-        self.imu.orientation.w = 1.0
-        self.imu.linear_acceleration_covariance[0] = -1.0
-        self.truth = Odometry()
-        self.truth.header.frame_id = WORLD_FRAME
-        self.truth.child_frame_id = BODY_FRAME
-        self.truth.pose.pose.orientation.w = 1.0
-        self.fin = JointState()
-        self.fin.header.frame_id = BODY_FRAME
-        self.fin.name = ['stern_plane']
-        self.fin.position = [0.0]
+        self.depth, self.imu, self.truth, self.fin = sim_messages()
         self._messages = [
             (self.create_publisher(PointStamped, 'depth', SUITE_QOS), self.depth),
             (self.create_publisher(Imu, 'imu', SUITE_QOS), self.imu),
