@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-core bench lock clean
+.PHONY: demo test test-core bench results lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) tools/make_venv.py $(VENV)
@@ -24,6 +24,13 @@ test-core: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/lockstep_vs_relay.py
 	$(PY) benchmarks/realtime_latency.py
+	$(PY) benchmarks/recorder_throughput.py
+	$(PY) benchmarks/campaign_wall_time.py
+
+# Re-run the thesis campaign (38 runs through the nodes) and regenerate docs/results.md.
+results: $(STAMP)
+	$(VENV)/bin/auv_bag campaign config/campaigns/thesis.yaml \
+		--output-dir runs/thesis-$$(date +%Y%m%d-%H%M%S) --report docs/results.md
 
 # Re-resolve the pinned closure from requirements.in (needs the package registry).
 lock:

@@ -19,7 +19,11 @@ STATES = ('z', 'theta', 'w', 'q')
 PARAMETERS = {('auv_controller', 'controller'), ('auv_observer', 'observer'),
               ('auv_sim', 'stern_plane_limit'), ('auv_controller', 'depth_setpoint'),
               ('auv_sim', 'vehicle_profile'), ('auv_controller', 'vehicle_profile')}
-DIVERGED_ERROR = 0.5        # m: a final |depth error| beyond this (and the initial one) diverged
+# A run diverged when its depth is not finite, or its final |depth error| exceeds
+# DIVERGED_FACTOR times the largest of the initial error, the reference's half range and
+# DIVERGED_ERROR: a lagging tracker or a slow regulator is not called diverged.
+DIVERGED_ERROR = 0.5        # m
+DIVERGED_FACTOR = 5.0
 UNKNOWN = 'unknown'
 
 
@@ -157,6 +161,7 @@ class Analysis:
     """One bag's row: laws in force, switches, metrics (NaN where not measurable)."""
 
     bag: str
+    label: str = ''                  # a display name for plots (default: bag and laws)
     controller: str = UNKNOWN
     observer: str = UNKNOWN
     switches: list[str] = field(default_factory=list)
@@ -170,6 +175,7 @@ class Analysis:
     ise: float = math.nan
     effort: float = math.nan
     peak_stern_plane: float = math.nan
+    max_pitch_deg: float = math.nan
     stern_plane_limit: float = 0.0
     time_at_limit: float = math.nan
     cost_j: float = math.nan
@@ -220,14 +226,26 @@ def _health(data: BagData, result: Analysis) -> None:
     sim = data.diagnostics.get('auv_sim', {})
     if 'misses' in sim:
         result.lockstep_misses = sim['misses']
-    rejected = []
+    rejected, reported = [], False
     for node, key in (('auv_sim', 'rejected_commands'), ('auv_controller', 'rejected_inputs'),
                       ('auv_observer', 'rejected_inputs')):
         value = data.diagnostics.get(node, {}).get(key)
         if value is not None:
-            rejected.append(f'{node.split("_", 1)[1]} {value}')
-    if rejected:
-        result.rejected = '; '.join(rejected)
+            reported = True
+            if value not in ('{}', '0'):
+                rejected.append(f'{node.split("_", 1)[1]} {value}')
+    if reported:
+        result.rejected = '; '.join(rejected) or '0'
+
+
+def diverged(depth: np.ndarray, reference: np.ndarray) -> bool:
+    """Not finite, or a final |error| beyond DIVERGED_FACTOR x max(|initial error|, half the
+    reference's range, DIVERGED_ERROR)."""
+    if not np.all(np.isfinite(depth)):
+        return True
+    error = depth - reference
+    scale = max(abs(error[0]), float(np.ptp(reference)) / 2.0, DIVERGED_ERROR)
+    return bool(abs(error[-1]) > DIVERGED_FACTOR * scale)
 
 
 def analyze(path: str | Path) -> Analysis:
@@ -238,7 +256,12 @@ def analyze(path: str | Path) -> Analysis:
     _laws(data, result)
     _health(data, result)
     limit = _last_parameter(data, 'auv_sim', 'stern_plane_limit')
-    result.stern_plane_limit = float(limit) if isinstance(limit, (int, float)) else 0.0
+    if not isinstance(limit, (int, float)):            # not declared in the bag: diagnostics
+        try:
+            limit = float(data.diagnostics.get('auv_sim', {}).get('stern_plane_limit', 0.0))
+        except ValueError:
+            limit = 0.0
+    result.stern_plane_limit = float(limit)
     if data.command_latency_ns:
         latency = np.array(data.command_latency_ns, dtype=float) * 1e-6
         if abs(np.median(latency)) > 1e9:
@@ -269,8 +292,8 @@ def analyze(path: str | Path) -> Analysis:
     result.steady_state_error = metrics.steady_state_error(t, error)
     result.iae = metrics.iae(t, error)
     result.ise = metrics.ise(t, error)
-    result.diverged = bool(not np.all(np.isfinite(depth))
-                           or abs(error[-1]) > max(DIVERGED_ERROR, abs(error[0])))
+    result.max_pitch_deg = float(np.degrees(np.nanmax(np.abs(truth.values[:, 1]))))
+    result.diverged = diverged(depth, reference)
     if len(data.fin):
         d = np.interp(t, data.fin.t, data.fin.values[:, 0])
         result.effort = metrics.control_effort(data.fin.t, data.fin.values[:, 0])
@@ -291,8 +314,8 @@ def analyze(path: str | Path) -> Analysis:
 
 COLUMNS = ('bag', 'controller', 'observer', 'settling 2 % (s)', 'overshoot (%)',
            'rise 10-90 (s)', 'ss error (m)', 'IAE (m s)', 'ISE (m^2 s)', 'effort (rad^2 s)',
-           'peak |d| (rad)', 'at limit (s)', 'J (3.28)', 'est RMS z/theta/w/q',
-           'latency p50/p99/max (ms)', 'misses', 'rejected', 'status')
+           'peak |d| (rad)', 'max |pitch| (deg)', 'at limit (s)', 'J (3.28)',
+           'est RMS z/theta/w/q', 'latency p50/p99/max (ms)', 'misses', 'rejected', 'status')
 
 
 def _num(value: float, digits: int = 3) -> str:
@@ -313,7 +336,7 @@ def row(result: Analysis) -> list[str]:
             f'{result.settling_time:.2f}',
             _num(result.overshoot_percent), _num(result.rise_time),
             _num(result.steady_state_error), _num(result.iae), _num(result.ise),
-            _num(result.effort), _num(result.peak_stern_plane),
+            _num(result.effort), _num(result.peak_stern_plane), _num(result.max_pitch_deg),
             _num(result.time_at_limit) if result.stern_plane_limit > 0 else 'no limit',
             _num(result.cost_j), '/'.join(_num(v, 2) for v in result.estimate_rms),
             '/'.join(_num(v, 3) for v in result.latency_ms), result.lockstep_misses,
@@ -354,7 +377,8 @@ def markdown_report(results: list[Analysis]) -> str:
 
 CSV_FIELDS = ('bag', 'controller', 'observer', 'reference', 'duration', 'settling_time',
               'overshoot_percent', 'rise_time', 'steady_state_error', 'iae', 'ise', 'effort',
-              'peak_stern_plane', 'stern_plane_limit', 'time_at_limit', 'cost_j')
+              'peak_stern_plane', 'max_pitch_deg', 'stern_plane_limit', 'time_at_limit',
+              'cost_j')
 
 
 def write_csv(results: list[Analysis], path: str | Path) -> None:

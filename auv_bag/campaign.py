@@ -13,8 +13,12 @@ uncertainty, rates and limits are sim parameters, references controller paramete
 from __future__ import annotations
 
 import datetime
+import json
+import math
 import os
+import platform
 import queue
+import shutil
 import subprocess
 import sys
 import threading
@@ -23,13 +27,20 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import yaml
 
-from auv_tools.launching import NodeProcess, allocate_domain_id, entry_point, format_parameter
+from auv_tools.launching import (NodeProcess, allocate_domain_id, entry_point, format_parameter,
+                                 node_environment)
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 DEFAULT_INITIAL_STATE = [1.0, 0.0, 0.0, 0.0]
 RECORDER_READY_TIMEOUT = 30.0         # s of wall time for `auv_bag record` to subscribe
+START_DELAY = 0.3                     # s of wall time the sim holds t = 0 once the loop closed
+LATE_START = 0.025                    # s: a topic whose first stamp is later missed the start
+FINAL_WAIT = 0.3                      # s of wall time for the last messages to reach the bag
+INCOMPLETE = 'the bag misses the start of the run'
+RETRIES = 1                           # an incomplete bag is recorded again this many times
 END_MARK = 'end_time reached'          # the sim's log line at end_time
 
 
@@ -68,6 +79,7 @@ class RunResult:
     spec: RunSpec
     bag: Path
     failed: str | None = None       # why, None when the run reached end_time
+    retried: str | None = None      # why the first attempt was recorded again
     wall: float = 0.0
     analysis: object = None          # auv_bag.analyze.Analysis when the bag could be read
 
@@ -121,8 +133,8 @@ def _start(executable: str, args: list[str], env: dict, log_path: Path) -> NodeP
     return NodeProcess(executable, process, log_path)
 
 
-def _ros_args(parameters: dict, remaps: dict | None = None) -> list[str]:
-    args = ['--ros-args', '--params-file', str(CONFIG / 'lockstep.yaml')]
+def _ros_args(parameters: dict, remaps: dict | None = None, lockstep: bool = True) -> list[str]:
+    args = ['--ros-args', *(['--params-file', str(CONFIG / 'lockstep.yaml')] if lockstep else [])]
     for name, value in parameters.items():
         args += ['-p', f'{name}:={format_parameter(value)}']
     for source, target in (remaps or {}).items():
@@ -135,20 +147,22 @@ def _tail(process: NodeProcess, lines: int = 3) -> str:
     return ' / '.join(text[-lines:]) or 'no output'
 
 
-def execute(spec: RunSpec, output: Path, domain: int) -> RunResult:
-    """Run one loop (recorder first, then sim, observer, controller) until end_time."""
+def execute(spec: RunSpec, output: Path, domain: int, realtime: bool = False) -> RunResult:
+    """Run one loop (recorder first, then sim, observer unless `none`, controller) until
+    end_time: in lockstep, or with `realtime` at the sim's rates on the wall clock (for
+    comparing wall times: the recorder then starts with whatever it matches first)."""
     bag = output / 'bags' / spec.name
     logs = output / 'logs' / spec.name
     logs.mkdir(parents=True, exist_ok=True)
     bag.parent.mkdir(parents=True, exist_ok=True)
     result = RunResult(spec, bag)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env = node_environment(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     start = time.monotonic()
     processes: list[NodeProcess] = []
     try:
-        recorder = _start('auv_bag', ['record', '-o', str(bag), '--use-sim-time'], env,
-                          logs / 'auv_bag_record.log')
+        record = ['record', '-o', str(bag)] + ([] if realtime else [
+            '--use-sim-time', '--lockstep-gate', *published_topics(spec)])
+        recorder = _start('auv_bag', record, env, logs / 'auv_bag_record.log')
         processes.append(recorder)
         while 'recording' not in recorder.output():
             if recorder.process.poll() is not None:
@@ -160,19 +174,29 @@ def execute(spec: RunSpec, output: Path, domain: int) -> RunResult:
                 return result
             time.sleep(0.05)
         profile = {'vehicle_profile': spec.profile}
-        sim = {'lockstep': True, 'end_time': spec.duration, 'lockstep_min_subscribers': 1,
-               **profile, **spec.sim}
-        remaps = {'state_estimate': 'ground_truth'} if spec.observer == 'none' else {}
-        processes += [
-            _start('auv_sim_node', _ros_args(sim), env, logs / 'auv_sim_node.log'),
-            _start('auv_observer_node', _ros_args(
-                {'observer': spec.observer, **profile, **spec.observer_params}), env,
-                logs / 'auv_observer_node.log'),
-            _start('auv_controller_node', _ros_args(
-                {'controller': spec.law, **profile, **spec.controller_params}, remaps), env,
-                logs / 'auv_controller_node.log')]
+        state_feedback = spec.observer == 'none'
+        # The sim holds t = 0 until the recorder (and, with state feedback, the controller)
+        # subscribe to ground_truth, and START_DELAY s more once the loop has closed; the
+        # recorder subscribes to ground_truth only once it has matched every other publisher
+        # of the run (its lockstep gate), so the bag starts at t = 0 on every topic.
+        sim = {'lockstep': False, 'end_time': spec.duration} if realtime else {
+            'lockstep': True, 'end_time': spec.duration,
+            'lockstep_min_subscribers': 2 if state_feedback else 1,
+            'lockstep_start_delay': START_DELAY}
+        sim_node = _start('auv_sim_node', _ros_args({**sim, **profile, **spec.sim},
+                                                    lockstep=not realtime),
+                          env, logs / 'auv_sim_node.log')
+        processes.append(sim_node)
+        if not state_feedback:
+            processes.append(_start('auv_observer_node', _ros_args(
+                {'observer': spec.observer, **profile, **spec.observer_params},
+                lockstep=not realtime), env, logs / 'auv_observer_node.log'))
+        remaps = {'state_estimate': 'ground_truth'} if state_feedback else {}
+        processes.append(_start('auv_controller_node', _ros_args(
+            {'controller': spec.law, **profile, **spec.controller_params}, remaps,
+            lockstep=not realtime), env, logs / 'auv_controller_node.log'))
         timeout = max(60.0, spec.duration * 10.0)
-        while END_MARK not in processes[1].output():
+        while END_MARK not in sim_node.output():
             dead = [p for p in processes if p.process.poll() is not None]
             if dead:
                 result.failed = (f'{dead[0].name} exited {dead[0].process.returncode}: '
@@ -180,15 +204,44 @@ def execute(spec: RunSpec, output: Path, domain: int) -> RunResult:
                 return result
             if time.monotonic() - start > timeout:
                 result.failed = (f'timed out after {timeout:.0f} s of wall time; sim: '
-                                 f'{_tail(processes[1], 1)}')
+                                 f'{_tail(sim_node, 1)}')
                 return result
             time.sleep(0.05)
-        time.sleep(1.2)         # the sim's last /diagnostics (once a second of wall time)
+        time.sleep(FINAL_WAIT)
     finally:
         result.wall = time.monotonic() - start
-        for process in processes:
+        # The nodes together, then the recorder, which may still take what is in flight.
+        for process in processes[1:]:
+            process.interrupt()
+        for process in processes[1:]:
             process.stop()
+        if processes:
+            processes[0].stop()
     return result
+
+
+def published_topics(spec: RunSpec) -> list[str]:
+    """The topics the run's nodes publish at every step, besides ground_truth."""
+    from auv_bag.recorder import loop_topics
+
+    return loop_topics(spec.observer != 'none',
+                       spec.controller_params.get('reference.type', 'setpoint') != 'setpoint')
+
+
+def check_complete(result: RunResult) -> None:
+    """Mark a run failed when its bag misses the start of a topic the loop publishes."""
+    data = result.analysis.data
+    signals = {'ground_truth': data.truth, 'stern_plane_cmd': data.command,
+               'stern_plane': data.fin}
+    if result.spec.observer != 'none':
+        signals['state_estimate'] = data.estimate
+    if 'depth_setpoint' in published_topics(result.spec):
+        signals['depth_setpoint'] = data.setpoint
+    late = [f'{topic} from t = {signal.t[0]:.3f} s' if len(signal) else f'no {topic}'
+            for topic, signal in signals.items()
+            if not len(signal) or signal.t[0] > LATE_START]
+    if late:
+        result.failed = f'{INCOMPLETE}: ' + ', '.join(late)
 
 
 class Progress:
@@ -214,10 +267,10 @@ class Progress:
                 sys.stderr.write('\n')
 
 
-def run_campaign(path: str | Path, output: Path, jobs: int) -> list[RunResult]:
-    """Every run of the campaign, `jobs` at a time, each on a domain of its own; analysed."""
-    from auv_bag.analyze import analyze
-
+def run_campaign(path: str | Path, output: Path, jobs: int,
+                 realtime: bool = False) -> list[RunResult]:
+    """Every run of the campaign, `jobs` at a time, each on a domain of its own; analysed.
+    A run whose bag misses its start is recorded once more (RETRIES)."""
     _, specs = load_campaign(path)
     output.mkdir(parents=True, exist_ok=True)
     jobs = max(1, min(jobs, len(specs)))
@@ -229,73 +282,216 @@ def run_campaign(path: str | Path, output: Path, jobs: int) -> list[RunResult]:
     def task(spec: RunSpec) -> RunResult:
         domain = domains.get()
         try:
-            result = execute(spec, output, domain)
-        except Exception as exc:                 # reported, never dropped
-            result = RunResult(spec, output / 'bags' / spec.name,
-                               failed=f'{type(exc).__name__}: {exc}')
+            for attempt in range(1 + RETRIES):
+                result = attempt_run(spec, output, domain, realtime)
+                incomplete = result.failed and result.failed.startswith(INCOMPLETE)
+                if not incomplete or attempt == RETRIES:
+                    break
+                retried = result.failed
+                shutil.rmtree(result.bag, ignore_errors=True)
+            if attempt:
+                result.retried = retried
         finally:
             domains.put(domain)
         progress.advance(result.failed is not None)
         return result
     with ThreadPoolExecutor(max_workers=jobs) as pool:
-        results = list(pool.map(task, specs))
-    for result in results:
-        if result.bag.exists():
-            try:
-                result.analysis = analyze(result.bag)
-            except Exception as exc:
-                result.failed = (result.failed or '') + f' (bag unreadable: {exc})'
-        elif result.failed is None:
-            result.failed = 'no bag was written'
-    return results
+        return list(pool.map(task, specs))
 
 
-REPORT_COLUMNS = ('settling 2 % (s)', 'overshoot (%)', 'rise 10-90 (s)', 'ss error (m)',
-                  'IAE (m s)', 'ISE (m^2 s)', 'effort (rad^2 s)', 'peak |d| (rad)',
-                  'at limit (s)', 'J (3.28)', 'est RMS z/theta/w/q', 'misses', 'rejected')
+def attempt_run(spec: RunSpec, output: Path, domain: int, realtime: bool = False) -> RunResult:
+    """One run, analysed; any failure is in the result, never raised."""
+    from auv_bag.analyze import analyze
+
+    try:
+        result = execute(spec, output, domain, realtime)
+    except Exception as exc:                 # reported, never dropped
+        return RunResult(spec, output / 'bags' / spec.name,
+                         failed=f'{type(exc).__name__}: {exc}')
+    if not result.bag.exists():
+        result.failed = result.failed or 'no bag was written'
+        return result
+    try:
+        result.analysis = analyze(result.bag)
+        result.analysis.label = spec.label
+    except Exception as exc:
+        result.failed = (result.failed or '') + f' (bag unreadable: {exc})'
+    else:
+        if result.failed is None and not realtime:
+            check_complete(result)
+    return result
 
 
-def report(config: dict, source: str, results: list[RunResult]) -> str:
-    """The Markdown report: one section per scenario group, every run a row."""
-    from auv_bag.analyze import COLUMNS, row, status
+def _claim(group: dict, spec: RunSpec) -> str:
+    """The group's claim text whose controller/observer/scenario (each optional) match."""
+    for claim in group.get('claims') or []:
+        if all(claim.get(key) in (None, value) for key, value in (
+                ('controller', spec.controller_label), ('observer', spec.observer_label),
+                ('scenario', spec.scenario))):
+            return str(claim.get('text', ''))
+    return ''
 
-    lines = [f'# Campaign {config.get("name", Path(source).stem)}', '',
-             f'Generated by `auv_bag campaign {source}` on '
-             f'{datetime.datetime.now().isoformat(timespec="seconds")}. Every run goes through '
-             'the three nodes from their entry points in lockstep, on a ROS domain of its own, '
-             'recorded by `auv_bag record --use-sim-time`; metrics by `auv_bag analyze` '
-             '(docs/bags.md). Settling and overshoot are relative to the initial error.', '']
-    index = [COLUMNS.index(c) for c in REPORT_COLUMNS]
-    head = ('run', 'scenario', 'status', *REPORT_COLUMNS)
+
+def _cell(value: float, digits: int = 3) -> str:
+    return 'n/a' if value is None or math.isnan(value) else f'{value:.{digits}g}'
+
+
+def tracking_error_percent(analysis, after: float) -> float:
+    """max |depth - reference| for t >= after, in % of the reference's largest |value|."""
+    data = analysis.data
+    if not len(data.setpoint) or len(data.truth) < 2:
+        return math.nan
+    t, depth = data.truth.t, data.truth.values[:, 0]
+    reference = np.interp(t, data.setpoint.t, data.setpoint.values[:, 0])
+    late = t >= after
+    amplitude = float(np.abs(reference).max())
+    if not late.any() or amplitude == 0.0:
+        return math.nan
+    return float(np.abs(depth[late] - reference[late]).max() / amplitude * 100.0)
+
+
+def _slug(text: str) -> str:
+    slug = ''.join(c.lower() if c.isalnum() else '_' for c in text)
+    return '_'.join(part for part in slug.split('_') if part)[:60]
+
+
+# Notes analyze adds that say nothing about the run itself (parameter declarations are
+# published before the recorder can match /parameter_events; /diagnostics then name the laws).
+_ROUTINE = ('from /diagnostics (no parameter event recorded)',)
+
+
+def _group_table(group: dict, members: list[RunResult]) -> tuple[list[str], list[str]]:
+    """The group's Markdown table and the notes below it."""
+    scenarios = len({m.spec.scenario for m in members}) > 1
+    limited = any(m.analysis is not None and m.analysis.stern_plane_limit > 0 for m in members)
+    after = group.get('tracking_after')
+    # Settling and overshoot are step measures: a tracking group shows its tracking error.
+    step = ['settling 2 % (s)', 'overshoot (%)'] if after is None else [
+        f'max |e| after {after:g} s (% of amplitude)']
+    head = ['run', *(['scenario'] if scenarios else []), 'status', *step, 'ss error (m)',
+            'IAE (m s)', 'effort (rad^2 s)', 'peak |d| (rad)', 'max |pitch| (deg)',
+            *(['at limit (s)'] if limited else []), 'J (3.28)', 'est RMS z/theta/w/q',
+            'thesis claim']
+    lines = ['| ' + ' | '.join(h.replace('|', '\\|') for h in head) + ' |',
+             '|' + ' --- |' * len(head)]
+    notes, health = [], []
+    for result in members:
+        analysis, spec = result.analysis, result.spec
+        cells = [spec.label, *([spec.scenario] if scenarios else [])]
+        if result.failed or analysis is None:
+            state = f'FAILED: {result.failed or "no analysis"}'
+            metrics = [''] * (len(head) - len(cells) - 2)
+        else:
+            state = 'ok'
+            if analysis.diverged:
+                state = f'DIVERGED (final depth {analysis.data.truth.values[-1, 0]:.3g} m)'
+            measured = [_cell(tracking_error_percent(analysis, float(after)), 2)] \
+                if after is not None else [
+                    'not settled' if math.isnan(analysis.settling_time)
+                    else f'{analysis.settling_time:.2f}', _cell(analysis.overshoot_percent)]
+            metrics = [*measured, _cell(analysis.steady_state_error), _cell(analysis.iae),
+                       _cell(analysis.effort), _cell(analysis.peak_stern_plane),
+                       _cell(analysis.max_pitch_deg, 3),
+                       *([_cell(analysis.time_at_limit) if analysis.stern_plane_limit > 0
+                          else 'no limit'] if limited else []),
+                       _cell(analysis.cost_j),
+                       'true state' if spec.observer == 'none'
+                       else '/'.join(_cell(v, 2) for v in analysis.estimate_rms)]
+            notes += [f'- {spec.label} ({spec.scenario}): {item}'
+                      for item in analysis.switches + analysis.notes
+                      + ([f'recorded twice: the first bag was incomplete ({result.retried})']
+                         if result.retried else [])
+                      if not item.endswith(_ROUTINE)]
+            if analysis.lockstep_misses not in ('0', 'n/a') or analysis.rejected not in (
+                    '0', 'n/a'):
+                health.append(f'{spec.label} ({spec.scenario}): lockstep misses '
+                              f'{analysis.lockstep_misses}, rejected {analysis.rejected}')
+        cells += [state, *metrics, _claim(group, spec)]
+        lines.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
+    head_note = ('Every run: 0 lockstep misses, 0 rejected inputs.' if not health else
+                 'Lockstep misses or rejected inputs: ' + '; '.join(health) + '.')
+    return lines, [head_note, *([''] + notes if notes else []), '']
+
+
+def _figures(group: dict, members: list[RunResult], index: int, directory: Path,
+             report_dir: Path) -> list[str]:
+    """Overlay PNGs of the group's runs; the Markdown that shows them."""
+    from auv_bag.plots import write_plots
+
+    analysed = [m.analysis for m in members if m.analysis is not None and not m.failed]
+    if not analysed:
+        return []
+    plots = ['depth', 'stern_plane']
+    if any(m.spec.observer != 'none' for m in members):
+        plots.append('states')
+    prefix = f'{index:02d}_{_slug(str(group.get("name", "group")))}'
+    paths = write_plots(analysed, directory, overlay=True, prefix=prefix, plots=tuple(plots))
+    return [' '.join(f'![{path.stem}]({os.path.relpath(path, report_dir)})'
+                     for path in paths), '']
+
+
+def report(config: dict, source: str, results: list[RunResult], figures: Path | None = None,
+           report_dir: Path | None = None, wall: float | None = None, jobs: int = 1,
+           command: str = '', when: str = '', commit: str = '') -> str:
+    """The Markdown report: one section per group (its note, a table of every run with the
+    thesis's claim beside, the overlay figures, the findings)."""
     groups: dict[str, list[RunResult]] = {}
     for result in results:
         groups.setdefault(result.spec.group, []).append(result)
-    notes = {str(g.get('name')): g.get('note', '') for g in config.get('groups', [])}
-    for group, members in groups.items():
+    configs = {str(g.get('name')): g for g in config.get('groups', [])}
+    timing = (f' {len(results)} runs, {jobs} at a time, took {wall:.0f} s of wall time on '
+              f'{_machine()}.' if wall is not None else '')
+    lines = [f'# {config.get("title", "Campaign " + str(config.get("name", Path(source).stem)))}',
+             '', f'Generated by `{command or "auv_bag campaign " + source}`, run on '
+             f'{when or datetime.datetime.now().isoformat(timespec="seconds")} at commit '
+             f'{commit or _commit()}; do not edit by hand.{timing} Every run goes through the '
+             'three nodes started '
+             'from their entry points in lockstep, on a ROS domain of its own, recorded by '
+             '`auv_bag record --use-sim-time` and measured by `auv_bag analyze` '
+             '(docs/bags.md). Settling (2 % band) and overshoot are relative to the initial '
+             'error; effort is the integral of the squared applied stern plane; J is the '
+             'thesis\'s cost 3.28 with Q = I, R = 1; estimate RMS is over the whole run.', '']
+    if config.get('intro'):
+        lines += [str(config['intro']).strip(), '']
+    for index, (name, members) in enumerate(groups.items()):
+        group = configs.get(name, {})
         spec = members[0].spec
-        lines += [f'## {group}', '', f'Vehicle `{spec.profile}`, {spec.duration:g} s of '
-                  f'vehicle time. {notes.get(group, "")}'.rstrip(), '',
-                  '| ' + ' | '.join(h.replace('|', '\\|') for h in head) + ' |',
-                  '|' + ' --- |' * len(head)]
-        details = []
-        for result in members:
-            analysis = result.analysis
-            if analysis is not None:
-                cells = row(analysis)
-                state = status(analysis)
-                if state == 'DIVERGED':
-                    state = f'DIVERGED (final depth {analysis.data.truth.values[-1, 0]:.3g} m)'
-                metrics = [cells[i] for i in index]
-                details += [f'- {result.spec.name}: {item}'
-                            for item in analysis.switches + analysis.notes]
-            else:
-                state, metrics = 'FAILED', [''] * len(index)
-            if result.failed:
-                state, metrics = f'FAILED: {result.failed}', [''] * len(index)
-            cells = [result.spec.label, result.spec.scenario, state, *metrics]
-            lines.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
-        lines += [''] + details + ([''] if details else [])
-    return '\n'.join(lines) + '\n'
+        table, notes = _group_table(group, members)
+        lines += [f'## {name}', '', f'Vehicle `{spec.profile}`, {spec.duration:g} s of vehicle '
+                  f'time. {str(group.get("note", "")).strip()}'.rstrip(), '', *table, '',
+                  *notes]
+        if figures is not None:
+            lines += _figures(group, members, index, figures, report_dir or figures.parent)
+        if group.get('findings'):
+            lines += [str(group['findings']).strip(), '']
+    return '\n'.join(lines).rstrip() + '\n'
+
+
+def _commit() -> str:
+    try:
+        done = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], capture_output=True,
+                              text=True, cwd=CONFIG.parent, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return 'unknown'
+    commit = done.stdout.strip() or 'unknown'
+    try:
+        status = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
+                                capture_output=True, text=True, cwd=CONFIG.parent, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return commit
+    return commit + (' (with uncommitted changes)' if status.stdout.strip() else '')
+
+
+def _machine() -> str:
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                model = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f'{os.cpu_count()} cores ({model}), Python {platform.python_version()}'
 
 
 def add_parser(verbs) -> None:
@@ -305,8 +501,37 @@ def add_parser(verbs) -> None:
     parser.add_argument('config', help='campaign YAML (config/campaigns/)')
     parser.add_argument('-j', '--jobs', type=int, default=os.cpu_count() or 1,
                         help='runs in parallel (default: the CPU count)')
-    parser.add_argument('--output-dir', help='default runs/campaign-<time>')
+    parser.add_argument('--output-dir', help='bags, logs, analysis.csv (default '
+                        'runs/campaign-<time>)')
+    parser.add_argument('--report', metavar='REPORT.md', help='write the report here (default '
+                        '<output-dir>/report.md), its figures into REPORT_figures/ beside it; '
+                        'the thesis report is docs/results.md (make results)')
+    parser.add_argument('--realtime', action='store_true', help='run at the sim\'s rates on '
+                        'the wall clock instead of lockstep (to compare wall times; the bags '
+                        'start when the recorder first matches each node)')
+    parser.add_argument('--report-only', action='store_true', help='do not run: re-analyse '
+                        'the bags of an earlier campaign in --output-dir and rewrite the report')
     parser.set_defaults(run=run)
+
+
+def _reload(specs: list[RunSpec], output: Path, record: dict) -> list[RunResult]:
+    """The results of an earlier `campaign` run in `output`, re-analysed from its bags."""
+    from auv_bag.analyze import analyze
+
+    results = []
+    for spec in specs:
+        stored = record.get('runs', {}).get(spec.name, {})
+        result = RunResult(spec, output / 'bags' / spec.name, stored.get('failed'),
+                           stored.get('retried'), stored.get('wall', 0.0))
+        if not stored:
+            result.failed = 'not in this output directory (the config has changed since)'
+        elif result.bag.exists():
+            result.analysis = analyze(result.bag)
+            result.analysis.label = spec.label
+            if result.failed is None:
+                check_complete(result)
+        results.append(result)
+    return results
 
 
 def run(options) -> int:
@@ -314,24 +539,64 @@ def run(options) -> int:
     from auv_bag.analyze import text_table, write_csv
 
     try:
-        config, _ = load_campaign(options.config)
+        config, specs = load_campaign(options.config)
     except CampaignError as exc:
         print(f'auv_bag campaign: error: {exc}', file=sys.stderr)
         return 2
+    if options.jobs < 1:
+        print('auv_bag campaign: error: --jobs must be at least 1', file=sys.stderr)
+        return 2
+    if options.report_only and not options.output_dir:
+        print('auv_bag campaign: error: --report-only needs --output-dir', file=sys.stderr)
+        return 2
     output = Path(options.output_dir or datetime.datetime.now().strftime(
         'runs/campaign-%Y%m%d-%H%M%S'))
-    if output.exists() and any(output.iterdir()):
+    record_path = output / 'campaign.json'
+    if options.report_only:
+        if not record_path.is_file():
+            print(f'auv_bag campaign: error: {record_path} not found (run the campaign '
+                  'first)', file=sys.stderr)
+            return 2
+    elif output.exists() and any(output.iterdir()):
         print(f'auv_bag campaign: error: {output} exists and is not empty', file=sys.stderr)
         return 2
-    results = run_campaign(options.config, output, options.jobs)
+    output.mkdir(parents=True, exist_ok=True)
+    path = Path(options.report) if options.report else output / 'report.md'
+    if not path.parent.is_dir():
+        print(f'auv_bag campaign: error: {path.parent} is not a directory', file=sys.stderr)
+        return 2
+    if options.report_only:
+        record = json.loads(record_path.read_text())
+        results = _reload(specs, output, record)
+    else:
+        start = time.monotonic()
+        when = datetime.datetime.now().isoformat(timespec='seconds')
+        results = run_campaign(options.config, output, options.jobs, options.realtime)
+        record = {'config': str(options.config), 'wall': time.monotonic() - start,
+                  'jobs': min(options.jobs, len(results)), 'realtime': options.realtime,
+                  'started': when, 'commit': _commit(),
+                  'command': ' '.join(['auv_bag campaign', str(options.config)]
+                                      + (['--realtime'] if options.realtime else [])
+                                      + (['--report', str(options.report)]
+                                         if options.report else [])),
+                  'runs': {r.spec.name: {'failed': r.failed, 'retried': r.retried,
+                                         'wall': r.wall} for r in results}}
+        record_path.write_text(json.dumps(record, indent=1))
+    wall, jobs = record.get('wall'), record.get('jobs', 1)
     analysed = [r.analysis for r in results if r.analysis is not None]
     if analysed:
         print(text_table(analysed))
         write_csv(analysed, output / 'analysis.csv')
-    path = output / 'report.md'
-    path.write_text(report(config, options.config, results))
+    figures = path.parent / f'{path.stem}_figures'
+    if figures.is_dir():
+        for old in figures.glob('*.png'):          # figures of an earlier report
+            old.unlink()
+    path.write_text(report(config, options.config, results, figures, path.parent, wall, jobs,
+                           record.get('command', ''), record.get('started', ''),
+                           record.get('commit', '')))
     failed = [r for r in results if r.failed]
     for result in failed:
         print(f'FAILED {result.spec.name}: {result.failed}', file=sys.stderr)
-    print(f'wrote {path} ({len(results)} runs, {len(failed)} failed)')
+    print(f'wrote {path} and {figures}/ ({len(results)} runs, {len(failed)} failed'
+          + (f', {wall:.0f} s of wall time)' if wall is not None else ')'))
     return 1 if failed else 0

@@ -48,6 +48,11 @@ def _parser() -> argparse.ArgumentParser:
                         help='split into NAME_1.mcap, ... at this file size (0: never)')
     record.add_argument('--max-bag-duration', type=float, default=0.0, metavar='SECONDS',
                         help='split after this much recorded time per file (0: never)')
+    record.add_argument('--lockstep-gate', nargs='+', metavar='TOPIC',
+                        help='subscribe to ground_truth only once these topics have a matched '
+                        'publisher, so that a lockstep sim counting the recorder '
+                        '(lockstep_min_subscribers) holds t = 0 until the recorder hears '
+                        'every node (docs/bags.md)')
     record.add_argument('--use-sim-time', action='store_true',
                         help='stamp receive times with the /clock time')
     info = verbs.add_parser('info', help='summarise a bag directory or .mcap file (salvages '
@@ -163,7 +168,7 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
         overrides = [Parameter('use_sim_time', value=True)] if options.use_sim_time else []
         node = BagRecorder(output, options.topics, options.compression, options.chunk_size,
                            options.max_bag_size, options.max_bag_duration,
-                           parameter_overrides=overrides)
+                           gate=options.lockstep_gate, parameter_overrides=overrides)
         print(f'recording {len(node.counts)} topic(s) into {node.path}; Ctrl-C stops',
               flush=True)
         executor = SingleThreadedExecutor()

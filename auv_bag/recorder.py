@@ -4,7 +4,13 @@ Subscriptions are raw (the CDR bytes as they arrived, never deserialized), relia
 keep-last 1000, volatile (which matches volatile and transient-local publishers). They exist
 from construction on, before any publisher, so a lockstep sim waiting for subscribers counts
 the recorder. A topic's channel is written with its first message, with the QoS its
-publishers offer."""
+publishers offer.
+
+DDS matches a publisher that appears after the recorder at some point after it appears, which
+on a loaded machine can be seconds later; whatever it publishes before is not recorded. With a
+`gate` (a list of topics), the ground_truth subscription is created only once every gate topic
+has a matched publisher: a lockstep sim that counts the recorder (`lockstep_min_subscribers`)
+then holds t = 0 until the recorder hears every node."""
 
 from __future__ import annotations
 
@@ -13,16 +19,27 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from auv_bag.bagfile import DEFAULT_CHUNK_SIZE, BagError, BagWriter, check_output
 from auv_bag.definitions import HEADER_FIRST, SUITE_TOPICS, message_class
 from auv_bag.metadata import qos_to_dict
+from auv_tools.messages import input_events
 
+GATED_TOPIC = 'ground_truth'        # the topic a lockstep sim counts its audience on
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+
+
+def loop_topics(observer: bool = True, generated_reference: bool = False) -> list[str]:
+    """The topics the lockstep loop publishes at every step besides ground_truth: a lockstep
+    gate that makes the bag start at t = 0 on all of them."""
+    return ['depth', 'imu', 'stern_plane', '/clock', 'stern_plane_cmd',
+            *(['state_estimate'] if observer else []),
+            *(['depth_setpoint'] if generated_reference else [])]
 
 
 def suite_topic(name: str) -> str:
@@ -54,9 +71,19 @@ class BagRecorder(Node):
     def __init__(self, output: str | Path, topics: list[str] | None = None,
                  compression: str = 'zstd', chunk_size: int = DEFAULT_CHUNK_SIZE,
                  max_bag_size: int = 0, max_bag_duration: float = 0.0,
-                 name: str = 'auv_bag_recorder', **kwargs) -> None:
+                 name: str = 'auv_bag_recorder', gate: list[str] | None = None,
+                 **kwargs) -> None:
         keys = [suite_topic(t) for t in topics] if topics else list(SUITE_TOPICS)
         keys = list(dict.fromkeys(keys))
+        gate_keys = list(dict.fromkeys(suite_topic(t) for t in gate or []))
+        if gate_keys:
+            missing = [k for k in [GATED_TOPIC, *gate_keys] if k not in keys]
+            if missing:
+                raise BagError(f'--lockstep-gate needs {", ".join(missing)} among the '
+                               'recorded topics')
+            if GATED_TOPIC in gate_keys:
+                raise BagError(f'--lockstep-gate: {GATED_TOPIC} is the topic the gate holds; '
+                               'list the others')
         check_output(Path(output))
         super().__init__(name, **kwargs)
         self.writer = BagWriter(Path(output), compression, chunk_size, max_bag_size,
@@ -64,17 +91,41 @@ class BagRecorder(Node):
         self.counts: dict[str, TopicCounts] = {}
         self.error: str | None = None
         self._types: dict[str, str] = {}
+        self._topic_subscriptions: dict[str, object] = {}
         try:
             for key in keys:
                 resolved = self.resolve_topic_name(key)
                 self._types[resolved] = SUITE_TOPICS[key]
                 self.counts[resolved] = TopicCounts()
-                self.create_subscription(message_class(SUITE_TOPICS[key]), resolved,
-                                         self._callback(resolved), RECORD_QOS, raw=True)
+                if not (gate_keys and key == GATED_TOPIC):
+                    self._subscribe(resolved)
         except Exception:
             self.writer.closed = True
             shutil.rmtree(self.writer.path, ignore_errors=True)
             raise
+        self._gate = [self.resolve_topic_name(k) for k in gate_keys]
+        # Wall time: with use_sim_time the sim clock stands still until the gate opens.
+        self._gate_timer = self.create_timer(
+            0.05, self._check_gate, clock=Clock(clock_type=ClockType.STEADY_TIME)) \
+            if gate_keys else None
+
+    def _subscribe(self, topic: str) -> None:
+        self._topic_subscriptions[topic] = self.create_subscription(
+            message_class(self._types[topic]), topic, self._callback(topic), RECORD_QOS,
+            raw=True, event_callbacks=input_events(self, topic, RECORD_QOS))
+
+    @property
+    def gate_open(self) -> bool:
+        return self._gate_timer is None
+
+    def _check_gate(self) -> None:
+        """Open the gate (subscribe to ground_truth) once every gate topic is matched."""
+        if all(self._topic_subscriptions[t].get_publisher_count() > 0 for t in self._gate):
+            self.destroy_timer(self._gate_timer)
+            self._gate_timer = None
+            self._subscribe(self.resolve_topic_name(GATED_TOPIC))
+            self.get_logger().info(f'gate open: {", ".join(self._gate)} matched; recording '
+                                   f'{GATED_TOPIC} too')
 
     @property
     def path(self) -> Path:

@@ -36,8 +36,9 @@ from auv_model.params import ParamSpec
 from auv_model.profiles import ProfileError, load_profile
 from auv_controller_node.supervisor import Envelope, guard_refusal
 from auv_model.reference import REFERENCE_TYPES, Reference, ReferenceSpec
-from auv_tools.messages import (SUITE_QOS, WORLD_FRAME, diagnostic_array, ns_to_stamp,
-                                odometry_to_state, stamp_to_ns, stern_plane_message)
+from auv_tools.messages import (OUTPUT_EVENTS, SUITE_QOS, WORLD_FRAME, diagnostic_array,
+                                input_events, ns_to_stamp, odometry_to_state, stamp_to_ns,
+                                stern_plane_message)
 from auv_tools.ros_main import run_node
 from auv_tools.ros_params import (ConfigurationError, ParameterSet, short_names,
                                   validate_selection)
@@ -150,12 +151,17 @@ class ControllerNode(Node):
         self.rejected: Counter[str] = Counter()
         self._candidate: tuple | None = None
 
-        self.command_pub = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS)
-        self.reference_pub = self.create_publisher(PointStamped, 'depth_setpoint', SUITE_QOS)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.command_pub = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS,
+                                                 event_callbacks=OUTPUT_EVENTS)
+        self.reference_pub = self.create_publisher(PointStamped, 'depth_setpoint', SUITE_QOS,
+                                                   event_callbacks=OUTPUT_EVENTS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
+                                                     event_callbacks=OUTPUT_EVENTS)
         self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
-        self.create_subscription(Odometry, 'state_estimate', self._on_state, SUITE_QOS)
-        self.create_subscription(PointStamped, 'depth_setpoint', self._on_setpoint, SUITE_QOS)
+        self.create_subscription(Odometry, 'state_estimate', self._on_state, SUITE_QOS,
+                                 event_callbacks=input_events(self, 'state_estimate'))
+        self.create_subscription(PointStamped, 'depth_setpoint', self._on_setpoint, SUITE_QOS,
+                                 event_callbacks=input_events(self, 'depth_setpoint'))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         # trigger timer: the control tick. trigger input: the same timer (on the sim clock in

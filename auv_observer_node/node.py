@@ -27,8 +27,8 @@ from auv_observer_node.observers import (NO_OBSERVER, OBSERVERS, ObserverConfigE
                                          StateObserver, make_observer)
 from auv_observer_node.runner import EstimatorRunner
 from auv_sim_node.plant import check_command
-from auv_tools.messages import (SUITE_QOS, diagnostic_array, quaternion_to_pitch, stamp_to_ns,
-                                state_to_odometry)
+from auv_tools.messages import (OUTPUT_EVENTS, SUITE_QOS, diagnostic_array, input_events,
+                                quaternion_to_pitch, stamp_to_ns, state_to_odometry)
 from auv_tools.ros_main import run_node
 from auv_tools.ros_params import ConfigurationError, ParameterSet, validate_selection
 
@@ -84,15 +84,20 @@ class ObserverNode(Node):
             p('initialize_from_measurement'), p('initial_estimate')))
         self.rejected = self.runner.counters
         self._candidate: tuple[str, StateObserver | None] | None = None
-        self.estimate_pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS)
-        self.create_subscription(PointStamped, 'depth', self._on_depth, SUITE_QOS)
-        self.create_subscription(Imu, 'imu', self._on_imu, SUITE_QOS)
-        self.create_subscription(JointState, 'stern_plane_cmd', self._on_command, SUITE_QOS)
+        self.estimate_pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS,
+                                                  event_callbacks=OUTPUT_EVENTS)
+        self.create_subscription(PointStamped, 'depth', self._on_depth, SUITE_QOS,
+                                 event_callbacks=input_events(self, 'depth'))
+        self.create_subscription(Imu, 'imu', self._on_imu, SUITE_QOS,
+                                 event_callbacks=input_events(self, 'imu'))
+        self.create_subscription(JointState, 'stern_plane_cmd', self._on_command, SUITE_QOS,
+                                 event_callbacks=input_events(self, 'stern_plane_cmd'))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         if not self.event_driven:
             self.create_timer(self.period, self._on_timer)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
+                                                     event_callbacks=OUTPUT_EVENTS)
         self.create_timer(1.0, self._publish_diagnostics)
         self._log_observer(observer)
 

@@ -29,7 +29,8 @@ from auv_model.params import ParamSpec
 from auv_model.profiles import (HYDRODYNAMIC_COEFFICIENTS, ProfileError, load_profile,
                                 perturbation_factors)
 from auv_sim_node.plant import PlantConfig, PlantSimulator, check_command
-from auv_tools.messages import (BODY_FRAME, SUITE_QOS, WORLD_FRAME, diagnostic_array, ns_to_stamp,
+from auv_tools.messages import (BODY_FRAME, OUTPUT_EVENTS, SUITE_QOS, WORLD_FRAME,
+                                diagnostic_array, input_events, ns_to_stamp,
                                 pitch_to_quaternion, stamp_to_ns, state_to_odometry,
                                 stern_plane_message)
 from auv_tools.ros_main import run_node
@@ -143,13 +144,19 @@ class SimNode(Node):
         self._newest_command_stamp_ns = -1
         self._command_stamp_at_tick = -1
 
-        self.depth_pub = self.create_publisher(PointStamped, 'depth', SUITE_QOS)
-        self.imu_pub = self.create_publisher(Imu, 'imu', SUITE_QOS)
-        self.truth_pub = self.create_publisher(Odometry, 'ground_truth', SUITE_QOS)
-        self.fin_pub = self.create_publisher(JointState, 'stern_plane', SUITE_QOS)
-        self.create_subscription(JointState, 'stern_plane_cmd', self._on_command, SUITE_QOS)
+        self.depth_pub = self.create_publisher(PointStamped, 'depth', SUITE_QOS,
+                                               event_callbacks=OUTPUT_EVENTS)
+        self.imu_pub = self.create_publisher(Imu, 'imu', SUITE_QOS,
+                                             event_callbacks=OUTPUT_EVENTS)
+        self.truth_pub = self.create_publisher(Odometry, 'ground_truth', SUITE_QOS,
+                                               event_callbacks=OUTPUT_EVENTS)
+        self.fin_pub = self.create_publisher(JointState, 'stern_plane', SUITE_QOS,
+                                             event_callbacks=OUTPUT_EVENTS)
+        self.create_subscription(JointState, 'stern_plane_cmd', self._on_command, SUITE_QOS,
+                                 event_callbacks=input_events(self, 'stern_plane_cmd'))
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
+                                                     event_callbacks=OUTPUT_EVENTS)
         self.create_timer(1.0, self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._sample: list = []
@@ -163,7 +170,8 @@ class SimNode(Node):
             self.get_logger().info('simulated vehicle differs from the nominal one by factors '
                                    + ', '.join(f'{k} x{v:.4f}' for k, v in self.factors.items()))
         if self.lockstep:
-            self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS)
+            self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS,
+                                                   event_callbacks=OUTPUT_EVENTS)
             self._publish_sample()
             self.create_timer(_WATCHDOG_PERIOD, self._lockstep_watchdog,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -241,6 +249,7 @@ class SimNode(Node):
         self._waiting_since = time.monotonic()
         if self.end_step is not None and self.step >= self.end_step:
             self.finished = True
+            self._publish_diagnostics()        # the final counters, without waiting a second
             self.get_logger().info(f'end_time reached at t = {stamp_ns * 1e-9:.3f} s')
 
     def _send(self, messages: list) -> None:
@@ -313,6 +322,7 @@ class SimNode(Node):
             'auv_sim', level, message,
             {'time': f'{self.sample_time_ns() * 1e-9:.3f}', 'steps': self.step,
              'lockstep': self.lockstep, 'misses': self.misses, 'saturated': self.saturated,
+             'stern_plane_limit': self.plant.config.stern_plane_limit,
              'rejected_commands': dict(self.rejected),
              'vehicle_factors': {k: round(v, 4) for k, v in self.factors.items()}},
             ns_to_stamp(self.sample_time_ns()) if self.lockstep

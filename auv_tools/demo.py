@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -16,7 +15,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from auv_model.metrics import step_metrics
-from auv_tools.launching import NodeProcess, entry_point, isolate_this_process, start_node
+from auv_tools.launching import (NodeProcess, entry_point, isolate_this_process,
+                                 node_environment, start_node)
 from auv_tools.monitor import LoopMonitor
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,7 +31,7 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
     time of the run."""
     sim = {'lockstep': True, 'end_time': duration,
            'lockstep_min_subscribers': 1 if bag is None else 2,
-           'lockstep_start_delay': 0.0 if bag is None else 1.0, **(sim_parameters or {})}
+           'lockstep_start_delay': 0.0 if bag is None else 0.3, **(sim_parameters or {})}
     params_file = str(CONFIG / 'lockstep.yaml')
     remaps = {} if observer != 'none' else {'state_estimate': 'ground_truth'}
     context = rclpy.Context()
@@ -39,7 +39,7 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
     monitor = LoopMonitor(context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(monitor)
-    processes = [] if bag is None else [start_recorder(bag, log_dir)]
+    processes = [] if bag is None else [start_recorder(bag, log_dir, observer != 'none')]
     processes += [
         start_node('auv_sim_node', sim, log_dir=log_dir, params_file=params_file),
         start_node('auv_observer_node', {'observer': observer}, log_dir=log_dir,
@@ -70,13 +70,17 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
     return monitor, processes, wall
 
 
-def start_recorder(bag: Path, log_dir: Path) -> NodeProcess:
-    """`auv_bag record -o BAG --use-sim-time` as a subprocess (its log in log_dir)."""
+def start_recorder(bag: Path, log_dir: Path, observer: bool = True) -> NodeProcess:
+    """`auv_bag record -o BAG --use-sim-time` as a subprocess (its log in log_dir), gated on
+    the loop's topics so that the bag starts at t = 0 on every topic (docs/bags.md)."""
+    from auv_bag.recorder import loop_topics
+
     log_path = log_dir / 'auv_bag_record.log'
-    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env = node_environment()
     with open(log_path, 'w') as log:
         process = subprocess.Popen([entry_point('auv_bag'), 'record', '-o', str(bag),
-                                    '--use-sim-time'], stdout=log, stderr=subprocess.STDOUT,
+                                    '--use-sim-time', '--lockstep-gate', *loop_topics(observer)],
+                                   stdout=log, stderr=subprocess.STDOUT,
                                    env=env, stdin=subprocess.DEVNULL)
     return NodeProcess('auv_bag record', process, log_path)
 

@@ -36,11 +36,27 @@ def allocate_domain_id() -> int:
     raise RuntimeError(f'every ROS domain in {_DOMAIN_RANGE} is taken by another run')
 
 
+FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / 'config' / 'fastdds_localhost.xml'
+_FASTDDS_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def node_environment(base: Mapping[str, str] | None = None, **extra: str) -> dict[str, str]:
+    """The environment for a node process: `base` (default os.environ) with unbuffered,
+    uncoloured output and, unless the user chose a Fast DDS profile, the suite's profile of
+    frequent discovery announcements (config/fastdds_localhost.xml), plus `extra`."""
+    env = dict(os.environ if base is None else base, PYTHONUNBUFFERED='1',
+               RCUTILS_COLORIZED_OUTPUT='0', **extra)
+    if not any(env.get(name) for name in _FASTDDS_VARIABLES) and FASTDDS_PROFILE.is_file():
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
+    return env
+
+
 def isolate_this_process() -> int:
-    """Put this process (and the children it starts) on a private domain, localhost only."""
+    """Put this process (and the children it starts) on a private domain, localhost only,
+    with the suite's Fast DDS discovery profile unless one is set."""
     domain = allocate_domain_id()
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.update(node_environment(ROS_DOMAIN_ID=str(domain),
+                                       ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
     return domain
 
 
@@ -83,6 +99,11 @@ class NodeProcess:
         self.returncode = self.process.returncode
         return self.returncode
 
+    def interrupt(self) -> None:
+        """SIGINT (as Ctrl-C) without waiting; stop() then waits."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+
     def output(self) -> str:
         return self.log_path.read_text(errors='replace') if self.log_path.exists() else ''
 
@@ -103,7 +124,7 @@ def start_node(executable: str, parameters: Mapping[str, object] | None = None,
     log_dir = Path(log_dir or tempfile.mkdtemp(prefix='auv_logs_'))
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f'{executable}.log'
-    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env = node_environment()
     with open(log_path, 'w') as log:
         process = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env,
                                    stdin=subprocess.DEVNULL)

@@ -11,6 +11,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
@@ -20,6 +21,25 @@ BODY_FRAME = 'base_link_fsd'
 # that falls up to 100 samples behind still receives every one).
 SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE)
+# QoS events. rclpy's defaults give every publisher and subscription two event handlers
+# (incompatible QoS, incompatible type), which every executor wait adds to its wait set again;
+# on the suite's topics that was a fifth of a lockstep run's CPU (docs/bags.md). Publishers
+# keep none; a subscription keeps the one a user needs, the incompatible-QoS warning (a
+# best-effort driver publishing to a reliable input would otherwise be silently ignored).
+OUTPUT_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def input_events(node, topic: str, qos: QoSProfile = SUITE_QOS) -> SubscriptionEventCallbacks:
+    """Event callbacks of a suite subscription: only the incompatible-QoS warning."""
+    requested = f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}'
+
+    def incompatible(event) -> None:
+        node.get_logger().warn(
+            f'a publisher on {topic} offers QoS incompatible with this subscription '
+            f'({requested}); its messages are not received (last incompatible policy: '
+            f'{event.last_policy_kind.name})', throttle_duration_sec=5.0)
+    return SubscriptionEventCallbacks(incompatible_qos=incompatible,
+                                      use_default_callbacks=False)
 
 
 def stamp_to_ns(stamp: TimeMsg) -> int:

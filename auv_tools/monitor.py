@@ -10,7 +10,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from auv_tools.messages import SUITE_QOS, odometry_to_state, stamp_to_ns
+from auv_tools.messages import SUITE_QOS, input_events, odometry_to_state, stamp_to_ns
 
 
 @dataclass
@@ -39,13 +39,13 @@ class LoopMonitor(Node):
         self.estimate = Series()
         self.fin = Series()
         self.command = Series()
-        self.create_subscription(Odometry, 'ground_truth', self._odometry(self.truth),
-                                 SUITE_QOS)
-        self.create_subscription(Odometry, 'state_estimate', self._odometry(self.estimate),
-                                 SUITE_QOS)
-        self.create_subscription(JointState, 'stern_plane', self._joint(self.fin), SUITE_QOS)
-        self.create_subscription(JointState, 'stern_plane_cmd', self._joint(self.command),
-                                 SUITE_QOS)
+        for message_type, topic, callback in (
+                (Odometry, 'ground_truth', self._odometry(self.truth)),
+                (Odometry, 'state_estimate', self._odometry(self.estimate)),
+                (JointState, 'stern_plane', self._joint(self.fin)),
+                (JointState, 'stern_plane_cmd', self._joint(self.command))):
+            self.create_subscription(message_type, topic, callback, SUITE_QOS,
+                                     event_callbacks=input_events(self, topic))
 
     @staticmethod
     def _odometry(series: Series):

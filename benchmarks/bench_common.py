@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from auv_tools.launching import NodeProcess
+from auv_tools.launching import NodeProcess, node_environment
 from auv_tools.messages import stamp_to_ns
 from auv_tools.monitor import LoopMonitor
 
@@ -33,7 +33,7 @@ def start_process(name: str, args: list[str], log_dir: Path) -> NodeProcess:
     points), its output in log_dir/name.log."""
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f'{name}.log'
-    env = dict(os.environ, PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0')
+    env = node_environment()
     with open(log_path, 'w') as log:
         process = subprocess.Popen([sys.executable, *args], stdout=log,
                                    stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL)

@@ -78,6 +78,21 @@ def test_thesis_cost_on_an_exponential():
     assert metrics.quadratic_cost(t, x, 0.0 * t) == pytest.approx(1.0, rel=1e-7)
 
 
+def test_divergence_rule_spares_a_lagging_tracker():
+    from auv_bag.analyze import diverged
+
+    t = np.linspace(0.0, 40.0, 4001)
+    reference = np.sin(2 * math.pi * t / 20.0)
+    lagging = 0.5 * np.sin(2 * math.pi * t / 20.0 - 1.2)     # final error 0.75 m, as LQR's
+    assert not diverged(lagging, reference)
+    regulated = np.exp(-t)
+    assert not diverged(regulated, 0.0 * t)
+    assert not diverged(1.0 + 0.0 * t, 0.0 * t)              # never moved: not settled only
+    assert diverged(np.exp(t / 4.0), 0.0 * t)                # e^10 m from a 1 m error
+    assert diverged(np.where(t < 20.0, 1.0, np.nan), 0.0 * t)
+    assert diverged(6.0 + 0.0 * t - np.exp(-t) * 5.0, 0.0 * t)   # 1 m -> 6 m: beyond 5 x 1 m
+
+
 @pytest.fixture(scope='module')
 def lockstep_bag(tmp_path_factory):
     """A 3 s lockstep run (LQR + Luenberger, fin limit 0.3 rad) recorded in-process."""
@@ -112,6 +127,8 @@ def test_analyze_recorded_bag(lockstep_bag, tmp_path, capsys):
     stamps, truth = monitor.truth.arrays()
     t = stamps * 1e-9
     assert result.iae == pytest.approx(metrics.iae(t, truth[:, 0]), rel=1e-9)
+    assert result.max_pitch_deg == pytest.approx(np.degrees(np.abs(truth[:, 1]).max()))
+    assert not result.diverged and result.rejected == '0'
     assert all(np.isfinite(result.estimate_rms))
     assert result.lockstep_misses == '0'
 

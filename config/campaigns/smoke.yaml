@@ -10,3 +10,6 @@ groups:
     scenarios:
       - name: x0 1 m
         initial_state: [1.0, 0.0, 0.0, 0.0]
+    claims:
+      - {controller: lqr, text: "settles in 9-10 s (3.7.1)"}
+    findings: Five seconds are too short for LQR to settle.
