@@ -71,6 +71,8 @@ class RunSpec:
 
     @property
     def label(self) -> str:
+        if self.observer == 'none':
+            return f'{self.controller_label}, true state'
         return f'{self.controller_label} + {self.observer_label}'
 
 
@@ -395,7 +397,7 @@ def _group_table(group: dict, members: list[RunResult]) -> tuple[list[str], list
                        *([_cell(analysis.time_at_limit) if analysis.stern_plane_limit > 0
                           else 'no limit'] if limited else []),
                        _cell(analysis.cost_j),
-                       'true state' if spec.observer == 'none'
+                       'no observer' if spec.observer == 'none'
                        else '/'.join(_cell(v, 2) for v in analysis.estimate_rms)]
             notes += [f'- {spec.label} ({spec.scenario}): {item}'
                       for item in analysis.switches + analysis.notes

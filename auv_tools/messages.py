@@ -17,9 +17,11 @@ from sensor_msgs.msg import JointState
 
 WORLD_FRAME = 'odom_ned'
 BODY_FRAME = 'base_link_fsd'
-# Every suite topic: reliable, keep-last 100 (lockstep needs every sample; a recorder or monitor
-# that falls up to 100 samples behind still receives every one).
-SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# Every suite topic: reliable, keep-last 1000 (lockstep needs every sample; a reliable writer
+# drops its oldest unacknowledged sample when its history is full, so a subscriber whose DDS
+# thread is starved for up to 1000 samples - 10 s at 100 Hz, 1 s at 1 kHz - still receives
+# every one; with 100, a 150 ms stall of a loaded 2-core machine lost messages at 1 kHz).
+SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE)
 # QoS events. rclpy's defaults give every publisher and subscription two event handlers
 # (incompatible QoS, incompatible type), which every executor wait adds to its wait set again;
