@@ -25,9 +25,9 @@ SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE)
 # QoS events. rclpy's defaults give every publisher and subscription two event handlers
 # (incompatible QoS, incompatible type), which every executor wait adds to its wait set again;
-# on the suite's topics that was a fifth of a lockstep run's CPU (docs/bags.md). Publishers
-# keep none; a subscription keeps the one a user needs, the incompatible-QoS warning (a
-# best-effort driver publishing to a reliable input would otherwise be silently ignored).
+# on the suite's topics that cost a fifth of a lockstep run's CPU (benchmarks/README.md).
+# Publishers keep none; a subscription keeps the one a user needs, the incompatible-QoS warning
+# (a best-effort driver publishing to a reliable input would otherwise be ignored silently).
 OUTPUT_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
 
 
