@@ -18,10 +18,15 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """rclpy.init with the command line (--ros-args ...), spin the node, shut down cleanly.
     Returns the exit code: 0, or 2 when the node refused its configuration.
 
-    SIGINT and SIGTERM end the spin as KeyboardInterrupt (rclpy's own handler is not
-    installed), so the node can still log its counters before the context goes down."""
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
+    SIGINT and SIGTERM only set a flag (rclpy's own handler is not installed) that the spin
+    loop checks between callbacks, so a signal never interrupts a callback or a call into
+    rclpy's C++ (an exception raised there once made a node exit with 1), and the node can
+    still log its counters before the context goes down."""
+    stop: list[int] = []
+
+    def interrupt(signum, frame) -> None:
+        stop.append(signum)
+    signal.signal(signal.SIGINT, interrupt)
     signal.signal(signal.SIGTERM, interrupt)
     rclpy.init(args=sys.argv if args is None else args,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -31,9 +36,9 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         node = factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # A bounded wait returns to the interpreter at least every 0.1 s, so the signal handler
-        # runs even when nothing arrives (a stopped lockstep sim freezes the sim clock).
-        while rclpy.ok():
+        # A bounded wait returns to the interpreter at least every 0.1 s, so the flag is seen
+        # even when nothing arrives (a stopped lockstep sim freezes the sim clock).
+        while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
