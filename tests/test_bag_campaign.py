@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from auv_bag.analyze import Analysis, BagData, Signal
-from auv_bag.campaign import RunSpec, _claim, load_campaign, tracking_error_percent
+from auv_bag.campaign import RunSpec, load_campaign
+from auv_bag.campaign_report import claim_for, tracking_error_percent
 
 ROOT = Path(__file__).resolve().parent.parent
 SMOKE = ROOT / 'config' / 'campaigns' / 'smoke.yaml'
@@ -39,10 +40,10 @@ def test_claims_match_by_label_observer_and_scenario():
     def spec(controller, observer, scenario):
         return RunSpec(0, 'g', scenario, controller, controller, observer, observer,
                        'remus_thesis', 1.0)
-    assert _claim(group, spec('lqr', 'none', 'x0')) == 'A'
-    assert _claim(group, spec('lqr', 'luenberger', 'noisy')) == 'B'
-    assert _claim(group, spec('smc', 'none', 'x0')) == 'C'
-    assert _claim({}, spec('smc', 'none', 'x0')) == ''
+    assert claim_for(group, spec('lqr', 'none', 'x0')) == 'A'
+    assert claim_for(group, spec('lqr', 'luenberger', 'noisy')) == 'B'
+    assert claim_for(group, spec('smc', 'none', 'x0')) == 'C'
+    assert claim_for({}, spec('smc', 'none', 'x0')) == ''
 
 
 def test_tracking_error_after_a_time_in_percent_of_the_amplitude():
