@@ -9,11 +9,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from rclpy.parameter import parameter_value_to_python
+from rclpy.serialization import deserialize_message
 
 from auv_bag.bag_info import mcap_files
 from auv_bag.definitions import message_class
 from auv_bag.scan import read_messages
 from auv_model import metrics
+from auv_tools.messages import odometry_to_state, stamp_to_ns
 
 STATES = ('z', 'theta', 'w', 'q')
 PARAMETERS = {('auv_controller', 'controller'), ('auv_observer', 'observer'),
@@ -69,30 +72,8 @@ class BagData:
     notes: list[str] = field(default_factory=list)
 
 
-def _parameter_value(value) -> object:
-    """The Python value of an rcl_interfaces/ParameterValue."""
-    fields = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
-              5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
-              8: 'double_array_value', 9: 'string_array_value'}
-    name = fields.get(value.type)
-    if name is None:
-        return None
-    result = getattr(value, name)
-    return list(result) if name.endswith('array_value') else result
-
-
-def _stamp_ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def _pitch(q) -> float:
-    return math.atan2(2.0 * (q.w * q.y - q.x * q.z), 1.0 - 2.0 * (q.x * q.x + q.y * q.y))
-
-
 def load_bag(path: str | Path) -> BagData:
     """Decode the topics analyze uses from every .mcap file of a bag (salvaging, as info)."""
-    from rclpy.serialization import deserialize_message
-
     path = Path(path)
     samples: dict[str, dict[int, tuple]] = {k: {} for k in (
         'truth', 'estimate', 'fin', 'command', 'setpoint')}
@@ -118,18 +99,15 @@ def load_bag(path: str | Path) -> BagData:
                 classes[schema.name] = message_class(schema.name)
             msg = deserialize_message(message.data, classes[schema.name])
             if key in ('truth', 'estimate'):
-                pose, twist = msg.pose.pose, msg.twist.twist
-                samples[key].setdefault(_stamp_ns(msg.header.stamp), (
-                    pose.position.z, _pitch(pose.orientation), twist.linear.z,
-                    twist.angular.y))
+                samples[key].setdefault(stamp_to_ns(msg.header.stamp), odometry_to_state(msg))
             elif key in ('fin', 'command'):
-                stamp = _stamp_ns(msg.header.stamp)
+                stamp = stamp_to_ns(msg.header.stamp)
                 value = float(msg.position[0]) if len(msg.position) else math.nan
                 if key == 'command' and stamp not in samples[key]:
                     data.command_latency_ns.append(message.log_time - stamp)
                 samples[key].setdefault(stamp, (value,))
             elif key == 'setpoint':
-                samples[key].setdefault(_stamp_ns(msg.header.stamp), (msg.point.z,))
+                samples[key].setdefault(stamp_to_ns(msg.header.stamp), (msg.point.z,))
             elif channel.topic == '/parameter_events':
                 _parameter_event(data, msg)
             else:
@@ -150,8 +128,8 @@ def _parameter_event(data: BagData, msg) -> None:
         for parameter in parameters:
             if (node, parameter.name) in PARAMETERS:
                 change = ParameterChange(node, parameter.name,
-                                         _parameter_value(parameter.value),
-                                         _stamp_ns(msg.stamp) * 1e-9, initial)
+                                         parameter_value_to_python(parameter.value),
+                                         stamp_to_ns(msg.stamp) * 1e-9, initial)
                 if change not in data.parameters:          # one event per publisher seen
                     data.parameters.append(change)
 
@@ -318,8 +296,17 @@ COLUMNS = ('bag', 'controller', 'observer', 'settling 2 % (s)', 'overshoot (%)',
            'est RMS z/theta/w/q', 'latency p50/p99/max (ms)', 'misses', 'rejected', 'status')
 
 
-def _num(value: float, digits: int = 3) -> str:
+def format_number(value: float, digits: int = 3) -> str:
     return 'n/a' if value is None or math.isnan(value) else f'{value:.{digits}g}'
+
+
+def format_settling(value: float) -> str:
+    return 'not settled' if math.isnan(value) else f'{value:.2f}'
+
+
+def markdown_row(cells) -> str:
+    """One Markdown table row, with | in the cells escaped."""
+    return '| ' + ' | '.join(str(c).replace('|', '\\|') for c in cells) + ' |'
 
 
 def status(result: Analysis) -> str:
@@ -331,15 +318,14 @@ def status(result: Analysis) -> str:
 
 
 def row(result: Analysis) -> list[str]:
+    n = format_number
     return [result.bag, result.controller, result.observer,
-            'not settled' if math.isnan(result.settling_time) else
-            f'{result.settling_time:.2f}',
-            _num(result.overshoot_percent), _num(result.rise_time),
-            _num(result.steady_state_error), _num(result.iae), _num(result.ise),
-            _num(result.effort), _num(result.peak_stern_plane), _num(result.max_pitch_deg),
-            _num(result.time_at_limit) if result.stern_plane_limit > 0 else 'no limit',
-            _num(result.cost_j), '/'.join(_num(v, 2) for v in result.estimate_rms),
-            '/'.join(_num(v, 3) for v in result.latency_ms), result.lockstep_misses,
+            format_settling(result.settling_time), n(result.overshoot_percent),
+            n(result.rise_time), n(result.steady_state_error), n(result.iae), n(result.ise),
+            n(result.effort), n(result.peak_stern_plane), n(result.max_pitch_deg),
+            n(result.time_at_limit) if result.stern_plane_limit > 0 else 'no limit',
+            n(result.cost_j), '/'.join(n(v, 2) for v in result.estimate_rms),
+            '/'.join(n(v, 3) for v in result.latency_ms), result.lockstep_misses,
             result.rejected, status(result)]
 
 
@@ -354,17 +340,9 @@ def text_table(results: list[Analysis]) -> str:
     return '\n'.join(lines)
 
 
-def markdown_table(results: list[Analysis], columns: tuple[str, ...] = COLUMNS) -> list[str]:
-    index = [COLUMNS.index(c) for c in columns]
-
-    def escape(cell: str) -> str:
-        return cell.replace('|', '\\|')
-    lines = ['| ' + ' | '.join(escape(c) for c in columns) + ' |',
-             '|' + ' --- |' * len(columns)]
-    for result in results:
-        cells = row(result)
-        lines.append('| ' + ' | '.join(escape(cells[i]) for i in index) + ' |')
-    return lines
+def markdown_table(results: list[Analysis]) -> list[str]:
+    return [markdown_row(COLUMNS), '|' + ' --- |' * len(COLUMNS),
+            *(markdown_row(row(result)) for result in results)]
 
 
 def markdown_report(results: list[Analysis]) -> str:

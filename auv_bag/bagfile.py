@@ -151,8 +151,7 @@ class BagWriter:
         self._writer.add_message(channel_id, log_time, bytes(data), publish_time)
         record = self._file
         if record.message_count == 0 or log_time < record.starting_time:
-            start = record.starting_time if record.message_count else log_time
-            record.starting_time = min(start, log_time)
+            record.starting_time = log_time
         self._end = max(self._end, log_time)
         record.duration = self._end - record.starting_time
         record.message_count += 1

@@ -19,7 +19,6 @@ import json
 import os
 import queue
 import shutil
-import subprocess
 import sys
 import threading
 import time
@@ -30,13 +29,13 @@ from pathlib import Path
 import yaml
 
 from auv_bag.campaign_report import commit_id, report
-from auv_tools.launching import (NodeProcess, allocate_domain_id, entry_point, format_parameter,
-                                 node_environment)
+from auv_bag.recorder import GATED_START_DELAY, loop_topics
+from auv_tools.launching import (NodeProcess, allocate_domain_id, entry_point,
+                                 node_environment, spawn, start_node)
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 DEFAULT_INITIAL_STATE = [1.0, 0.0, 0.0, 0.0]
 RECORDER_READY_TIMEOUT = 30.0         # s of wall time for `auv_bag record` to subscribe
-START_DELAY = 0.3                     # s of wall time the sim holds t = 0 once the loop closed
 LATE_START = 0.025                    # s: a topic whose first stamp is later missed the start
 FINAL_WAIT = 0.3                      # s of wall time for the last messages to reach the bag
 INCOMPLETE = 'the bag misses the start of the run'
@@ -127,23 +126,6 @@ def load_campaign(path: str | Path) -> tuple[dict, list[RunSpec]]:
     return config, runs
 
 
-def _start(executable: str, args: list[str], env: dict, log_path: Path) -> NodeProcess:
-    """start_node with an explicit child environment (the run's ROS_DOMAIN_ID)."""
-    with open(log_path, 'w') as log:
-        process = subprocess.Popen([entry_point(executable), *args], stdout=log,
-                                   stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL)
-    return NodeProcess(executable, process, log_path)
-
-
-def _ros_args(parameters: dict, remaps: dict | None = None, lockstep: bool = True) -> list[str]:
-    args = ['--ros-args', *(['--params-file', str(CONFIG / 'lockstep.yaml')] if lockstep else [])]
-    for name, value in parameters.items():
-        args += ['-p', f'{name}:={format_parameter(value)}']
-    for source, target in (remaps or {}).items():
-        args += ['-r', f'{source}:={target}']
-    return args
-
-
 def _tail(process: NodeProcess, lines: int = 3) -> str:
     text = [line for line in process.output().splitlines() if line.strip()]
     return ' / '.join(text[-lines:]) or 'no output'
@@ -164,7 +146,8 @@ def execute(spec: RunSpec, output: Path, domain: int, realtime: bool = False) ->
     try:
         record = ['record', '-o', str(bag)] + ([] if realtime else [
             '--use-sim-time', '--lockstep-gate', *published_topics(spec)])
-        recorder = _start('auv_bag', record, env, logs / 'auv_bag_record.log')
+        recorder = spawn('auv_bag', [entry_point('auv_bag'), *record],
+                         logs / 'auv_bag_record.log', env)
         processes.append(recorder)
         while 'recording' not in recorder.output():
             if recorder.process.poll() is not None:
@@ -178,25 +161,25 @@ def execute(spec: RunSpec, output: Path, domain: int, realtime: bool = False) ->
         profile = {'vehicle_profile': spec.profile}
         state_feedback = spec.observer == 'none'
         # The sim holds t = 0 until the recorder (and, with state feedback, the controller)
-        # subscribe to ground_truth, and START_DELAY s more once the loop has closed; the
+        # subscribe to ground_truth, and GATED_START_DELAY s more once the loop has closed; the
         # recorder subscribes to ground_truth only once it has matched every other publisher
         # of the run (its lockstep gate), so the bag starts at t = 0 on every topic.
         sim = {'lockstep': False, 'end_time': spec.duration} if realtime else {
             'lockstep': True, 'end_time': spec.duration,
             'lockstep_min_subscribers': 2 if state_feedback else 1,
-            'lockstep_start_delay': START_DELAY}
-        sim_node = _start('auv_sim_node', _ros_args({**sim, **profile, **spec.sim},
-                                                    lockstep=not realtime),
-                          env, logs / 'auv_sim_node.log')
+            'lockstep_start_delay': GATED_START_DELAY}
+        params_file = None if realtime else str(CONFIG / 'lockstep.yaml')
+        sim_node = start_node('auv_sim_node', {**sim, **profile, **spec.sim}, None, logs,
+                              params_file, env=env)
         processes.append(sim_node)
         if not state_feedback:
-            processes.append(_start('auv_observer_node', _ros_args(
-                {'observer': spec.observer, **profile, **spec.observer_params},
-                lockstep=not realtime), env, logs / 'auv_observer_node.log'))
+            processes.append(start_node(
+                'auv_observer_node', {'observer': spec.observer, **profile,
+                                      **spec.observer_params}, None, logs, params_file, env=env))
         remaps = {'state_estimate': 'ground_truth'} if state_feedback else {}
-        processes.append(_start('auv_controller_node', _ros_args(
-            {'controller': spec.law, **profile, **spec.controller_params}, remaps,
-            lockstep=not realtime), env, logs / 'auv_controller_node.log'))
+        processes.append(start_node(
+            'auv_controller_node', {'controller': spec.law, **profile,
+                                    **spec.controller_params}, remaps, logs, params_file, env=env))
         timeout = max(60.0, spec.duration * 10.0)
         while END_MARK not in sim_node.output():
             dead = [p for p in processes if p.process.poll() is not None]
@@ -224,8 +207,6 @@ def execute(spec: RunSpec, output: Path, domain: int, realtime: bool = False) ->
 
 def published_topics(spec: RunSpec) -> list[str]:
     """The topics the run's nodes publish at every step, besides ground_truth."""
-    from auv_bag.recorder import loop_topics
-
     return loop_topics(spec.observer != 'none',
                        spec.controller_params.get('reference.type', 'setpoint') != 'setpoint')
 
@@ -233,12 +214,11 @@ def published_topics(spec: RunSpec) -> list[str]:
 def check_complete(result: RunResult) -> None:
     """Mark a run failed when its bag misses the start of a topic the loop publishes."""
     data = result.analysis.data
-    signals = {'ground_truth': data.truth, 'stern_plane_cmd': data.command,
-               'stern_plane': data.fin}
-    if result.spec.observer != 'none':
-        signals['state_estimate'] = data.estimate
-    if 'depth_setpoint' in published_topics(result.spec):
-        signals['depth_setpoint'] = data.setpoint
+    decoded = {'ground_truth': data.truth, 'stern_plane': data.fin,
+               'stern_plane_cmd': data.command, 'state_estimate': data.estimate,
+               'depth_setpoint': data.setpoint}
+    signals = {topic: decoded[topic] for topic in ['ground_truth', *published_topics(result.spec)]
+               if topic in decoded}
     late = [f'{topic} from t = {signal.t[0]:.3f} s' if len(signal) else f'no {topic}'
             for topic, signal in signals.items()
             if not len(signal) or signal.t[0] > LATE_START]
@@ -303,25 +283,31 @@ def run_campaign(path: str | Path, output: Path, jobs: int,
 
 def attempt_run(spec: RunSpec, output: Path, domain: int, realtime: bool = False) -> RunResult:
     """One run, analysed; any failure is in the result, never raised."""
-    from auv_bag.analyze import analyze
-
     try:
         result = execute(spec, output, domain, realtime)
     except Exception as exc:                 # reported, never dropped
         return RunResult(spec, output / 'bags' / spec.name,
                          failed=f'{type(exc).__name__}: {exc}')
+    analyse_bag(result, realtime)
+    return result
+
+
+def analyse_bag(result: RunResult, realtime: bool = False) -> None:
+    """result.analysis from result.bag; a missing or unreadable bag, or in lockstep one that
+    misses the start of the run, makes the run failed."""
+    from auv_bag.analyze import analyze
+
     if not result.bag.exists():
         result.failed = result.failed or 'no bag was written'
-        return result
+        return
     try:
         result.analysis = analyze(result.bag)
-        result.analysis.label = spec.label
+        result.analysis.label = result.spec.label
     except Exception as exc:
         result.failed = (result.failed or '') + f' (bag unreadable: {exc})'
     else:
         if result.failed is None and not realtime:
             check_complete(result)
-    return result
 
 
 def add_parser(verbs) -> None:
@@ -346,8 +332,6 @@ def add_parser(verbs) -> None:
 
 def _reload(specs: list[RunSpec], output: Path, record: dict) -> list[RunResult]:
     """The results of an earlier `campaign` run in `output`, re-analysed from its bags."""
-    from auv_bag.analyze import analyze
-
     results = []
     for spec in specs:
         stored = record.get('runs', {}).get(spec.name, {})
@@ -355,11 +339,8 @@ def _reload(specs: list[RunSpec], output: Path, record: dict) -> list[RunResult]
                            stored.get('retried'), stored.get('wall', 0.0))
         if not stored:
             result.failed = 'not in this output directory (the config has changed since)'
-        elif result.bag.exists():
-            result.analysis = analyze(result.bag)
-            result.analysis.label = spec.label
-            if result.failed is None:
-                check_complete(result)
+        else:
+            analyse_bag(result, record.get('realtime', False))
         results.append(result)
     return results
 

@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from auv_bag.analyze import format_number, format_settling, markdown_row
+
 if TYPE_CHECKING:
     from auv_bag.campaign import RunResult, RunSpec
 
@@ -27,10 +29,6 @@ def claim_for(group: dict, spec: RunSpec) -> str:
                 ('scenario', spec.scenario))):
             return str(claim.get('text', ''))
     return ''
-
-
-def _cell(value: float, digits: int = 3) -> str:
-    return 'n/a' if value is None or math.isnan(value) else f'{value:.{digits}g}'
 
 
 def tracking_error_percent(analysis, after: float) -> float:
@@ -69,8 +67,7 @@ def _group_table(group: dict, members: list[RunResult]) -> tuple[list[str], list
             'IAE (m s)', 'effort (rad^2 s)', 'peak |d| (rad)', 'max |pitch| (deg)',
             *(['at limit (s)'] if limited else []), 'J (3.28)', 'est RMS z/theta/w/q',
             'thesis claim']
-    lines = ['| ' + ' | '.join(h.replace('|', '\\|') for h in head) + ' |',
-             '|' + ' --- |' * len(head)]
+    lines = [markdown_row(head), '|' + ' --- |' * len(head)]
     notes, health = [], []
     for result in members:
         analysis, spec = result.analysis, result.spec
@@ -82,18 +79,17 @@ def _group_table(group: dict, members: list[RunResult]) -> tuple[list[str], list
             state = 'ok'
             if analysis.diverged:
                 state = f'DIVERGED (final depth {analysis.data.truth.values[-1, 0]:.3g} m)'
-            measured = [_cell(tracking_error_percent(analysis, float(after)), 2)] \
-                if after is not None else [
-                    'not settled' if math.isnan(analysis.settling_time)
-                    else f'{analysis.settling_time:.2f}', _cell(analysis.overshoot_percent)]
-            metrics = [*measured, _cell(analysis.steady_state_error), _cell(analysis.iae),
-                       _cell(analysis.effort), _cell(analysis.peak_stern_plane),
-                       _cell(analysis.max_pitch_deg, 3),
-                       *([_cell(analysis.time_at_limit) if analysis.stern_plane_limit > 0
+            n = format_number
+            measured = [n(tracking_error_percent(analysis, float(after)), 2)] \
+                if after is not None else [format_settling(analysis.settling_time),
+                                           n(analysis.overshoot_percent)]
+            metrics = [*measured, n(analysis.steady_state_error), n(analysis.iae),
+                       n(analysis.effort), n(analysis.peak_stern_plane), n(analysis.max_pitch_deg),
+                       *([n(analysis.time_at_limit) if analysis.stern_plane_limit > 0
                           else 'no limit'] if limited else []),
-                       _cell(analysis.cost_j),
+                       n(analysis.cost_j),
                        'no observer' if spec.observer == 'none'
-                       else '/'.join(_cell(v, 2) for v in analysis.estimate_rms)]
+                       else '/'.join(n(v, 2) for v in analysis.estimate_rms)]
             notes += [f'- {spec.label} ({spec.scenario}): {item}'
                       for item in analysis.switches + analysis.notes
                       + ([f'recorded twice: the first bag was incomplete ({result.retried})']
@@ -104,7 +100,7 @@ def _group_table(group: dict, members: list[RunResult]) -> tuple[list[str], list
                 health.append(f'{spec.label} ({spec.scenario}): lockstep misses '
                               f'{analysis.lockstep_misses}, rejected {analysis.rejected}')
         cells += [state, *metrics, claim_for(group, spec)]
-        lines.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
+        lines.append(markdown_row(cells))
     head_note = ('Every run: 0 lockstep misses, 0 rejected inputs.' if not health else
                  'Lockstep misses or rejected inputs: ' + '; '.join(health) + '.')
     return lines, [head_note, *([''] + notes if notes else []), '']

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import shutil
-import signal
 import sys
 from pathlib import Path
 
@@ -13,22 +12,6 @@ from auv_bag.bagfile import COMPRESSIONS, DEFAULT_CHUNK_SIZE, BagError, check_ou
 from auv_bag.scan import ScanError
 
 EXIT_USAGE = 2
-
-
-def _init_ros(ros_args: list[str]) -> list[int]:
-    """rclpy.init without rclpy's signal handler: SIGINT and SIGTERM only append to the
-    returned list, so a signal never lands in the middle of a write."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    stop: list[int] = []
-
-    def interrupt(signum, frame) -> None:
-        stop.append(signum)
-    signal.signal(signal.SIGINT, interrupt)
-    signal.signal(signal.SIGTERM, interrupt)
-    rclpy.init(args=['auv_bag', *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    return stop
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -117,9 +100,10 @@ def _reestimate(options: argparse.Namespace) -> int:
 def _play(options: argparse.Namespace, ros_args: list[str]) -> int:
     import rclpy
     from auv_bag.player import BagPlayer, parse_remaps
+    from auv_tools.ros_main import init_with_stop_flag
 
     remaps = parse_remaps(options.remap)
-    stop = _init_ros(ros_args)
+    stop = init_with_stop_flag(['auv_bag', *ros_args])
     node = None
     try:
         node = BagPlayer(options.bag, options.rate, options.loop, options.topics, remaps,
@@ -149,6 +133,7 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from auv_bag.recorder import BagRecorder, suite_topic
+    from auv_tools.ros_main import init_with_stop_flag
 
     output = Path(options.output or datetime.datetime.now().strftime(
         'rosbag2_%Y_%m_%d-%H_%M_%S'))
@@ -161,7 +146,7 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
         suite_topic(topic)
     check_output(output)
 
-    stop = _init_ros(ros_args)
+    stop = init_with_stop_flag(['auv_bag', *ros_args])
     node = None
     code = 0
     try:

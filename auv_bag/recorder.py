@@ -34,6 +34,11 @@ RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         durability=DurabilityPolicy.VOLATILE)
 
 
+# s of wall time a lockstep sim should hold t = 0 after a gated recorder subscribed to
+# ground_truth, so that the recorder's own match of ground_truth completes too.
+GATED_START_DELAY = 0.3
+
+
 def loop_topics(observer: bool = True, generated_reference: bool = False) -> list[str]:
     """The topics the lockstep loop publishes at every step besides ground_truth: a lockstep
     gate that makes the bag start at t = 0 on all of them."""
@@ -177,10 +182,6 @@ class BagRecorder(Node):
             except OSError as exc:
                 self.error = f'closing the bag failed: {exc}'
         return self.summary()
-
-    def report(self) -> None:
-        """Shutdown hook (as auv_tools.ros_main.run_node calls it): close and log the counts."""
-        self.get_logger().info(self.close())
 
     def destroy_node(self) -> None:
         self.close()

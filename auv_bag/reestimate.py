@@ -27,6 +27,7 @@ from auv_bag.bagfile import BagError, BagWriter, check_output
 from auv_bag.definitions import DefinitionError
 from auv_bag.metadata import qos_to_dict
 from auv_bag.player import BagData, read_bag
+from auv_model import metrics
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamValue
 from auv_model.profiles import ProfileError, load_profile
@@ -63,7 +64,7 @@ class Reestimate:
         if not common:
             return {}
         error = np.array([np.subtract(self.truth[s], self.estimates[s]) for s in common])
-        return dict(zip(STATES, np.sqrt(np.mean(error ** 2, axis=0)).tolist()))
+        return {state: metrics.rms(error[:, i]) for i, state in enumerate(STATES)}
 
     def max_difference_to_recorded(self) -> float | None:
         common = set(self.recorded) & set(self.estimates)

@@ -79,12 +79,15 @@ class ScanResult:
 
 
 class _Buffer:
-    def __init__(self, data: bytes, offset: int = 0) -> None:
+    """A read cursor over data[offset:end] (one record), without copying it."""
+
+    def __init__(self, data: bytes, offset: int = 0, end: int | None = None) -> None:
         self.data = data
         self.offset = offset
+        self.end = len(data) if end is None else end
 
     def take(self, n: int) -> bytes:
-        if self.offset + n > len(self.data):
+        if self.offset + n > self.end:
             raise ValueError('record shorter than its fields')
         chunk = self.data[self.offset:self.offset + n]
         self.offset += n
@@ -161,7 +164,7 @@ class _Scanner:
             result.end = log_time if result.end is None else max(result.end, log_time)
             if self.keep:
                 self.messages.append(Message(channel_id, sequence, log_time, publish_time,
-                                             body.data[body.offset:]))
+                                             body.data[body.offset:body.end]))
 
     def _chunk(self, offset: int, body: _Buffer) -> None:
         start_time, end_time, size = body.u64(), body.u64(), body.u64()
@@ -179,7 +182,7 @@ class _Scanner:
         self.result.compressions.add(compression or 'none')
         self.result.chunks += 1
         for _, opcode, begin, finish in iter_records(plain, 0, len(plain)):
-            self._inner(opcode, _Buffer(plain[:finish], begin))
+            self._inner(opcode, _Buffer(plain, begin, finish))
 
     def scan(self) -> ScanResult:
         result = self.result
@@ -187,14 +190,15 @@ class _Scanner:
         result.size = len(data)
         if not data.startswith(MAGIC):
             raise ScanError(f'{result.path} is not an MCAP file (bad magic)')
-        offset = len(MAGIC)
+        offset = stop = len(MAGIC)
         for offset, opcode, begin, finish in iter_records(data, offset, len(data)):
+            stop = finish
             if opcode not in KNOWN_OPCODES:
                 result.problems.append(
                     f'unreadable record (opcode 0x{opcode:02x}) at byte {offset}: the file is '
                     f'corrupt from there; {len(data) - offset} bytes not read')
                 return result
-            body = _Buffer(data[:finish], begin)
+            body = _Buffer(data, begin, finish)
             try:
                 if opcode == OP_HEADER:
                     result.profile, result.library = body.string(), body.string()
@@ -210,15 +214,12 @@ class _Scanner:
                     self._inner(opcode, body)
             except (ValueError, UnicodeDecodeError) as exc:
                 result.problems.append(f'malformed record at byte {offset} ({exc})')
-        self._report_truncation(data)
+        self._report_truncation(data, stop)
         return result
 
-    def _report_truncation(self, data: bytes) -> None:
-        """The walk ended without a footer: find where, and what the cut record was."""
+    def _report_truncation(self, data: bytes, offset: int) -> None:
+        """The walk ended at `offset` without a footer: say what the cut record was."""
         result = self.result
-        offset = len(MAGIC)
-        for _, _, _, finish in iter_records(data, len(MAGIC), len(data)):
-            offset = finish
         lost = len(data) - offset
         what = 'no bytes of an unfinished record'
         if lost >= 9:

@@ -46,6 +46,7 @@ from auv_tools.ros_params import (ConfigurationError, ParameterSet, short_names,
 _LOG_THROTTLE = 2.0
 _DEPTH_LIMIT = 10_000.0   # m; a setpoint outside +-this is rejected as implausible
 
+_ENVELOPE = Envelope()        # the envelope's defaults are the parameters' defaults
 CONTROLLER_NODE_PARAMETERS = (
     ParamSpec('controller', 'string', 'lqr', f'control law: one of {sorted(LAWS)}'),
     ParamSpec('vehicle_profile', 'string', 'remus_thesis',
@@ -74,10 +75,10 @@ CONTROLLER_NODE_PARAMETERS = (
               maximum=3600.0, read_only=True),
 )
 ENVELOPE_PARAMETERS = (
-    ParamSpec('max_pitch', 'double', math.radians(60.0),
+    ParamSpec('max_pitch', 'double', _ENVELOPE.max_pitch,
               'switch to the fallback law when |pitch| exceeds this (rad; 60 deg)',
               minimum=0.01, maximum=math.pi),
-    ParamSpec('min_cos_pitch', 'double', 0.1,
+    ParamSpec('min_cos_pitch', 'double', _ENVELOPE.min_cos_pitch,
               'switch to the fallback when |cos(pitch)| drops below this under a law that '
               'divides by cos(pitch)', minimum=0.0, maximum=1.0),
 )

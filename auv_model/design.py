@@ -32,20 +32,28 @@ def check_poles(poles: Sequence[float], n: int) -> np.ndarray:
     return values
 
 
-def ackermann(a: np.ndarray, b: np.ndarray, poles: Sequence[float]) -> np.ndarray:
-    """F = [0 ... 0 1] Ctrb^-1 Phi_d(A) (thesis 3.15), so that eig(A - B F) = poles."""
+def ackermann_polynomial(a: np.ndarray, b: np.ndarray, coefficients: Sequence[float]
+                         ) -> np.ndarray:
+    """F (1 x n) = [0 ... 0 1] Ctrb^-1 Phi_d(A) (thesis 3.15-3.18), so that char(A - B F) =
+    s^n + c1 s^(n-1) + ... + cn for coefficients [1, c1, ..., cn]; the caller has checked
+    that (A, B) is controllable. Its dual (A^T, C^T) gives an observer gain L = F^T."""
     n = a.shape[0]
-    values = check_poles(poles, n)
-    ctrb = controllability_matrix(a, b)
-    if np.linalg.matrix_rank(ctrb) < n:
-        raise DesignError('the pair (A, B) is not controllable: no pole placement exists')
-    coefficients = np.real(np.poly(values))  # s^n + c1 s^(n-1) + ... + cn (thesis 3.17)
     phi = np.zeros_like(a)
     for c in coefficients:                   # Horner: Phi_d(A) (thesis 3.18)
         phi = phi @ a + c * np.eye(n)
     last_row = np.zeros((1, n))
     last_row[0, -1] = 1.0
-    return last_row @ np.linalg.solve(ctrb, phi)
+    return last_row @ np.linalg.solve(controllability_matrix(a, b), phi)
+
+
+def ackermann(a: np.ndarray, b: np.ndarray, poles: Sequence[float]) -> np.ndarray:
+    """F = [0 ... 0 1] Ctrb^-1 Phi_d(A) (thesis 3.15), so that eig(A - B F) = poles."""
+    n = a.shape[0]
+    values = check_poles(poles, n)
+    if np.linalg.matrix_rank(controllability_matrix(a, b)) < n:
+        raise DesignError('the pair (A, B) is not controllable: no pole placement exists')
+    # s^n + c1 s^(n-1) + ... + cn (thesis 3.17)
+    return ackermann_polynomial(a, b, np.real(np.poly(values)))
 
 
 @dataclass(frozen=True)

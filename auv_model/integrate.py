@@ -24,10 +24,15 @@ def rk4_step(rhs: Rhs, x: State, d: float, h: float) -> State:
             x4 + h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]))
 
 
+def substeps(duration: float, max_step: float) -> tuple[int, float]:
+    """(n, h): the fewest equal steps h <= max_step that make up `duration` (at least one)."""
+    steps = max(1, math.ceil(duration / max_step - 1e-9))
+    return steps, duration / steps
+
+
 def rk4_integrate(rhs: Rhs, x: State, d: float, duration: float, max_step: float) -> State:
     """Integrate over `duration` with d held, in ceil(duration / max_step) equal RK4 steps."""
-    steps = max(1, math.ceil(duration / max_step - 1e-9))
-    h = duration / steps
+    steps, h = substeps(duration, max_step)
     for _ in range(steps):
         x = rk4_step(rhs, x, d, h)
     return x

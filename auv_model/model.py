@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -84,16 +85,22 @@ class DivingPlaneModel:
         b = np.array([[0.0], [0.0], [self.B31], [self.B41]])
         return a, b
 
+    @cached_property
+    def _heave_and_fin_at_rest(self) -> tuple[float, float]:
+        """(w_eq, d_eq), the same at every depth: rows 3-4 of eq. 3.2 at rest,
+        [A31 B31; A41 B41] [w; d] = 0; computed once per model."""
+        m = np.array([[self.A31, self.B31], [self.A41, self.B41]])
+        if abs(np.linalg.det(m)) < 1e-12:
+            raise ValueError('the heave/pitch equations are degenerate (A31 B41 = A41 B31): '
+                             'no isolated equilibrium')
+        w_eq, d_eq = np.linalg.solve(m, np.zeros(2))
+        return float(w_eq), float(d_eq)
+
     def equilibrium(self, depth: float) -> tuple[np.ndarray, float]:
         """Equilibrium (x_eq, d_eq) with depth x1 = `depth`.
 
         From x' = 0: q = 0 (eq. 3.2, row 2); rows 3-4 give [A31 B31; A41 B41] [w; d] = 0, so
         w = d = 0 unless that matrix is singular; row 1 then gives sin(theta) = 0, theta = 0.
         """
-        m = np.array([[self.A31, self.B31], [self.A41, self.B41]])
-        if abs(np.linalg.det(m)) < 1e-12:
-            raise ValueError('the heave/pitch equations are degenerate (A31 B41 = A41 B31): '
-                             'no isolated equilibrium')
-        w_eq, d_eq = np.linalg.solve(m, np.zeros(2))
-        x_eq = np.array([float(depth), 0.0, float(w_eq), 0.0])
-        return x_eq, float(d_eq)
+        w_eq, d_eq = self._heave_and_fin_at_rest
+        return np.array([float(depth), 0.0, w_eq, 0.0]), d_eq

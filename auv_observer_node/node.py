@@ -106,9 +106,6 @@ class ObserverNode(Node):
         """The observer `name` with its parameters (current values plus `overrides`)."""
         if name == NO_OBSERVER:
             return None
-        if name not in OBSERVERS:
-            raise ObserverConfigError(f'unknown observer {name!r}; valid: '
-                                      f'{sorted([*OBSERVERS, NO_OBSERVER])}')
         values = self.parameters.values(f'{name}.')
         values.update(overrides)
         return make_observer(name, self.model, self.period, values)

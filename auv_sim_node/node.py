@@ -49,6 +49,7 @@ SCALE_PARAMETERS = tuple(
               minimum=-10.0, maximum=10.0, read_only=True)
     for name in HYDRODYNAMIC_COEFFICIENTS)
 
+_PLANT = PlantConfig()      # the plant's defaults are the parameters' defaults
 SIM_PARAMETERS = (
     ParamSpec('vehicle_profile', 'string', 'remus_thesis',
               'vehicle profile name in config/vehicles (remus_thesis, remus_min_phase) or a '
@@ -58,24 +59,28 @@ SIM_PARAMETERS = (
               read_only=True),
     ParamSpec('sensor_rate', 'double', 100.0, 'sample rate of every published topic (Hz)',
               minimum=1.0, maximum=2000.0, read_only=True),
-    ParamSpec('integration_step', 'double', 0.001,
+    ParamSpec('integration_step', 'double', _PLANT.integration_step,
               'largest RK4 step (s); each sensor period is split into equal steps',
               minimum=1e-5, maximum=0.1, read_only=True),
-    ParamSpec('stern_plane_limit', 'double', 0.0,
+    ParamSpec('stern_plane_limit', 'double', _PLANT.stern_plane_limit,
               'stern-plane saturation |d| <= limit (rad); 0 = none as in the thesis; '
               'Prestero: 0.2374 (13.6 deg)', minimum=0.0, maximum=1.5708),
-    ParamSpec('fin_time_constant', 'double', 0.0, 'first-order fin lag (s); 0 = none',
+    ParamSpec('fin_time_constant', 'double', _PLANT.fin_time_constant,
+              'first-order fin lag (s); 0 = none',
               minimum=0.0, maximum=10.0),
-    ParamSpec('input_uncertainty', 'double', 0.0,
+    ParamSpec('input_uncertainty', 'double', _PLANT.input_uncertainty,
               'amplitude (rad) of a uniform random input added to the command, redrawn each '
               'sensor period (thesis 4.5.2 uses 0.1)', minimum=0.0, maximum=1.0),
-    ParamSpec('depth_noise_std', 'double', 0.0, 'depth sensor noise standard deviation (m)',
+    ParamSpec('depth_noise_std', 'double', _PLANT.depth_noise_std,
+              'depth sensor noise standard deviation (m)',
               minimum=0.0, maximum=10.0),
-    ParamSpec('pitch_noise_std', 'double', 0.0, 'pitch noise standard deviation (rad)',
+    ParamSpec('pitch_noise_std', 'double', _PLANT.pitch_noise_std,
+              'pitch noise standard deviation (rad)',
               minimum=0.0, maximum=1.0),
-    ParamSpec('pitch_rate_noise_std', 'double', 0.0,
+    ParamSpec('pitch_rate_noise_std', 'double', _PLANT.pitch_rate_noise_std,
               'pitch-rate noise standard deviation (rad/s)', minimum=0.0, maximum=1.0),
-    ParamSpec('seed', 'integer', 0, 'seed of the noise and input-uncertainty generators',
+    ParamSpec('seed', 'integer', _PLANT.seed,
+              'seed of the noise and input-uncertainty generators',
               minimum=0, maximum=2 ** 31 - 1, read_only=True),
     ParamSpec('parameter_uncertainty_percent', 'double', 0.0,
               'draw every hydrodynamic coefficient of the simulated vehicle within +-X % of '

@@ -10,7 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
-from auv_model.integrate import rk4_step
+from auv_model.integrate import rk4_step, substeps
 from auv_model.model import DivingPlaneModel, Measurement
 
 STERN_PLANE_JOINT = 'stern_plane'
@@ -80,8 +80,7 @@ class PlantSimulator:
         target = command + self.disturbance
         if cfg.stern_plane_limit > 0.0:
             target = max(-cfg.stern_plane_limit, min(cfg.stern_plane_limit, target))
-        steps = max(1, math.ceil(period / cfg.integration_step - 1e-9))
-        h = period / steps
+        steps, h = substeps(period, cfg.integration_step)
         decay = math.exp(-h / cfg.fin_time_constant) if cfg.fin_time_constant > 0.0 else 0.0
         rhs = self.model.derivatives
         x = self.state

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import subprocess
 import sys
 import tempfile
 import time
@@ -14,9 +13,10 @@ from pathlib import Path
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
+from auv_bag.recorder import GATED_START_DELAY, loop_topics
 from auv_model.metrics import step_metrics
 from auv_tools.launching import (NodeProcess, entry_point, isolate_this_process,
-                                 node_environment, start_node)
+                                 spawn, start_node)
 from auv_tools.monitor import LoopMonitor
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -31,7 +31,8 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
     time of the run."""
     sim = {'lockstep': True, 'end_time': duration,
            'lockstep_min_subscribers': 1 if bag is None else 2,
-           'lockstep_start_delay': 0.0 if bag is None else 0.3, **(sim_parameters or {})}
+           'lockstep_start_delay': 0.0 if bag is None else GATED_START_DELAY,
+           **(sim_parameters or {})}
     params_file = str(CONFIG / 'lockstep.yaml')
     remaps = {} if observer != 'none' else {'state_estimate': 'ground_truth'}
     context = rclpy.Context()
@@ -73,16 +74,9 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
 def start_recorder(bag: Path, log_dir: Path, observer: bool = True) -> NodeProcess:
     """`auv_bag record -o BAG --use-sim-time` as a subprocess (its log in log_dir), gated on
     the loop's topics so that the bag starts at t = 0 on every topic (docs/bags.md)."""
-    from auv_bag.recorder import loop_topics
-
-    log_path = log_dir / 'auv_bag_record.log'
-    env = node_environment()
-    with open(log_path, 'w') as log:
-        process = subprocess.Popen([entry_point('auv_bag'), 'record', '-o', str(bag),
+    return spawn('auv_bag record', [entry_point('auv_bag'), 'record', '-o', str(bag),
                                     '--use-sim-time', '--lockstep-gate', *loop_topics(observer)],
-                                   stdout=log, stderr=subprocess.STDOUT,
-                                   env=env, stdin=subprocess.DEVNULL)
-    return NodeProcess('auv_bag record', process, log_path)
+                 log_dir / 'auv_bag_record.log')
 
 
 def metrics_row(monitor: LoopMonitor, controller: str, observer: str) -> list[str]:

@@ -108,11 +108,23 @@ class NodeProcess:
         return self.log_path.read_text(errors='replace') if self.log_path.exists() else ''
 
 
+def spawn(name: str, command: list[str], log_path: Path,
+          env: Mapping[str, str] | None = None) -> NodeProcess:
+    """Run `command` with stdin closed and its output in `log_path`, in `env` (default:
+    node_environment())."""
+    with open(log_path, 'w') as log:
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
+                                   env=dict(env) if env is not None else node_environment(),
+                                   stdin=subprocess.DEVNULL)
+    return NodeProcess(name, process, log_path)
+
+
 def start_node(executable: str, parameters: Mapping[str, object] | None = None,
                remaps: Mapping[str, str] | None = None, log_dir: Path | None = None,
-               params_file: str | None = None, extra_args: list[str] | None = None
-               ) -> NodeProcess:
-    """Start one node from its entry point with `--ros-args -p name:=value -r from:=to`."""
+               params_file: str | None = None, extra_args: list[str] | None = None,
+               env: Mapping[str, str] | None = None) -> NodeProcess:
+    """Start one node from its entry point with `--ros-args -p name:=value -r from:=to`, in
+    `env` (default: node_environment())."""
     args = [entry_point(executable), '--ros-args']
     if params_file:
         args += ['--params-file', params_file]
@@ -123,9 +135,4 @@ def start_node(executable: str, parameters: Mapping[str, object] | None = None,
     args += extra_args or []
     log_dir = Path(log_dir or tempfile.mkdtemp(prefix='auv_logs_'))
     log_dir.mkdir(parents=True, exist_ok=True)
-    log_path = log_dir / f'{executable}.log'
-    env = node_environment()
-    with open(log_path, 'w') as log:
-        process = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                   stdin=subprocess.DEVNULL)
-    return NodeProcess(executable, process, log_path)
+    return spawn(executable, args, log_dir / f'{executable}.log', env)

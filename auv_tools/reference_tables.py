@@ -15,6 +15,7 @@ from auv_model.params import ParamSpec
 from auv_observer_node.node import OBSERVER_NODE_PARAMETERS
 from auv_observer_node.observers import OBSERVERS
 from auv_sim_node.node import SIM_PARAMETERS
+from auv_tools.launching import format_parameter
 
 ROOT = Path(__file__).resolve().parent.parent
 BEGIN, END = '<!-- parameter tables: begin -->', '<!-- parameter tables: end -->'
@@ -31,14 +32,6 @@ def node_parameters() -> dict[str, tuple[tuple[ParamSpec, ...], dict[str, tuple]
     }
 
 
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return 'true' if v else 'false'
-    if isinstance(v, list):
-        return '[' + ', '.join(_value(x) for x in v) + ']'
-    return str(v)
-
-
 def markdown_tables() -> str:
     lines = []
     for node, (specs, groups) in node_parameters().items():
@@ -49,9 +42,10 @@ def markdown_tables() -> str:
         for name, s in rows:
             kind = s.kind + (' (read-only)' if s.read_only else '')
             limits = '' if s.minimum is None and s.maximum is None else \
-                f'[{_value(s.minimum)}, {_value(s.maximum)}]'
+                f'[{format_parameter(s.minimum)}, {format_parameter(s.maximum)}]'
             text = s.description.replace('|', '\\|')
-            lines.append(f'| `{name}` | {kind} | `{_value(s.default)}` | {limits} | {text} |')
+            default = format_parameter(s.default)
+            lines.append(f'| `{name}` | {kind} | `{default}` | {limits} | {text} |')
         lines.append('')
     return '\n'.join(lines)
 
@@ -68,7 +62,7 @@ def params_file(node: str) -> str:
         note = spec.description + (' [read-only]' if spec.read_only else '')
         lines.extend(textwrap.wrap(note, 99 - len(indent) - 2, initial_indent=indent + '# ',
                                    subsequent_indent=indent + '#   '))
-        lines.append(f'{indent}{spec.name}: {_value(spec.default)}')
+        lines.append(f'{indent}{spec.name}: {format_parameter(spec.default)}')
     for spec in specs:
         entry(spec, '    ')
     for group, group_specs in groups.items():

@@ -14,22 +14,28 @@ from rclpy.signals import SignalHandlerOptions
 from auv_tools.ros_params import ConfigurationError
 
 
-def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """rclpy.init with the command line (--ros-args ...), spin the node, shut down cleanly.
-    Returns the exit code: 0, or 2 when the node refused its configuration.
-
-    SIGINT and SIGTERM only set a flag (rclpy's own handler is not installed) that the spin
-    loop checks between callbacks, so a signal never interrupts a callback or a call into
-    rclpy's C++ (an exception raised there once made a node exit with 1), and the node can
-    still log its counters before the context goes down."""
+def init_with_stop_flag(args: list[str]) -> list[int]:
+    """rclpy.init(args) without rclpy's signal handler: SIGINT and SIGTERM only append to the
+    returned list, which the caller's spin loop checks between callbacks, so a signal never
+    interrupts a callback, a write or a call into rclpy's C++."""
     stop: list[int] = []
 
     def interrupt(signum, frame) -> None:
         stop.append(signum)
     signal.signal(signal.SIGINT, interrupt)
     signal.signal(signal.SIGTERM, interrupt)
-    rclpy.init(args=sys.argv if args is None else args,
-               signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    return stop
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """rclpy.init with the command line (--ros-args ...), spin the node, shut down cleanly.
+    Returns the exit code: 0, or 2 when the node refused its configuration.
+
+    SIGINT and SIGTERM end the spin through init_with_stop_flag's flag (a KeyboardInterrupt
+    raised inside rclpy's C++ once made a node exit with 1), and the node can still log its
+    counters before the context goes down."""
+    stop = init_with_stop_flag(sys.argv if args is None else args)
     node = None
     code = 0
     try:

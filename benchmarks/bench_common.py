@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from auv_tools.launching import NodeProcess, node_environment
+from auv_tools.launching import NodeProcess, spawn
 from auv_tools.messages import stamp_to_ns
 from auv_tools.monitor import LoopMonitor
 
@@ -32,12 +32,7 @@ def start_process(name: str, args: list[str], log_dir: Path) -> NodeProcess:
     """A Python script of this directory as a subprocess (as start_node does for entry
     points), its output in log_dir/name.log."""
     log_dir.mkdir(parents=True, exist_ok=True)
-    log_path = log_dir / f'{name}.log'
-    env = node_environment()
-    with open(log_path, 'w') as log:
-        process = subprocess.Popen([sys.executable, *args], stdout=log,
-                                   stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL)
-    return NodeProcess(name, process, log_path)
+    return spawn(name, [sys.executable, *args], log_dir / f'{name}.log')
 
 
 def start_relay(role: str, log_dir: Path, steps: int = 0, bare: bool = False,

@@ -130,7 +130,9 @@ def observer_costs(t: Timing, context: rclpy.Context, lockstep: bool) -> None:
         node._on_depth(depth)
     t.measure(f'  _on_depth (estimate + publish), {mode}', depth_only)
     observer = node.runner.observer
-    dt = 0.01 + (0.0 if lockstep else 0.0003)
+    # Real time: an interval outside the +-10 % band that update() snaps to the nominal
+    # period (a late sample), new on every call, so each call computes its expm.
+    dt = 0.01 + (0.0 if lockstep else 0.0015)
     t.measure(f'  luenberger._discretization({dt * 1e3:g} ms) + update',
               lambda k: observer.update(node.runner._last_measurement, 0.0,
                                         dt + (0.0 if lockstep else k * 1e-9)))

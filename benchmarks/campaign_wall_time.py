@@ -89,8 +89,10 @@ def main() -> int:
     print_table(['pass', 'jobs', 'wall (s)', 'CPU (s)', 'CPU / wall', 'mean run wall (s)',
                  'runs', 'failed', 'retried', 'vehicle s per wall s'], rows)
     lockstep = results['lockstep']['wall']
+    complete = all(r['exit'] == 0 and r['failed'] == 0 for r in results.values())
     print(f'\nlockstep: {lockstep:.0f} s of wall time; goal under {GOAL_S:.0f} s: '
-          f'{"met" if lockstep < GOAL_S else "NOT met"}')
+          f'{"met" if lockstep < GOAL_S and complete else "NOT met"}'
+          + ('' if complete else ' (runs failed)'))
     if 'real time' in results:
         print(f'real time / lockstep wall time: {results["real time"]["wall"] / lockstep:.2f}')
     print(f'load average at the end: {load_average()}')
@@ -98,7 +100,7 @@ def main() -> int:
         print(f'output kept in {work}')
     else:
         shutil.rmtree(work, ignore_errors=True)
-    return 0
+    return 0 if complete else 1
 
 
 if __name__ == '__main__':

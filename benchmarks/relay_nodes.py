@@ -89,6 +89,13 @@ class RelayNode(Node):
         if self.done_at is None:
             self.done_at = time.monotonic()
 
+    def _relay(self, msg) -> None:
+        """Publish `out` with the stamp of the message that arrived (hops b and c)."""
+        self.out.header.stamp = msg.header.stamp
+        self.pub.publish(self.out)
+        if stamp_to_ns(msg.header.stamp) >= self.last_stamp_ns:
+            self._finish()
+
 
 class HopA(RelayNode):
     """Publishes the sim's five messages per step and waits for the matching reply."""
@@ -198,16 +205,10 @@ class HopB(RelayNode):
         self.out.child_frame_id = BODY_FRAME
         self.out.pose.pose.orientation.w = 1.0
         self.pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS)
-        self.create_subscription(PointStamped, 'depth', self._on_depth, SUITE_QOS)
+        self.create_subscription(PointStamped, 'depth', self._relay, SUITE_QOS)
         if not bare:
             self.create_subscription(Imu, 'imu', _ignore, SUITE_QOS)
             self.create_subscription(JointState, 'stern_plane_cmd', _ignore, SUITE_QOS)
-
-    def _on_depth(self, msg: PointStamped) -> None:
-        self.out.header.stamp = msg.header.stamp
-        self.pub.publish(self.out)
-        if stamp_to_ns(msg.header.stamp) >= self.last_stamp_ns:
-            self._finish()
 
 
 class HopC(RelayNode):
@@ -220,15 +221,9 @@ class HopC(RelayNode):
         self.out.name = ['stern_plane']
         self.out.position = [0.0]
         self.pub = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS)
-        self.create_subscription(Odometry, 'state_estimate', self._on_state, SUITE_QOS)
+        self.create_subscription(Odometry, 'state_estimate', self._relay, SUITE_QOS)
         if not bare:
             self.create_subscription(PointStamped, 'depth_setpoint', _ignore, SUITE_QOS)
-
-    def _on_state(self, msg: Odometry) -> None:
-        self.out.header.stamp = msg.header.stamp
-        self.pub.publish(self.out)
-        if stamp_to_ns(msg.header.stamp) >= self.last_stamp_ns:
-            self._finish()
 
 
 def _ignore(msg) -> None:

@@ -16,6 +16,11 @@ import numpy as np
 import pytest
 
 from auv_bag.analyze import Analysis, BagData, Signal
+from auv_controller_node.laws import make_law
+from auv_model import DivingPlaneModel, load_profile
+from auv_model.metrics import settling_time
+from auv_model.reference import Reference
+from auv_sim_node.plant import PlantConfig, PlantSimulator
 from auv_bag.campaign import RunSpec, load_campaign
 from auv_bag.campaign_report import claim_for, tracking_error_percent
 
@@ -60,6 +65,18 @@ def test_tracking_error_after_a_time_in_percent_of_the_amplitude():
     assert math.isnan(tracking_error_percent(analysis, 15.0))
 
 
+def state_feedback_settling(law: str, duration: float) -> float:
+    """2 % settling of the core loop (no ROS) from x0 = [1, 0, 0, 0] on remus_thesis, 100 Hz."""
+    model = DivingPlaneModel.from_profile(load_profile('remus_thesis'))
+    controller = make_law(law, model)
+    plant = PlantSimulator(model, [1.0, 0.0, 0.0, 0.0], PlantConfig())
+    depth = [plant.state[0]]
+    for _ in range(round(duration / 0.01)):
+        plant.advance(0.01, controller.command(np.array(plant.state), Reference(0.0)))
+        depth.append(plant.state[0])
+    return settling_time(np.arange(len(depth)) * 0.01, np.array(depth), 0.0)
+
+
 def table_rows(report: str) -> list[list[str]]:
     return [[c.strip() for c in re.split(r'(?<!\\)\|', line)[1:-1]]
             for line in report.splitlines() if line.startswith('| ') and '---' not in line]
@@ -80,9 +97,12 @@ def test_smoke_campaign_end_to_end(tmp_path):
     assert [(r[0], r[head.index('status')]) for r in body] == [
         ('pole_placement + luenberger', 'ok'), ('lqr + luenberger', 'ok')]
     assert [r[head.index('thesis claim')] for r in body] == ['', 'settles in 9-10 s (3.7.1)']
-    # pole placement settles within the 5 s (4.8 s measured), LQR does not (7.8 s)
+    # pole placement settles within the 5 s as the ROS-free loop does (to two samples: the
+    # observer starts from the first measurement), LQR does not (7.8 s)
     settling = [r[head.index('settling 2 % (s)')] for r in body]
-    assert float(settling[0]) == pytest.approx(4.79, abs=0.05) and settling[1] == 'not settled'
+    assert float(settling[0]) == pytest.approx(state_feedback_settling('pole_placement', 5.0),
+                                               abs=0.02)
+    assert settling[1] == 'not settled'
     assert 'Five seconds are too short' in report
     figures = re.findall(r'!\[[^]]*\]\(([^)]+)\)', report)
     assert len(figures) == 3          # depth, stern plane, states (an observer ran)

@@ -36,7 +36,11 @@ def recorded(tmp_path_factory):
         observer_node(harness)
         controller_node(harness)
         harness.spin_until(lambda: monitor.latest_truth_time() >= DURATION - 1e-9)
-        # Drain what is in flight (the sim has stopped at end_time).
+        # The sim has stopped at end_time: wait for the command that answers its last sample
+        # (one callback per spin: under load, a fixed count of spins was not always enough),
+        # then drain what is still in flight.
+        last = round(DURATION * 1e9)
+        harness.spin_until(lambda: last in monitor.command.values, wall_timeout=20.0)
         for _ in range(20):
             harness.executor.spin_once(timeout_sec=0.02)
         summary = recorder.close()

@@ -124,7 +124,7 @@ def test_defaults_build_at_every_node_rate(profile: str, name: str) -> None:
         implemented = observer.one_step_jacobian(dt)
         assert np.linalg.norm(implemented - design) <= 1e-9 * np.linalg.norm(design)
         exact = float(np.max(np.abs(np.exp(observer.continuous_poles * dt))))
-        assert observer.spectral_radius < 1.0
+        assert np.max(np.abs(np.linalg.eigvals(design))) < 1.0      # not the node's own check
         assert abs(observer.spectral_radius - exact) < 2e-3, (rate, exact)
     assert set(default_parameters(name)) == {spec.name for spec in OBSERVERS[name].parameters}
 
@@ -137,6 +137,9 @@ def test_every_eps_in_range_is_stable_at_100_hz(name: str) -> None:
     model = vehicle('remus_thesis')
     for eps in (spec.minimum, 0.001, 0.005, 0.05, spec.maximum):
         observer = make_observer(name, model, PERIOD, {'eps': eps})
-        assert observer.spectral_radius < 1.0
+        design = (np.eye(observer.state_size)
+                  - np.outer(observer.gain(PERIOD), observer._output_row())) \
+            @ observer.linear_prediction(PERIOD)
+        assert np.max(np.abs(np.linalg.eigvals(design))) < 1.0
     with pytest.raises(ObserverConfigError, match='sample period'):
         make_observer(name, model, 0.0)

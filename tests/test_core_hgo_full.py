@@ -104,7 +104,7 @@ def test_output_feedback_lqr_converges(profile: str, settle: float) -> None:
     assert np.max(error[Trace.index(settle + 0.5):]) < 1e-6
     assert np.max(error[Trace.index(5.0):]) < 1e-12
     assert np.all(np.abs(trace.estimate) <= observer.bounds)
-    assert abs(trace.x[-1, 0]) < 0.02
+    assert abs(trace.x[-1, 0]) < 1e-3                     # measured 5.6e-4 / 3.7e-5
 
 
 @pytest.mark.parametrize('profile', PROFILES)

@@ -73,7 +73,6 @@ def test_output_feedback_lqr_converges(eps: float) -> None:
     np.testing.assert_array_equal(error[:, [1, 3]], 0.0)          # measured by the imu
     rate_error = np.abs(depth_rate(trace.x, model.u) - trace.internal[:, 1])[settled]
     assert np.max(rate_error) < 1e-11
-    assert abs(trace.x[-1, 0]) < 0.02
     assert np.max(np.abs(trace.x[Trace.index(15.0):, 0])) < 1e-3
 
 
@@ -88,7 +87,7 @@ def test_error_stays_bounded_under_input_uncertainty(eps: float) -> None:
     error = trace.error()[Trace.index(0.5):]
     assert np.max(error[:, 0]) < 1e-7
     assert np.max(error[:, 2]) < 1e-4
-    assert abs(trace.x[-1, 0]) < 0.02
+    assert abs(trace.x[-1, 0]) < 1e-3                     # measured 2.9e-4
 
 
 def test_peaking_is_clipped_in_the_estimate_only() -> None:
@@ -108,8 +107,8 @@ def test_peaking_is_clipped_in_the_estimate_only() -> None:
     assert np.max(trace.error()[Trace.index(0.5):]) < 1e-10
 
 
-@pytest.mark.parametrize('eps, measured_ratio', [(0.005, 0.7273), (0.001, 0.0068)])
-def test_holding_the_output_loses_the_depth_rate(eps: float, measured_ratio: float) -> None:
+@pytest.mark.parametrize('eps', [0.005, 0.001])
+def test_holding_the_output_loses_the_depth_rate(eps: float) -> None:
     """Why the observer is not the exact ZOH discretisation of 4.94 with y held over the
     interval: the held y is a staircase, which the HGO tracks when eps is not << dt. For a
     ramp y = r t the sampled xi2 is then r (dt/eps)^2 q / (1 - q)^2, q = exp(-dt/eps): 0.724 r
@@ -142,6 +141,8 @@ def test_holding_the_output_loses_the_depth_rate(eps: float, measured_ratio: flo
         if k >= 100 and abs(true_rate) > 0.05:
             ratios.append(xi[1] / true_rate)
             errors.append(abs(observer.observer_state()[1] - true_rate))
-    assert np.median(ratios) == pytest.approx(measured_ratio, abs=1e-3)
-    assert np.median(ratios) == pytest.approx(ramp_ratio, abs=5e-3)
+    if eps == 0.005:         # the ramp formula holds to 0.5 % (0.7273 against 0.7241)
+        assert np.median(ratios) == pytest.approx(ramp_ratio, rel=0.01)
+    else:                    # the ramp formula is 50 % off there; what matters is << 1
+        assert 0.0 < np.median(ratios) < 0.01
     assert max(errors) < 1e-12

@@ -46,9 +46,8 @@ def test_luenberger_converges_on_linear_plant(model: DivingPlaneModel) -> None:
         x = phi @ x + gamma[:, 0] * d
         observer.update(Measurement(x[0], x[1], x[3]), d, PERIOD)
         errors.append(np.max(np.abs(x - observer.estimate())))
-    assert errors[-1] < 1e-3
+    assert max(errors[-100:]) < 2e-4                      # measured 7.7e-5
     assert errors[-1] < 1e-2 * initial_error
-    assert max(errors[-100:]) < 1e-3
 
 
 def test_luenberger_error_dynamics_without_input(model: DivingPlaneModel) -> None:

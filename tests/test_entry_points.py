@@ -63,7 +63,9 @@ def test_real_time_loop_closes_at_100_hz(tmp_path):
     matched = sum(a in commanded for a in applied_nonzero)
     assert len(applied_nonzero) > 500 and matched >= 0.95 * len(applied_nonzero)
     est_stamps, _ = monitor.estimate.arrays()
-    # Estimates carry the stamps of measurements.
+    # Estimates carry the stamps of measurements (from the first ground_truth the monitor
+    # received: it may match the sim's publisher after the observer's).
+    est_stamps = est_stamps[est_stamps >= stamps[0]]
     assert est_stamps.size > 100 and set(est_stamps) <= set(stamps)
     for process in processes:
         output = process.output()

@@ -68,6 +68,5 @@ def test_robust_optimal_tracking_follows_a_sine_through_the_nodes():
     late = t >= 15.0
     error = truth[late, 0] - amplitude * np.sin(2 * np.pi * t[late] / period)
     # Thesis 4.10 claims |error| <= 1 % of the amplitude after the transient; measured here
-    # 0.0017 % (max over 15-30 s);
-    # asserted below 0.1 %.
-    assert np.abs(error).max() < 1e-3 * amplitude
+    # 0.0017 % (max over 15-30 s, a deterministic lockstep run); asserted below 0.01 %.
+    assert np.abs(error).max() < 1e-4 * amplitude

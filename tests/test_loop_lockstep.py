@@ -34,10 +34,10 @@ def test_lqr_with_luenberger_converges_from_1m_error():
     monitor = run_full_loop(25.0, observer={'initialize_from_measurement': False},
                             controller={'controller': 'lqr'})
     assert monitor.sim_misses == 0
-    assert np.abs(after(monitor, 20.0)[:, 0]).max() < 0.02
+    assert np.abs(after(monitor, 20.0)[:, 0]).max() < 5e-3
     _, error = monitor.estimate_error()
     assert np.abs(error[0, 0]) > 0.9                    # it did start 1 m off
-    assert np.abs(error[-1]).max() < 1e-4
+    assert np.abs(error[-1]).max() < 1e-5
     assert len(monitor.truth.values) == 2501            # every sample of 25 s at 100 Hz
 
 

@@ -56,4 +56,4 @@ def test_observer_parameters_are_validated_and_switching_reinitialises():
     # off (measured: 0.80 m at the switch, 2.6e-5 m one sample after); the
     # rebuilt one restarted from the newest depth measurement.
     assert error[before][-1] > 0.2
-    assert error[after][0] < 0.05
+    assert error[after][0] < 1e-3

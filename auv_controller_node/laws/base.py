@@ -48,12 +48,8 @@ class LinearStateFeedback(ControlLaw, ABC):
 
     gain: np.ndarray
 
-    _equilibrium: tuple[float, np.ndarray, float] | None = None   # (depth, x_eq, d_eq)
-
     def command(self, x: np.ndarray, reference: Reference) -> float:
-        if self._equilibrium is None or self._equilibrium[0] != reference.depth:
-            self._equilibrium = (reference.depth, *self.model.equilibrium(reference.depth))
-        _, x_eq, d_eq = self._equilibrium
+        x_eq, d_eq = self.model.equilibrium(reference.depth)
         return float(d_eq - self.gain @ (x - x_eq))
 
     def describe(self) -> str:

@@ -156,10 +156,6 @@ class SlidingTerm:
     def __call__(self, xi: np.ndarray) -> float:
         return -self.gain * sat(self.sigma(xi) / self.eps)
 
-    def boundary_layer_gain(self) -> np.ndarray:
-        """The linear gain of -k sat(sigma/eps) inside the layer: (k/eps) [c1, c2]."""
-        return self.gain / self.eps * self.coefficients
-
 
 def sontag_double_integrator(xi: np.ndarray, q11: float, q22: float) -> float:
     """Sontag-type inverse-optimal law (thesis 4.82/4.83) on xi'' = v with the CLF

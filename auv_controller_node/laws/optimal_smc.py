@@ -28,7 +28,6 @@ class OptimalSmcLaw(NormalFormLaw):
         super().__init__(model, params)
         design = double_integrator_lqr(self.name, params)
         self.gain = design.gain[0]
-        self.riccati = design.riccati
         self.sliding = SlidingTerm(self.name, params, allow_zero_gain=True)
 
     def outer(self, xi: np.ndarray) -> float:

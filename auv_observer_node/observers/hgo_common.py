@@ -39,7 +39,7 @@ from typing import ClassVar, Mapping, Sequence
 import numpy as np
 
 from auv_model.analysis import observability_matrix
-from auv_model.design import zoh_discretize
+from auv_model.design import ackermann_polynomial, spectral_radius, zoh_discretize
 from auv_model.integrate import rk4_integrate
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamValue
@@ -90,17 +90,10 @@ def hurwitz_roots(observer: str, name: str, coefficients: np.ndarray) -> np.ndar
 def matched_gain(phi: np.ndarray, c: np.ndarray, poles: np.ndarray, dt: float) -> np.ndarray:
     """L (n,) with eig((I - L C) Phi) = exp(poles dt): Ackermann for the pair (Phi, C Phi),
     L = phi_d(Phi) O^-1 e_n with O = [C Phi; C Phi^2; ...; C Phi^n]."""
-    n = phi.shape[0]
     desired = np.real(np.poly(np.exp(np.asarray(poles) * dt)))
-    obs = observability_matrix(phi, c @ phi)
-    if np.linalg.matrix_rank(obs) < n:
+    if np.linalg.matrix_rank(observability_matrix(phi, c @ phi)) < phi.shape[0]:
         raise np.linalg.LinAlgError('the sampled linearisation is not observable from depth')
-    polynomial = np.zeros_like(phi)
-    for coefficient in desired:                       # Horner: phi_d(Phi)
-        polynomial = polynomial @ phi + coefficient * np.eye(n)
-    last = np.zeros(n)
-    last[-1] = 1.0
-    return polynomial @ np.linalg.solve(obs, last)
+    return ackermann_polynomial(phi.T, (c @ phi).T, desired)[0]
 
 
 def integrate_model(model: DivingPlaneModel, x: np.ndarray, command: float,
@@ -219,7 +212,7 @@ class SampledHighGainObserver(StateObserver, ABC):
 
     def check_discretisation(self, dt: float) -> float:
         """Spectral radius of the implemented one-step map; ObserverConfigError if >= 1."""
-        radius = float(np.max(np.abs(np.linalg.eigvals(self.one_step_jacobian(dt)))))
+        radius = spectral_radius(self.one_step_jacobian(dt))
         if not math.isfinite(radius) or radius >= 1.0:
             raise ObserverConfigError(
                 f'{self.name}: eps = {self.params["eps"]} gives a discrete observer with '

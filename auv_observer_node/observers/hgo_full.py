@@ -31,6 +31,7 @@ from typing import Mapping
 
 import numpy as np
 
+from auv_model.design import ackermann_polynomial
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.normal_form import from_normal_form, to_normal_form
 from auv_model.params import ParamSpec, ParamValue
@@ -96,12 +97,8 @@ class FullHighGainObserver(SampledHighGainObserver):
     def continuous_gain(self) -> np.ndarray:
         """L with char(A_nf - L C) = s^4 + alpha1 s^3 + ... + alpha4 (Ackermann, dual), the
         continuous observer this one samples."""
-        a, c = self.normal_form_matrix, self._output_row()
-        obs = np.vstack([c @ np.linalg.matrix_power(a, k) for k in range(4)])
-        polynomial = np.zeros((4, 4))
-        for coefficient in np.concatenate([[1.0], self.alpha]):
-            polynomial = polynomial @ a + coefficient * np.eye(4)
-        return polynomial @ np.linalg.solve(obs, np.eye(4)[:, -1])
+        return ackermann_polynomial(self.normal_form_matrix.T, self._output_row()[:, None],
+                                    np.concatenate([[1.0], self.alpha]))[0]
 
     def _saturated(self, state: np.ndarray, measurement: Measurement) -> np.ndarray:
         eta = np.array([np.clip(state[0], -self.bounds[1], self.bounds[1]), state[1]])
