@@ -14,9 +14,9 @@ from rclpy.serialization import deserialize_message
 
 from auv_bag.bag_info import mcap_files
 from auv_bag.definitions import message_class
-from auv_bag.scan import read_messages
+from auv_bag.scan import ScanResult, iter_messages
 from auv_model import metrics
-from auv_tools.messages import odometry_to_state, stamp_to_ns
+from auv_ros.messages import odometry_to_state, stamp_to_ns
 
 STATES = ('z', 'theta', 'w', 'q')
 PARAMETERS = {('auv_controller', 'controller'), ('auv_observer', 'observer'),
@@ -82,9 +82,8 @@ def load_bag(path: str | Path) -> BagData:
               'stern_plane_cmd': 'command', 'depth_setpoint': 'setpoint'}
     classes: dict[str, type] = {}
     for file in mcap_files(path):
-        result, messages = read_messages(file)
-        data.notes += [f'{file.name}: {p}' for p in result.problems]
-        for message in messages:
+        result = ScanResult(file)
+        for message in iter_messages(result):   # streamed; a channel precedes its messages
             channel = result.channels.get(message.channel_id)
             if channel is None:
                 continue
@@ -114,6 +113,7 @@ def load_bag(path: str | Path) -> BagData:
                 for status in msg.status:
                     name = status.name.rsplit('/', 1)[-1]
                     data.diagnostics[name] = {kv.key: kv.value for kv in status.values}
+        data.notes += [f'{file.name}: {p}' for p in result.problems]
     data.truth = Signal.build(samples['truth'], 4)
     data.estimate = Signal.build(samples['estimate'], 4)
     data.fin = Signal.build(samples['fin'], 1)
@@ -369,32 +369,3 @@ def write_csv(results: list[Analysis], path: str | Path) -> None:
             writer.writerow([getattr(r, name) for name in CSV_FIELDS] + list(r.estimate_rms)
                             + list(r.latency_ms) + [r.lockstep_misses, r.rejected, r.diverged,
                                                     '; '.join(r.switches), '; '.join(r.notes)])
-
-
-# --- command line -------------------------------------------------------------------------
-
-def add_parser(verbs) -> None:
-    """The `analyze` subcommand of auv_bag."""
-    parser = verbs.add_parser('analyze', help='metrics, laws in force and plots of bags')
-    parser.add_argument('bags', nargs='+', metavar='BAG')
-    parser.add_argument('--csv', metavar='OUT.csv', help='write the rows as CSV')
-    parser.add_argument('--markdown', metavar='OUT.md', help='write a Markdown report')
-    parser.add_argument('--plots', metavar='DIR', help='write PNG plots into DIR')
-    parser.add_argument('--overlay', action='store_true',
-                        help='draw every bag on the same axes (with --plots)')
-    parser.set_defaults(run=run)
-
-
-def run(options) -> int:
-    """`auv_bag analyze`: the table on stdout, then the requested files."""
-    results = [analyze(bag) for bag in options.bags]
-    print(text_table(results))
-    if options.csv:
-        write_csv(results, options.csv)
-    if options.markdown:
-        Path(options.markdown).write_text(markdown_report(results))
-    if options.plots:
-        from auv_bag.plots import write_plots
-        for path in write_plots(results, options.plots, options.overlay):
-            print(f'wrote {path}')
-    return 0

@@ -23,192 +23,43 @@ import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from auv_bag.campaign_report import commit_id, report
-from auv_bag.recorder import GATED_START_DELAY, loop_topics
-from auv_tools.launching import (NodeProcess, allocate_domain_id, entry_point,
-                                 node_environment, spawn, start_node)
+from auv_bag.campaign_spec import CampaignError, RunResult, RunSpec, load_campaign
+from auv_tools.launching import allocate_domain_id
+from auv_tools.run import LoopSpec, run_loop
 
-CONFIG = Path(__file__).resolve().parent.parent / 'config'
-DEFAULT_INITIAL_STATE = [1.0, 0.0, 0.0, 0.0]
-RECORDER_READY_TIMEOUT = 30.0         # s of wall time for `auv_bag record` to subscribe
 LATE_START = 0.025                    # s: a topic whose first stamp is later missed the start
-FINAL_WAIT = 0.3                      # s of wall time for the last messages to reach the bag
 INCOMPLETE = 'the bag misses the start of the run'
 RETRIES = 1                           # an incomplete bag is recorded again this many times
-END_MARK = 'end_time reached'          # the sim's log line at end_time
 
 
-class CampaignError(ValueError):
-    """The campaign file cannot be used."""
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    index: int
-    group: str
-    scenario: str
-    controller_label: str
-    law: str
-    observer_label: str
-    observer: str
-    profile: str
-    duration: float
-    sim: dict = field(default_factory=dict)
-    controller_params: dict = field(default_factory=dict)
-    observer_params: dict = field(default_factory=dict)
-
-    @property
-    def name(self) -> str:
-        slug = f'{self.scenario}_{self.controller_label}_{self.observer_label}'
-        slug = ''.join(c if c.isalnum() or c in '-.' else '_' for c in slug)
-        return f'{self.index:03d}_{slug}'
-
-    @property
-    def label(self) -> str:
-        if self.observer == 'none':
-            return f'{self.controller_label}, true state'
-        return f'{self.controller_label} + {self.observer_label}'
-
-
-@dataclass
-class RunResult:
-    spec: RunSpec
-    bag: Path
-    failed: str | None = None       # why, None when the run reached end_time
-    retried: str | None = None      # why the first attempt was recorded again
-    wall: float = 0.0
-    analysis: object = None          # auv_bag.analyze.Analysis when the bag could be read
-
-
-def _entry(item, key: str) -> tuple[str, str, dict]:
-    """(label, name, params) of a controllers/observers entry."""
-    if isinstance(item, str):
-        return item, item, {}
-    if not isinstance(item, dict) or key not in item:
-        raise CampaignError(f'{item!r}: expected a name or a mapping with {key!r}')
-    return str(item.get('label', item[key])), str(item[key]), dict(item.get('params') or {})
-
-
-def load_campaign(path: str | Path) -> tuple[dict, list[RunSpec]]:
-    """The campaign's settings and its runs, in order (groups, scenarios, laws, observers)."""
-    try:
-        config = yaml.safe_load(Path(path).read_text())
-    except yaml.YAMLError as exc:
-        raise CampaignError(f'{path}: not YAML ({exc})') from exc
-    if not isinstance(config, dict) or not config.get('groups'):
-        raise CampaignError(f'{path}: needs a `groups` list')
-    runs: list[RunSpec] = []
-    for group in config['groups']:
-        if not group.get('controllers') or not group.get('scenarios'):
-            raise CampaignError(f'group {group.get("name")!r}: needs controllers and scenarios')
-        for scenario in group['scenarios']:
-            for controller in group['controllers']:
-                c_label, law, c_params = _entry(controller, 'law')
-                for observer in group.get('observers') or ['none']:
-                    o_label, name, o_params = _entry(observer, 'name')
-                    sim = {'initial_state': scenario.get('initial_state',
-                                                         DEFAULT_INITIAL_STATE),
-                           **(scenario.get('sim') or {})}
-                    runs.append(RunSpec(
-                        len(runs), str(group.get('name', f'group {len(runs)}')),
-                        str(scenario.get('name', 'scenario')), c_label, law, o_label, name,
-                        str(scenario.get('profile', group.get(
-                            'profile', config.get('profile', 'remus_thesis')))),
-                        float(scenario.get('duration', group.get(
-                            'duration', config.get('duration', 30.0)))), sim,
-                        {**(scenario.get('controller') or {}), **c_params},
-                        {**(scenario.get('observer') or {}), **o_params}))
-    return config, runs
-
-
-def _tail(process: NodeProcess, lines: int = 3) -> str:
-    text = [line for line in process.output().splitlines() if line.strip()]
-    return ' / '.join(text[-lines:]) or 'no output'
+def loop_spec(spec: RunSpec, bag: Path | None = None, realtime: bool = False) -> LoopSpec:
+    """The run as auv_tools.run runs it: every node on the run's vehicle profile, in lockstep
+    (or with `realtime` at the sim's rates on the wall clock), recorded to `bag`."""
+    return LoopSpec(controller=spec.law, observer=spec.observer, profile=spec.profile,
+                    duration=spec.duration, lockstep=not realtime, sim=spec.sim,
+                    observer_params=spec.observer_params,
+                    controller_params=spec.controller_params, bag=bag)
 
 
 def execute(spec: RunSpec, output: Path, domain: int, realtime: bool = False) -> RunResult:
-    """Run one loop (recorder first, then sim, observer unless `none`, controller) until
-    end_time: in lockstep, or with `realtime` at the sim's rates on the wall clock (for
-    comparing wall times: the recorder then starts with whatever it matches first)."""
+    """Run one loop until end_time with auv_tools.run (the gated recorder first, then sim,
+    observer unless `none`, controller, each from its entry point on `domain`): in lockstep, or
+    with `realtime` at the sim's rates on the wall clock (for comparing wall times: the
+    recorder then starts with whatever it matches first). A failure is in the result."""
     bag = output / 'bags' / spec.name
     logs = output / 'logs' / spec.name
     logs.mkdir(parents=True, exist_ok=True)
     bag.parent.mkdir(parents=True, exist_ok=True)
-    result = RunResult(spec, bag)
-    env = node_environment(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    start = time.monotonic()
-    processes: list[NodeProcess] = []
-    try:
-        record = ['record', '-o', str(bag)] + ([] if realtime else [
-            '--use-sim-time', '--lockstep-gate', *published_topics(spec)])
-        recorder = spawn('auv_bag', [entry_point('auv_bag'), *record],
-                         logs / 'auv_bag_record.log', env)
-        processes.append(recorder)
-        while 'recording' not in recorder.output():
-            if recorder.process.poll() is not None:
-                result.failed = f'auv_bag record exited {recorder.process.returncode}: ' \
-                                f'{_tail(recorder)}'
-                return result
-            if time.monotonic() - start > RECORDER_READY_TIMEOUT:
-                result.failed = 'auv_bag record did not start'
-                return result
-            time.sleep(0.05)
-        profile = {'vehicle_profile': spec.profile}
-        state_feedback = spec.observer == 'none'
-        # The sim holds t = 0 until the recorder (and, with state feedback, the controller)
-        # subscribe to ground_truth, and GATED_START_DELAY s more once the loop has closed; the
-        # recorder subscribes to ground_truth only once it has matched every other publisher
-        # of the run (its lockstep gate), so the bag starts at t = 0 on every topic.
-        sim = {'lockstep': False, 'end_time': spec.duration} if realtime else {
-            'lockstep': True, 'end_time': spec.duration,
-            'lockstep_min_subscribers': 2 if state_feedback else 1,
-            'lockstep_start_delay': GATED_START_DELAY}
-        params_file = None if realtime else str(CONFIG / 'lockstep.yaml')
-        sim_node = start_node('auv_sim_node', {**sim, **profile, **spec.sim}, None, logs,
-                              params_file, env=env)
-        processes.append(sim_node)
-        if not state_feedback:
-            processes.append(start_node(
-                'auv_observer_node', {'observer': spec.observer, **profile,
-                                      **spec.observer_params}, None, logs, params_file, env=env))
-        remaps = {'state_estimate': 'ground_truth'} if state_feedback else {}
-        processes.append(start_node(
-            'auv_controller_node', {'controller': spec.law, **profile,
-                                    **spec.controller_params}, remaps, logs, params_file, env=env))
-        timeout = max(60.0, spec.duration * 10.0)
-        while END_MARK not in sim_node.output():
-            dead = [p for p in processes if p.process.poll() is not None]
-            if dead:
-                result.failed = (f'{dead[0].name} exited {dead[0].process.returncode}: '
-                                 f'{_tail(dead[0])}')
-                return result
-            if time.monotonic() - start > timeout:
-                result.failed = (f'timed out after {timeout:.0f} s of wall time; sim: '
-                                 f'{_tail(sim_node, 1)}')
-                return result
-            time.sleep(0.05)
-        time.sleep(FINAL_WAIT)
-    finally:
-        result.wall = time.monotonic() - start
-        # The nodes together, then the recorder, which may still take what is in flight.
-        for process in processes[1:]:
-            process.interrupt()
-        for process in processes[1:]:
-            process.stop()
-        if processes:
-            processes[0].stop()
-    return result
+    outcome, _ = run_loop(loop_spec(spec, bag, realtime), logs, domain)
+    return RunResult(spec, bag, outcome.failed, wall=outcome.wall)
 
 
 def published_topics(spec: RunSpec) -> list[str]:
     """The topics the run's nodes publish at every step, besides ground_truth."""
-    return loop_topics(spec.observer != 'none',
-                       spec.controller_params.get('reference.type', 'setpoint') != 'setpoint')
+    return loop_spec(spec).topics()
 
 
 def check_complete(result: RunResult) -> None:

@@ -16,7 +16,7 @@ import numpy as np
 from auv_bag.analyze import format_number, format_settling, markdown_row
 
 if TYPE_CHECKING:
-    from auv_bag.campaign import RunResult, RunSpec
+    from auv_bag.campaign_spec import RunResult, RunSpec
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 

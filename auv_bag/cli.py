@@ -59,8 +59,8 @@ def _parser() -> argparse.ArgumentParser:
                       'replayed')
     play.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
                       help='wait (up to 10 s) until every topic has N subscribers')
-    from auv_bag import analyze, campaign
-    analyze.add_parser(verbs)
+    from auv_bag import analyze_cli, campaign
+    analyze_cli.add_parser(verbs)
     campaign.add_parser(verbs)
     again = verbs.add_parser(
         'reestimate', help='re-run an observer over a bag without DDS, write its estimates '
@@ -100,7 +100,7 @@ def _reestimate(options: argparse.Namespace) -> int:
 def _play(options: argparse.Namespace, ros_args: list[str]) -> int:
     import rclpy
     from auv_bag.player import BagPlayer, parse_remaps
-    from auv_tools.ros_main import init_with_stop_flag
+    from auv_ros.ros_main import init_with_stop_flag
 
     remaps = parse_remaps(options.remap)
     stop = init_with_stop_flag(['auv_bag', *ros_args])
@@ -133,7 +133,7 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from auv_bag.recorder import BagRecorder, suite_topic
-    from auv_tools.ros_main import init_with_stop_flag
+    from auv_ros.ros_main import init_with_stop_flag
 
     output = Path(options.output or datetime.datetime.now().strftime(
         'rosbag2_%Y_%m_%d-%H_%M_%S'))

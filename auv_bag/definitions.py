@@ -6,10 +6,15 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import re
 import sys
 from functools import lru_cache
 from pathlib import Path
+
+from ament_index_python import (RESOURCE_INDEX_SUBFOLDER, PackageNotFoundError,
+                                get_package_share_directory)
+from ament_index_python.constants import AMENT_PREFIX_PATH_ENV_VAR
 
 PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
               'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
@@ -44,17 +49,24 @@ def message_class(type_name: str):
 
 
 def _share_dirs(package: str) -> list[Path]:
-    """Candidate share/<package> directories: beside the Python package's prefix, sys.prefix."""
+    """Candidate share/<package> directories, found through the ament resource index
+    (ament_index_python): first in the prefixes of AMENT_PREFIX_PATH, when it is set (a sourced
+    ROS install or colcon workspace); then in sys.prefix and sys.base_prefix, because the PyPI
+    ROS wheels install share/<package> and share/ament_index into the venv's prefix without
+    setting AMENT_PREFIX_PATH. ament_index_python only searches that variable, and setting it
+    would change the environment of the whole process (and of every child it starts), so the
+    fallback checks the same index marker (share/ament_index/resource_index/packages/<package>)
+    in those prefixes itself."""
     candidates = []
-    try:
-        module = importlib.import_module(package)
-        location = Path(module.__file__).resolve()
-        # <prefix>/lib/pythonX.Y/site-packages/<package>/__init__.py -> <prefix>/share/<package>
-        candidates.append(location.parents[4] / 'share' / package)
-    except (ImportError, IndexError, TypeError):
-        pass
-    candidates += [Path(sys.prefix) / 'share' / package, Path(sys.base_prefix) / 'share' / package]
-    return [c for c in candidates if c.is_dir()]
+    if os.environ.get(AMENT_PREFIX_PATH_ENV_VAR):
+        try:
+            candidates.append(Path(get_package_share_directory(package, print_warning=False)))
+        except (PackageNotFoundError, ValueError):
+            pass
+    for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
+        if (Path(prefix) / RESOURCE_INDEX_SUBFOLDER / 'packages' / package).is_file():
+            candidates.append(Path(prefix) / 'share' / package)
+    return [c for c in dict.fromkeys(candidates) if c.is_dir()]
 
 
 def _interface_file(type_name: str, suffix: str) -> Path:

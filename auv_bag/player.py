@@ -5,14 +5,22 @@ Publishers are created with the type named by each channel's schema (`pkg/msg/Ty
 QoS the channel's `offered_qos_profiles` metadata records (reliability, durability; depth from
 the metadata, 1000 if 0 or unknown); without that metadata, reliable volatile keep-last 1000.
 Playback runs on a thread of its own (`start()`, `wait()`, `stop()`), so the node can sit in
-any executor beside the subscribers it feeds."""
+any executor beside the subscribers it feeds. The messages are not held in memory: each pass
+streams them from the files (`BagMessages`), decoded a bounded number ahead on a reader
+thread."""
 
 from __future__ import annotations
 
+import heapq
+import itertools
+import math
+import queue
 import threading
 import time
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterable, Iterator
 
 import yaml
 from rclpy.node import Node
@@ -22,9 +30,13 @@ from rosgraph_msgs.msg import Clock
 from auv_bag.bag_info import mcap_files
 from auv_bag.bagfile import BagError
 from auv_bag.definitions import message_class
-from auv_bag.scan import read_messages
+from auv_bag.scan import ScanResult, iter_chunks, scan
 
 DEFAULT_DEPTH = 1000
+# Messages the playback thread's reader may decode ahead of the schedule: a 768 KiB chunk
+# (~2500 thesis messages) takes 15-100 ms to decompress and parse on the 2-core machine, which
+# would otherwise delay the messages after each chunk boundary.
+READ_AHEAD = 4096
 CLOCK_TOPIC = '/clock'
 # rmw enum values, as older rosbag2 versions (and rosbags' v8 writer) store them.
 _RELIABILITY = {1: 'reliable', 2: 'best_effort'}
@@ -46,12 +58,90 @@ class BagMessage:
     data: bytes
 
 
+@dataclass(frozen=True)
+class _BagFile:
+    """What the scan of one .mcap file found, for re-reading it."""
+
+    path: Path
+    names: dict[int, str]              # channel id -> topic, of the playable channels
+    counts: dict[int, int]             # messages per playable channel
+    unit_starts: tuple[int, ...]       # ScanResult.unit_starts
+
+
+class BagMessages:
+    """The messages of a bag's playable channels (CDR, with a schema), merged over its files in
+    log_time order, ties in file order (files in index order), optionally only some topics and
+    from a log time on: a lazy view that streams the files again each time it is iterated.
+
+    The merge is bounded: a message is held back only while a later chunk (in file order, over
+    the files) starts before it, so memory stays at about one chunk for a bag recorded in time
+    order (messages logged in arrival order), and reaches the whole bag only if every chunk
+    overlaps a later one."""
+
+    def __init__(self, files: Iterable[_BagFile] = (), topics: Iterable[str] | None = None,
+                 first: int | None = None) -> None:
+        self._files = tuple(files)
+        self._topics = None if topics is None else frozenset(topics)
+        self._first = first
+        self._count: int | None = None
+
+    def select(self, topics: Iterable[str], first: int) -> 'BagMessages':
+        """The messages of `topics` logged at or after `first` (ns)."""
+        return BagMessages(self._files, topics, first)
+
+    def _wanted(self, topic: str | None) -> bool:
+        return topic is not None and (self._topics is None or topic in self._topics)
+
+    def __iter__(self) -> Iterator[BagMessage]:
+        starts = [start for file in self._files for start in file.unit_starts]
+        later = list(itertools.accumulate(reversed(starts[1:] + [math.inf]), min))[::-1]
+        first = -math.inf if self._first is None else self._first
+        heap: list[tuple[int, int, BagMessage]] = []
+        order = itertools.count()
+        base = 0
+        for file in self._files:
+            with closing(iter_chunks(ScanResult(file.path))) as units:
+                # zip stops at the units the scan saw (a file still being written may have more).
+                for unit, bound in zip(units, later[base:base + len(file.unit_starts)]):
+                    for m in unit:
+                        topic = file.names.get(m.channel_id)
+                        if self._wanted(topic) and m.log_time >= first:
+                            heapq.heappush(heap, (m.log_time, next(order), BagMessage(
+                                topic, m.log_time, m.publish_time, m.data)))
+                    while heap and heap[0][0] <= bound:
+                        yield heapq.heappop(heap)[2]
+            base += len(file.unit_starts)
+        while heap:
+            yield heapq.heappop(heap)[2]
+
+    def __len__(self) -> int:
+        if self._count is None:
+            earliest = min((s for file in self._files for s in file.unit_starts), default=0)
+            if self._first is None or self._first <= earliest:   # from the scan's counts
+                self._count = sum(count for file in self._files
+                                  for channel_id, count in file.counts.items()
+                                  if self._wanted(file.names[channel_id]))
+            else:
+                self._count = sum(1 for _ in self)
+        return self._count
+
+    def __bool__(self) -> bool:
+        return len(self) > 0
+
+    def first_log_time(self) -> int | None:
+        """The log time of the first message, None if there is none."""
+        with closing(iter(self)) as messages:
+            message = next(messages, None)
+        return None if message is None else message.log_time
+
+
 @dataclass
 class BagData:
-    """Every salvageable message of a bag, merged over its files in log_time order."""
+    """Every salvageable message of a bag, merged over its files in log_time order
+    (`messages` streams them from the files each time it is iterated)."""
 
     topics: dict[str, BagTopic] = field(default_factory=dict)
-    messages: list[BagMessage] = field(default_factory=list)
+    messages: BagMessages = field(default_factory=BagMessages)
     problems: list[str] = field(default_factory=list)
 
 
@@ -67,10 +157,12 @@ def parse_qos_profiles(text: str | None) -> list[dict]:
 
 
 def read_bag(path: str | Path) -> BagData:
-    """Read a bag directory's .mcap files (or one bare .mcap) with the salvaging scanner."""
+    """Scan a bag directory's .mcap files (or one bare .mcap) with the salvaging scanner:
+    topics and problems now, the messages streamed when `messages` is iterated."""
     bag = BagData()
+    files = []
     for file in mcap_files(Path(path)):
-        result, messages = read_messages(file)
+        result = scan(file)
         bag.problems += [f'{file.name}: {p}' for p in result.problems]
         names: dict[int, str] = {}
         for channel in result.channels.values():
@@ -81,10 +173,48 @@ def read_bag(path: str | Path) -> BagData:
             bag.topics.setdefault(channel.topic, BagTopic(
                 channel.topic, schema.name,
                 parse_qos_profiles(channel.metadata.get('offered_qos_profiles'))))
-        bag.messages += [BagMessage(names[m.channel_id], m.log_time, m.publish_time, m.data)
-                         for m in messages if m.channel_id in names]
-    bag.messages.sort(key=lambda m: m.log_time)          # stable: file order on ties
+        counts = {channel_id: n for channel_id, n in result.counts.items() if channel_id in names}
+        files.append(_BagFile(file, names, counts, tuple(result.unit_starts)))
+    bag.messages = BagMessages(files)
     return bag
+
+
+def _read_ahead(messages: Iterable[BagMessage], depth: int) -> Iterator[BagMessage]:
+    """`messages`, read on a thread of its own at most `depth` messages ahead; closing this
+    generator stops that thread (within one chunk's decoding) and closes the files."""
+    items: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    end = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                items.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                pass
+        return False
+
+    def read() -> None:
+        try:
+            with closing(iter(messages)) as source:
+                for message in source:
+                    if not put(message):
+                        return
+            put(end)
+        except BaseException as exc:      # re-raised in the playback thread
+            put(exc)
+
+    reader = threading.Thread(target=read, name='auv_bag_read', daemon=True)
+    reader.start()
+    try:
+        while (item := items.get()) is not end:
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        reader.join()
 
 
 def _policy(value, names: dict[int, str]) -> str:
@@ -165,10 +295,9 @@ class BagPlayer(Node):
                 continue
             self.publishers_by_topic[topic.name] = self.create_publisher(
                 cls, remaps.get(key, key), playback_qos(topic.qos_profiles))
-        self.messages = [m for m in data.messages if m.topic in self.publishers_by_topic]
-        self.bag_start = data.messages[0].log_time if data.messages else 0
+        self.bag_start = data.messages.first_log_time() or 0
         self.first = self.bag_start + int(start_offset * 1e9)
-        self.messages = [m for m in self.messages if m.log_time >= self.first]
+        self.messages = data.messages.select(self.publishers_by_topic, self.first)
         self.clock_pub = (self.create_publisher(Clock, CLOCK_TOPIC, 10)
                           if self.clock_rate else None)
         self.published = 0
@@ -226,13 +355,19 @@ class BagPlayer(Node):
     def _play_once(self) -> None:
         self.lateness = []
         self._last_clock = 0
+        with closing(_read_ahead(self.messages, READ_AHEAD)) as messages:
+            first = next(messages, None)          # the first chunk is read before the clock
+            if first is not None:
+                self._schedule(itertools.chain([first], messages))
+
+    def _schedule(self, messages: Iterator[BagMessage]) -> None:
         start_wall = time.monotonic()
         period = 1.0 / self.clock_rate if self.clock_rate else None
         next_clock = start_wall
 
         def bag_time(wall: float) -> int:
             return self.first + int((wall - start_wall) * self.rate * 1e9)
-        for message in self.messages:
+        for message in messages:
             due = start_wall + (message.log_time - self.first) * 1e-9 / self.rate
             while True:
                 now = time.monotonic()

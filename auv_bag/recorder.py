@@ -10,7 +10,12 @@ DDS matches a publisher that appears after the recorder at some point after it a
 on a loaded machine can be seconds later; whatever it publishes before is not recorded. With a
 `gate` (a list of topics), the ground_truth subscription is created only once every gate topic
 has a matched publisher: a lockstep sim that counts the recorder (`lockstep_min_subscribers`)
-then holds t = 0 until the recorder hears every node."""
+then holds t = 0 until the recorder hears every node.
+
+The recorder's progress, per topic the messages received and the newest header stamp, is
+published (not recorded) on `~/status` as a diagnostic_msgs/DiagnosticArray, at most every
+STATUS_PERIOD s when it changed, transient-local so a late subscriber gets the latest: an
+orchestrator (auv_tools.run) sees there that the last messages of a run have reached the bag."""
 
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ import struct
 from dataclasses import dataclass
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -26,25 +32,17 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from auv_bag.bagfile import DEFAULT_CHUNK_SIZE, BagError, BagWriter, check_output
 from auv_bag.definitions import HEADER_FIRST, SUITE_TOPICS, message_class
 from auv_bag.metadata import qos_to_dict
-from auv_tools.messages import input_events
+from auv_ros.messages import diagnostic_array, input_events
 
 GATED_TOPIC = 'ground_truth'        # the topic a lockstep sim counts its audience on
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-
-
-# s of wall time a lockstep sim should hold t = 0 after a gated recorder subscribed to
-# ground_truth, so that the recorder's own match of ground_truth completes too.
-GATED_START_DELAY = 0.3
-
-
-def loop_topics(observer: bool = True, generated_reference: bool = False) -> list[str]:
-    """The topics the lockstep loop publishes at every step besides ground_truth: a lockstep
-    gate that makes the bag start at t = 0 on all of them."""
-    return ['depth', 'imu', 'stern_plane', '/clock', 'stern_plane_cmd',
-            *(['state_estimate'] if observer else []),
-            *(['depth_setpoint'] if generated_reference else [])]
+STATUS_TOPIC = '~/status'           # the recorder's progress (auv_tools.run reads it)
+STATUS_PERIOD = 0.1                 # s of wall time between status messages, when it changed
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def suite_topic(name: str) -> str:
@@ -68,6 +66,7 @@ def header_stamp_ns(data: bytes) -> int | None:
 class TopicCounts:
     received: int = 0
     written: int = 0
+    newest_stamp_ns: int = -1       # the newest header stamp received (stamped types)
 
 
 class BagRecorder(Node):
@@ -113,6 +112,10 @@ class BagRecorder(Node):
         self._gate_timer = self.create_timer(
             0.05, self._check_gate, clock=Clock(clock_type=ClockType.STEADY_TIME)) \
             if gate_keys else None
+        self._status_changed = True
+        self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, STATUS_QOS)
+        self.create_timer(STATUS_PERIOD, self._publish_status,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _subscribe(self, topic: str) -> None:
         self._topic_subscriptions[topic] = self.create_subscription(
@@ -132,6 +135,24 @@ class BagRecorder(Node):
             self.get_logger().info(f'gate open: {", ".join(self._gate)} matched; recording '
                                    f'{GATED_TOPIC} too')
 
+    def newest_stamps(self) -> dict[str, int]:
+        """The newest header stamp received per topic (-1: none yet)."""
+        return {topic: counts.newest_stamp_ns for topic, counts in self.counts.items()}
+
+    def _publish_status(self) -> None:
+        """`~/status`: per topic the messages received and the newest stamp, if changed."""
+        if not self._status_changed:
+            return
+        self._status_changed = False
+        values: dict[str, object] = {'gate_open': self.gate_open}
+        for topic, counts in self.counts.items():
+            values[f'{topic} received'] = counts.received
+            values[f'{topic} newest_stamp_ns'] = counts.newest_stamp_ns
+        level = DiagnosticStatus.OK if self.error is None else DiagnosticStatus.ERROR
+        self._status_pub.publish(diagnostic_array(
+            self.get_name(), level, self.error or 'recording', values,
+            self.get_clock().now().to_msg()))
+
     @property
     def path(self) -> Path:
         return self.writer.path
@@ -148,9 +169,12 @@ class BagRecorder(Node):
         def on_message(data: bytes) -> None:
             receive_ns = self.get_clock().now().nanoseconds
             counts.received += 1
+            publish_ns = header_stamp_ns(data) if stamped else None
+            if publish_ns is not None and publish_ns > counts.newest_stamp_ns:
+                counts.newest_stamp_ns = publish_ns
+            self._status_changed = True
             if self.writer.closed or self.error is not None:
                 return
-            publish_ns = header_stamp_ns(data) if stamped else None
             try:
                 if counts.written == 0:
                     self.writer.add_topic(topic, type_name, self._offered_qos(topic))

@@ -2,9 +2,10 @@
 stern_plane_cmd without DDS, exactly as the observer node does in lockstep, write the
 estimates into a new bag and report the error against the recorded ground_truth.
 
-Messages are decoded with rclpy.serialization and fed in log_time order through the same
-calls the node's callbacks make (add_depth / add_imu / add_command, then
-process_ready(wait_for_command=True); a repeated depth stamp republishes the latest estimate).
+Messages are decoded with rclpy.serialization and fed in log_time order to the calls the
+node's callbacks make, EstimatorRunner.on_depth / on_imu / on_command with
+wait_for_command=True (a repeated depth stamp republishes the latest estimate), so the
+re-estimate runs the live observer's input handling itself.
 Defaults come from the observer node's parameters as the bag's /parameter_events recorded them
 (observer, vehicle_profile, publish_rate, initialize_from_measurement, initial_estimate and
 the observer's own `<observer>.<name>` values), then from the node's declared defaults."""
@@ -29,15 +30,13 @@ from auv_bag.metadata import qos_to_dict
 from auv_bag.player import BagData, read_bag
 from auv_model import metrics
 from auv_model.model import DivingPlaneModel
-from auv_model.params import ParamValue
+from auv_model.params import ParamValue, validate_values
 from auv_model.profiles import ProfileError, load_profile
-from auv_observer_node.node import OBSERVER_NODE_PARAMETERS, ObserverNode
+from auv_observer_node.parameters import OBSERVER_NODE_PARAMETERS
 from auv_observer_node.observers import OBSERVERS, ObserverConfigError, make_observer
-from auv_observer_node.runner import EstimatorRunner
-from auv_sim_node.plant import check_command
-from auv_tools.messages import (SUITE_QOS, odometry_to_state, quaternion_to_pitch, stamp_to_ns,
-                                state_to_odometry)
-from auv_tools.ros_params import ConfigurationError
+from auv_observer_node.runner import EstimatorRunner, initial_estimate
+from auv_ros.messages import (SUITE_QOS, odometry_to_state, quaternion_to_pitch, stamp_to_ns,
+                              state_to_odometry)
 
 STATES = ('depth', 'pitch', 'heave_velocity', 'pitch_rate')
 NODE_DEFAULTS = {spec.name: spec.default for spec in OBSERVER_NODE_PARAMETERS}
@@ -124,21 +123,6 @@ def recorded_parameters(bag: BagData, node: str) -> dict[str, ParamValue]:
     return values
 
 
-def _coerce(observer: str, values: dict[str, ParamValue]) -> dict[str, ParamValue]:
-    specs = {spec.name: spec for spec in OBSERVERS[observer].parameters}
-    out = {}
-    for name, value in values.items():
-        if name not in specs:
-            raise BagError(f'{observer} has no parameter {name!r}; valid: {sorted(specs)}')
-        kind = specs[name].kind
-        if kind == 'double' and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        elif kind == 'double_array' and isinstance(value, (list, tuple)):
-            value = [float(v) for v in value]
-        out[name] = value
-    return out
-
-
 def _topic(namespace: str, name: str) -> str:
     """`name` in `namespace` ('' is the root); an absolute name stays as it is."""
     return name if name.startswith('/') else f'{namespace.rstrip("/")}/{name}'
@@ -167,7 +151,10 @@ def reestimate(bag_path: str | Path, observer: str | None = None,
                        if k.startswith(f'{name}.')}
     observer_values.update({k.split('.', 1)[1] if k.startswith(f'{name}.') else k: v
                             for k, v in given.items()})
-    observer_values = _coerce(name, observer_values)
+    try:
+        observer_values = validate_values(OBSERVERS[name].parameters, observer_values, name)
+    except ValueError as exc:
+        raise BagError(str(exc)) from exc
     if vehicle_profile:
         profile, source = vehicle_profile, '--vehicle-profile'
     elif 'vehicle_profile' in recorded:
@@ -181,9 +168,9 @@ def reestimate(bag_path: str | Path, observer: str | None = None,
         runner = EstimatorRunner(
             make_observer(name, model, 1.0 / float(node_values['publish_rate']),
                           observer_values),
-            ObserverNode._initial_estimate(bool(node_values['initialize_from_measurement']),
-                                           list(node_values['initial_estimate'])))
-    except (ProfileError, ObserverConfigError, ConfigurationError) as exc:
+            initial_estimate(bool(node_values['initialize_from_measurement']),
+                             list(node_values['initial_estimate'])))
+    except (ProfileError, ObserverConfigError) as exc:
         raise BagError(str(exc)) from exc
     result = Reestimate(out, _topic(namespace, topic), name, observer_values, profile, source)
     _run(bag, runner, result, namespace, wait_for_command)
@@ -231,32 +218,20 @@ def _run(bag: BagData, runner: EstimatorRunner, result: Reestimate, namespace: s
                 continue
             if message.topic == depth:
                 msg = deserialize_message(message.data, PointStamped)
-                stamp = stamp_to_ns(msg.header.stamp)
-                if runner.is_duplicate(stamp):
-                    latest = runner.latest()
-                    if latest is not None:
-                        publish(message.log_time, *latest)
-                    continue
-                if not runner.add_depth(stamp, msg.point.z):
-                    continue
+                outcome = runner.on_depth(stamp_to_ns(msg.header.stamp), msg.point.z,
+                                          wait_for_command)
             elif message.topic == imu:
                 msg = deserialize_message(message.data, Imu)
-                stamp = stamp_to_ns(msg.header.stamp)
-                if runner.is_duplicate(stamp):
-                    continue
-                if not runner.add_imu(stamp, quaternion_to_pitch(msg.orientation),
-                                      msg.angular_velocity.y):
-                    continue
+                outcome = runner.on_imu(stamp_to_ns(msg.header.stamp),
+                                        quaternion_to_pitch(msg.orientation),
+                                        msg.angular_velocity.y, wait_for_command)
             elif message.topic == command:
                 msg = deserialize_message(message.data, JointState)
-                check = check_command(msg.name, msg.position, limit=0.0)
-                if check.rejected is not None:
-                    runner.counters[f'command_{check.rejected}'] += 1
-                    continue
-                runner.add_command(stamp_to_ns(msg.header.stamp), check.value)
+                outcome = runner.on_command(stamp_to_ns(msg.header.stamp), msg.name,
+                                            msg.position, wait_for_command)
             else:
                 continue
-            for stamp, estimate in runner.process_ready(wait_for_command=wait_for_command):
+            for stamp, estimate in outcome.estimates:
                 publish(message.log_time, stamp, estimate)
     finally:
         writer.close()

@@ -1,4 +1,9 @@
-"""auv_controller: the stern-plane command from a control law chosen at run time."""
+"""auv_controller: the stern-plane command from a control law chosen at run time.
+
+ROS-free core (layer 1): `laws/` (one module per law and the registry), `supervisor` (the
+minimum-phase guard, the envelope, staleness and fallback), `parameters` (every parameter,
+declared once). ROS shell (layer 3): `node`. May import `auv_model` and, in `node` only,
+rclpy and `auv_ros`; never another node package, `auv_tools`, `auv_bag` or benchmarks."""
 
 import os as _os
 

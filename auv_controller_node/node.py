@@ -13,15 +13,16 @@ Safety: a law that cancels the zero dynamics is refused on a non-minimum-phase v
 `fallback_controller` until the user selects a law again. `/diagnostics` says which law runs
 and why. With `reference.type` other than `setpoint` the node generates the depth reference
 itself (thesis 4.7) and publishes it on `depth_setpoint`.
+
+These decisions are `ControllerSupervisor`'s (supervisor.py, ROS-free, time injected); this
+node translates messages and parameters for it, runs its timers, and logs and publishes what
+it decides.
 """
 
 from __future__ import annotations
 
-import math
-from collections import Counter
 from typing import Any
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
@@ -30,95 +31,33 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from auv_controller_node.laws import LAWS, ControlLaw, LawConfigError, make_law
-from auv_controller_node.laws.neutral import NeutralLaw
+from auv_controller_node.parameters import DEPTH_LIMIT, PARAMETER_GROUPS
+from auv_controller_node.supervisor import (ControllerSupervisor, Decision, Envelope, Event,
+                                            EventKind, Level, Status, guard_refusal)
 from auv_model.model import DivingPlaneModel
-from auv_model.params import ParamSpec
 from auv_model.profiles import ProfileError, load_profile
-from auv_controller_node.supervisor import Envelope, guard_refusal
-from auv_model.reference import REFERENCE_TYPES, Reference, ReferenceSpec
-from auv_tools.messages import (OUTPUT_EVENTS, SUITE_QOS, WORLD_FRAME, diagnostic_array,
-                                input_events, ns_to_stamp, odometry_to_state, stamp_to_ns,
-                                stern_plane_message)
-from auv_tools.ros_main import run_node
-from auv_tools.ros_params import (ConfigurationError, ParameterSet, short_names,
-                                  validate_selection)
+from auv_model.reference import ReferenceSpec
+from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, WORLD_FRAME, diagnostic_array,
+                              input_events, ns_to_stamp, odometry_to_state, stamp_to_ns,
+                              stern_plane_message)
+from auv_ros.ros_main import run_node
+from auv_ros.ros_params import (ConfigurationError, ParameterSet, short_names,
+                                validate_selection)
 
 _LOG_THROTTLE = 2.0
-_DEPTH_LIMIT = 10_000.0   # m; a setpoint outside +-this is rejected as implausible
-
-_ENVELOPE = Envelope()        # the envelope's defaults are the parameters' defaults
-CONTROLLER_NODE_PARAMETERS = (
-    ParamSpec('controller', 'string', 'lqr', f'control law: one of {sorted(LAWS)}'),
-    ParamSpec('vehicle_profile', 'string', 'remus_thesis',
-              'nominal vehicle model the gains are designed on (name or YAML path)',
-              read_only=True),
-    ParamSpec('trigger', 'string', 'input',
-              'input: answer each new state estimate at once (lowest latency; always so with '
-              'use_sim_time); timer: compute from the latest estimate at control_rate',
-              read_only=True),
-    ParamSpec('control_rate', 'double', 100.0,
-              'command rate (Hz) with trigger timer; the period staleness is counted in',
-              minimum=1.0, maximum=2000.0, read_only=True),
-    ParamSpec('stale_periods', 'integer', 5,
-              'go neutral when the state estimate is older than this many control periods',
-              minimum=1, maximum=100000),
-    ParamSpec('depth_setpoint', 'double', 0.0,
-              'commanded depth (m, positive down) until a depth_setpoint message arrives',
-              minimum=-_DEPTH_LIMIT, maximum=_DEPTH_LIMIT),
-    ParamSpec('allow_unstable_zero_dynamics', 'bool', False,
-              'engage a law that cancels the zero dynamics even when they are unstable (for '
-              'study: the pitch diverges)'),
-    ParamSpec('fallback_controller', 'string', 'lqr',
-              'law that takes over when the running law leaves the envelope'),
-    ParamSpec('diagnostics_period', 'double', 1.0,
-              'period (s, node clock) of the /diagnostics status', minimum=0.01,
-              maximum=3600.0, read_only=True),
-)
-ENVELOPE_PARAMETERS = (
-    ParamSpec('max_pitch', 'double', _ENVELOPE.max_pitch,
-              'switch to the fallback law when |pitch| exceeds this (rad; 60 deg)',
-              minimum=0.01, maximum=math.pi),
-    ParamSpec('min_cos_pitch', 'double', _ENVELOPE.min_cos_pitch,
-              'switch to the fallback when |cos(pitch)| drops below this under a law that '
-              'divides by cos(pitch)', minimum=0.0, maximum=1.0),
-)
-_DEFAULT_SPEC = ReferenceSpec()
-REFERENCE_PARAMETERS = (
-    ParamSpec('type', 'string', _DEFAULT_SPEC.kind,
-              f'depth reference: one of {list(REFERENCE_TYPES)}; setpoint = the '
-              'depth_setpoint topic, the others are generated here and published on it'),
-    ParamSpec('depth', 'double', _DEFAULT_SPEC.depth,
-              'constant depth; start depth of step and ramp; mean of the sine (m)',
-              minimum=-_DEPTH_LIMIT, maximum=_DEPTH_LIMIT),
-    ParamSpec('target_depth', 'double', _DEFAULT_SPEC.target_depth,
-              'final depth of step and ramp (m)', minimum=-_DEPTH_LIMIT, maximum=_DEPTH_LIMIT),
-    ParamSpec('start_time', 'double', _DEFAULT_SPEC.start_time,
-              'time of the step, start of the ramp and of the waypoints (s since the first '
-              'state estimate)', minimum=0.0, maximum=1e9),
-    ParamSpec('rate', 'double', _DEFAULT_SPEC.rate, 'ramp rate (m/s)', minimum=1e-6,
-              maximum=100.0),
-    ParamSpec('amplitude', 'double', _DEFAULT_SPEC.amplitude, 'sine amplitude (m)',
-              minimum=0.0, maximum=_DEPTH_LIMIT),
-    ParamSpec('period', 'double', _DEFAULT_SPEC.period, 'sine period (s)', minimum=1e-3,
-              maximum=1e9),
-    ParamSpec('waypoints', 'double_array', [0.0],
-              'waypoint depths (m), visited in order'),
-    ParamSpec('dwell', 'double', _DEFAULT_SPEC.dwell, 'hold at each waypoint (s)',
-              minimum=0.0, maximum=1e9),
-    ParamSpec('max_rate', 'double', _DEFAULT_SPEC.max_rate,
-              'rate limit of the waypoint transitions (m/s)', minimum=1e-6, maximum=100.0),
-)
+_LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
+           Level.ERROR: DiagnosticStatus.ERROR}
+_REJECTIONS = (EventKind.STATE_REJECTED, EventKind.SETPOINT_REJECTED,
+               EventKind.COMMAND_NOT_FINITE)
 
 
 class ControllerNode(Node):
+    """The ROS shell of `ControllerSupervisor`: messages, parameters, timers, logs."""
+
     def __init__(self, **kwargs) -> None:
         super().__init__('auv_controller', **kwargs)
         self.parameters = ParameterSet(self)
-        self.parameters.declare(CONTROLLER_NODE_PARAMETERS)
-        self.parameters.declare(ENVELOPE_PARAMETERS, prefix='envelope.')
-        self.parameters.declare(REFERENCE_PARAMETERS, prefix='reference.')
-        for name, cls in LAWS.items():
-            self.parameters.declare(cls.parameters, prefix=f'{name}.')
+        self.parameters.declare_groups(PARAMETER_GROUPS)
         p = self.parameters.value
         self.allow_unstable = p('allow_unstable_zero_dynamics')
         try:
@@ -126,30 +65,23 @@ class ControllerNode(Node):
             self.model = DivingPlaneModel.from_profile(self.profile)
             for name in LAWS:                 # every law's parameters must be usable
                 self._build(name, {})
-            self.law = self._build(p('controller'), {}, engage=True)
-            self.fallback = self._build(p('fallback_controller'), {}, engage=True)
-            self.envelope = Envelope(**self.parameters.values('envelope.'))
-            self.reference_spec = self._reference_spec({})
+            law = self._build(p('controller'), {}, engage=True)
+            fallback = self._build(p('fallback_controller'), {}, engage=True)
+            envelope = Envelope(**self.parameters.values('envelope.'))
+            reference_spec = self._reference_spec({})
         except (ProfileError, LawConfigError, ValueError) as exc:
             raise ConfigurationError(str(exc)) from exc
-        self.selected = self.law              # what the user chose; self.law is what runs
-        self.fallback_reason: str | None = None
-        self.fallback_stamp_ns: int | None = None     # the estimate that left the envelope
-        self.reference_origin_ns: int | None = None
-        self.neutral = NeutralLaw(self.model, {})
-        self.period_ns = round(1e9 / p('control_rate'))
-        self.stale_ns = p('stale_periods') * self.period_ns
+        period_ns = round(1e9 / p('control_rate'))
         trigger = p('trigger')
         if trigger not in ('input', 'timer'):
             raise ConfigurationError(f'trigger {trigger!r}: valid are input, timer')
-        self.event_driven = bool(self.get_parameter('use_sim_time').value) \
-            or trigger == 'input'
-        self.depth_reference = p('depth_setpoint')
-        self.state: np.ndarray | None = None
-        self.state_stamp_ns: int | None = None
+        event_driven = bool(self.get_parameter('use_sim_time').value) or trigger == 'input'
+        self.supervisor = ControllerSupervisor(
+            law, fallback, envelope, reference_spec, period_ns=period_ns,
+            stale_periods=p('stale_periods'), event_driven=event_driven,
+            depth_reference=p('depth_setpoint'), depth_limit=DEPTH_LIMIT,
+            profile_name=self.profile.name)
         self.last_command: JointState | None = None
-        self.stale = False
-        self.rejected: Counter[str] = Counter()
         self._candidate: tuple | None = None
 
         self.command_pub = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS,
@@ -167,11 +99,11 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._after_set_parameters)
         # trigger timer: the control tick. trigger input: the same timer (on the sim clock in
         # lockstep) only checks staleness; commands are sent on each new estimate.
-        self.create_timer(self.period_ns * 1e-9, self._on_timer)
+        self.create_timer(period_ns * 1e-9, self._on_timer)
         clock = 'sim time' if self.get_parameter('use_sim_time').value else 'wall clock'
-        self.get_logger().info(f'{self.law.describe()}; trigger '
-                               f'{"input" if self.event_driven else "timer"}, '
-                               f'{1e9 / self.period_ns:g} Hz periods on the {clock}')
+        self.get_logger().info(f'{law.describe()}; trigger '
+                               f'{"input" if event_driven else "timer"}, '
+                               f'{1e9 / period_ns:g} Hz periods on the {clock}')
 
     # --- configuration --------------------------------------------------------------------
     def _build(self, name: str, overrides: dict, engage: bool = False,
@@ -199,16 +131,16 @@ class ControllerNode(Node):
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         proposed = {p.name: p.value for p in parameters}
         allow = proposed.get('allow_unstable_zero_dynamics', self.allow_unstable)
-        name = proposed.get('controller', self.selected.name)
+        name = proposed.get('controller', self.supervisor.selected.name)
 
         def build(law_name: str, values: dict) -> ControlLaw:
             return self._build(law_name, values, engage=law_name == name, allow_unstable=allow)
         try:
-            changed, law = validate_selection(proposed, 'controller', self.selected.name, LAWS,
-                                              build)
+            changed, law = validate_selection(proposed, 'controller',
+                                              self.supervisor.selected.name, LAWS, build)
             if not changed and proposed.keys() & {'controller', 'allow_unstable_zero_dynamics'}:
                 law = build(name, {})         # re-selected: checked again, clears a fallback
-            fallback_name = proposed.get('fallback_controller', self.fallback.name)
+            fallback_name = proposed.get('fallback_controller', self.supervisor.fallback.name)
             fallback = self._build(fallback_name, short_names(proposed, fallback_name),
                                    engage=True, allow_unstable=allow)
             envelope = Envelope(**{**self.parameters.values('envelope.'),
@@ -222,141 +154,77 @@ class ControllerNode(Node):
 
     def _after_set_parameters(self, parameters) -> None:
         if self._candidate is not None:
-            law, self.fallback, self.envelope, self.reference_spec, self.allow_unstable = \
-                self._candidate
+            law, fallback, envelope, reference, self.allow_unstable = self._candidate
             self._candidate = None
+            self.supervisor.configure(fallback, envelope, reference)
             if law is not None:               # a selection (again) clears a fallback latch
-                self.selected = self.law = law
-                self.fallback_reason = None
-                self.get_logger().info(f'now running {self.law.describe()}')
-                self.publish_diagnostics()
+                self._carry_out(self.supervisor.select(law))
         for parameter in parameters:
             if parameter.name == 'stale_periods':
-                self.stale_ns = parameter.value * self.period_ns
+                self.supervisor.set_stale_periods(parameter.value)
             elif parameter.name == 'depth_setpoint':
-                self.depth_reference = parameter.value
+                self.supervisor.depth_reference = parameter.value
 
-    # --- inputs ---------------------------------------------------------------------------
+    # --- inputs and the control tick ------------------------------------------------------
     def _on_state(self, msg: Odometry) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
-        state = np.array(odometry_to_state(msg))
-        if not np.all(np.isfinite(state)):
-            self.rejected['state_not_finite'] += 1
-            self._warn(f'rejected state_estimate {state.tolist()} (not finite)')
-            return
-        if self.state_stamp_ns is not None and stamp < self.state_stamp_ns:
-            self.rejected['state_out_of_order'] += 1
-            return
-        if self.event_driven and stamp == self.state_stamp_ns:
-            if self.last_command is not None:          # a lockstep republish: answer again
-                self.command_pub.publish(self.last_command)
-            return
-        self.state, self.state_stamp_ns = state, stamp
-        if self.event_driven:
-            self._send(self.law, stamp)
+        self._carry_out(self.supervisor.on_state(odometry_to_state(msg),
+                                                 stamp_to_ns(msg.header.stamp)))
 
     def _on_setpoint(self, msg: PointStamped) -> None:
-        if self.reference_spec.kind != 'setpoint':
-            return                            # we are the source (our own messages return)
-        depth = msg.point.z
-        if not math.isfinite(depth) or abs(depth) > _DEPTH_LIMIT:
-            self.rejected['setpoint_invalid'] += 1
-            self._warn(f'rejected depth_setpoint {depth!r}: must be finite, |z| <= '
-                       f'{_DEPTH_LIMIT:g} m')
-            return
-        self.depth_reference = depth
+        self._carry_out(self.supervisor.on_setpoint(msg.point.z))
 
-    def _warn(self, text: str) -> None:
-        self.get_logger().warn(f'{text}; rejected so far {dict(self.rejected)}',
-                               throttle_duration_sec=_LOG_THROTTLE)
+    def _on_timer(self) -> None:
+        self._carry_out(self.supervisor.on_tick(self.get_clock().now().nanoseconds))
 
     # --- output ---------------------------------------------------------------------------
-    def _on_timer(self) -> None:
-        now = self.get_clock().now().nanoseconds
-        fresh = self.state_stamp_ns is not None and now - self.state_stamp_ns <= self.stale_ns
-        if not fresh:
-            if self.state_stamp_ns is None and self.event_driven:
-                return                      # no estimate yet: the loop has not started
-            was_stale, self.stale = self.stale, True
-            age = 'never received' if self.state_stamp_ns is None else \
-                f'{(now - self.state_stamp_ns) * 1e-9:.3f} s old'
-            self.get_logger().error(f'state input stale ({age}); commanding neutral',
-                                    throttle_duration_sec=_LOG_THROTTLE)
-            if not was_stale:
-                self.publish_diagnostics()
-            self._send(self.neutral, now)
-        elif not self.event_driven:
-            self._send(self.law, self.state_stamp_ns)
+    def _carry_out(self, decision: Decision) -> None:
+        """Log, publish and send what the supervisor decided, in the order it gives."""
+        for event in decision.events:
+            self._log(event)
+        if decision.reference is not None:
+            message = PointStamped()
+            message.header.stamp = ns_to_stamp(decision.reference.stamp_ns)
+            message.header.frame_id = WORLD_FRAME
+            message.point.z = decision.reference.depth
+            self.reference_pub.publish(message)
+        for event in decision.command_events:
+            self._log(event)
+        if decision.command is not None:
+            self.last_command = stern_plane_message(decision.command.value,
+                                                    decision.command.stamp_ns)
+            self.command_pub.publish(self.last_command)
+        elif decision.republish:              # a lockstep republish: answer again
+            self.command_pub.publish(self.last_command)
 
-    def _reference(self, stamp_ns: int) -> Reference:
-        if self.reference_spec.kind == 'setpoint':
-            return Reference(self.depth_reference)
-        if self.reference_origin_ns is None:
-            self.reference_origin_ns = stamp_ns
-        reference = self.reference_spec.at((stamp_ns - self.reference_origin_ns) * 1e-9)
-        message = PointStamped()
-        message.header.stamp = ns_to_stamp(stamp_ns)
-        message.header.frame_id = WORLD_FRAME
-        message.point.z = reference.depth
-        self.reference_pub.publish(message)
-        return reference
-
-    def _send(self, law: ControlLaw, stamp_ns: int) -> None:
-        if law is not self.neutral:
-            if self.stale:
-                self.stale = False
-                self.get_logger().info(f'state input fresh again; resuming {law.name}')
-                self.publish_diagnostics()
-            law = self._check_envelope(law)
-        try:
-            value = 0.0 if law is self.neutral else \
-                law.command(self.state, self._reference(stamp_ns))
-        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            value = math.nan
-            self.get_logger().error(f'{law.name} failed: {exc}',
-                                    throttle_duration_sec=_LOG_THROTTLE)
-        if not math.isfinite(value):
-            self.rejected['command_not_finite'] += 1
-            self._warn(f'{law.name} produced a non-finite command; sending neutral')
-            value = 0.0
-        self.last_command = stern_plane_message(value, stamp_ns)
-        self.command_pub.publish(self.last_command)
-
-    def _check_envelope(self, law: ControlLaw) -> ControlLaw:
-        """The law to use for this state: the running one, or the fallback (latched) when the
-        running one has left the envelope."""
-        if law is self.fallback or law.name == self.fallback.name:
-            return law                        # nothing else to fall back to
-        reason = self.envelope.violation(law, self.state)
-        if reason is None:
-            return law
-        self.fallback_reason = reason
-        self.fallback_stamp_ns = self.state_stamp_ns
-        self.law = self.fallback
-        self.get_logger().error(f'envelope: {reason}; switching to {self.fallback.name} '
-                                f'(select a law again to leave the fallback)')
-        self.publish_diagnostics()
-        return self.law
+    def _log(self, event: Event) -> None:
+        """One line per event; each throttled kind logs from its own line (rclpy throttles
+        per call site), the rejections together. Then the status, if it changed."""
+        logger = self.get_logger()
+        kind = event.kind
+        if kind in _REJECTIONS:
+            logger.warn(event.text, throttle_duration_sec=_LOG_THROTTLE)
+        elif kind is EventKind.STALE:
+            logger.error(event.text, throttle_duration_sec=_LOG_THROTTLE)
+        elif kind is EventKind.LAW_FAILED:
+            logger.error(event.text, throttle_duration_sec=_LOG_THROTTLE)
+        elif kind is EventKind.FALLBACK:
+            logger.error(event.text)
+        else:                                 # fresh again, selected
+            logger.info(event.text)
+        if event.status is not None:
+            self._publish_status(event.status)
 
     def publish_diagnostics(self) -> None:
         """One status: which law runs and why (OK, WARN on fallback, ERROR when stale)."""
-        if self.stale:
-            level, message = DiagnosticStatus.ERROR, 'state input stale: commanding neutral'
-        elif self.fallback_reason is not None:
-            level = DiagnosticStatus.WARN
-            message = (f'running fallback {self.law.name} instead of {self.selected.name}: '
-                       f'{self.fallback_reason}')
-        else:
-            level, message = DiagnosticStatus.OK, f'running {self.law.name}'
+        self._publish_status(self.supervisor.status())
+
+    def _publish_status(self, status: Status) -> None:
         self.diagnostics_pub.publish(diagnostic_array(
-            'auv_controller', level, message,
-            {'selected': self.selected.name, 'running': self.law.name,
-             'vehicle_profile': self.profile.name, 'reference': self.reference_spec.kind,
-             'rejected_inputs': dict(self.rejected)},
+            'auv_controller', _LEVELS[status.level], status.message, status.values,
             self.get_clock().now().to_msg()))
 
     def report(self) -> None:
-        self.get_logger().info(f'controller {self.law.name} stopped; rejected inputs '
+        self.get_logger().info(f'controller {self.supervisor.law.name} stopped; rejected inputs '
                                f'{dict(self.rejected)}')
 
 

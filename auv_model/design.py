@@ -9,23 +9,30 @@ from typing import Sequence
 import numpy as np
 import scipy.linalg
 
-from auv_model.analysis import controllability_matrix
+from auv_model.analysis import controllability_matrix, observability_matrix
+from auv_model.params import ParamSpec
 
 
 class DesignError(ValueError):
     """Design parameters that cannot give a valid gain; the message says what is valid."""
 
 
+def _checked(spec: ParamSpec, value: object) -> object:
+    """`value` by the parameters' one kind, range and length check (ParamSpec.validate)."""
+    try:
+        return spec.validate(value)
+    except ValueError as exc:
+        raise DesignError(str(exc)) from exc
+
+
+def _numbers(name: str, values: Sequence[float], n: int) -> np.ndarray:
+    """n finite real numbers."""
+    return np.array(_checked(ParamSpec(name, 'double_array', [0.0] * n, name, length=n), values))
+
+
 def check_poles(poles: Sequence[float], n: int) -> np.ndarray:
     """Poles as an array of length n, all finite, real and strictly in the left half plane."""
-    try:
-        values = np.asarray(poles, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise DesignError(f'poles {poles!r} must be {n} real numbers < 0') from exc
-    if values.shape != (n,):
-        raise DesignError(f'expected {n} poles, got {values.size}: give {n} real numbers < 0')
-    if not np.all(np.isfinite(values)):
-        raise DesignError(f'poles {values.tolist()} must be finite real numbers < 0')
+    values = _numbers('poles', poles, n)
     if np.any(values >= 0.0):
         raise DesignError(f'poles {values.tolist()} must all be strictly in the left half '
                           'plane (every pole < 0)')
@@ -38,12 +45,33 @@ def ackermann_polynomial(a: np.ndarray, b: np.ndarray, coefficients: Sequence[fl
     s^n + c1 s^(n-1) + ... + cn for coefficients [1, c1, ..., cn]; the caller has checked
     that (A, B) is controllable. Its dual (A^T, C^T) gives an observer gain L = F^T."""
     n = a.shape[0]
-    phi = np.zeros_like(a)
-    for c in coefficients:                   # Horner: Phi_d(A) (thesis 3.18)
-        phi = phi @ a + c * np.eye(n)
     last_row = np.zeros((1, n))
     last_row[0, -1] = 1.0
-    return last_row @ np.linalg.solve(controllability_matrix(a, b), phi)
+    return last_row @ np.linalg.solve(controllability_matrix(a, b),
+                                      characteristic_matrix(a, coefficients))
+
+
+def characteristic_matrix(a: np.ndarray, coefficients: Sequence[float]) -> np.ndarray:
+    """Phi_d(A) = A^n + c1 A^(n-1) + ... + cn I by Horner's rule (thesis 3.18), for
+    coefficients [1, c1, ..., cn]."""
+    n = a.shape[0]
+    phi = np.zeros_like(a)
+    for c in coefficients:
+        phi = phi @ a + c * np.eye(n)
+    return phi
+
+
+def observer_ackermann(a: np.ndarray, c: np.ndarray, coefficients: Sequence[float]
+                       ) -> np.ndarray:
+    """L (n,) = Phi_d(A) O^-1 e_n with O = [C; C A; ...; C A^(n-1)], so that char(A - L C) =
+    s^n + c1 s^(n-1) + ... + cn: Ackermann's formula in observer form, the dual of
+    `ackermann_polynomial` (the same gain up to rounding); the caller has checked that (A, C)
+    is observable. The sampled high-gain observers use it (their gains, and so the published
+    docs/results.md, were computed in this form)."""
+    last = np.zeros(a.shape[0])
+    last[-1] = 1.0
+    return characteristic_matrix(a, coefficients) @ np.linalg.solve(
+        observability_matrix(a, c), last)
 
 
 def ackermann(a: np.ndarray, b: np.ndarray, poles: Sequence[float]) -> np.ndarray:
@@ -64,13 +92,11 @@ class LqrDesign:
 
 def check_weights(q_diagonal: Sequence[float], r: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Q = diag(q) positive semi-definite (every entry >= 0) and R > 0."""
-    q = np.asarray(q_diagonal, dtype=float)
-    if q.shape != (n,):
-        raise DesignError(f'expected {n} diagonal entries of Q, got {q.size}')
-    if not np.all(np.isfinite(q)) or np.any(q < 0.0):
-        raise DesignError(f'Q diagonal {q.tolist()} must be finite and >= 0 (Q positive '
-                          'semi-definite)')
-    if not np.isfinite(r) or r <= 0.0:
+    q = _numbers('q_diagonal', q_diagonal, n)
+    if np.any(q < 0.0):
+        raise DesignError(f'Q diagonal {q.tolist()} must be >= 0 (Q positive semi-definite)')
+    r = _checked(ParamSpec('r', 'double', 1.0, 'input weight R'), r)
+    if r <= 0.0:
         raise DesignError(f'R = {r} must be a finite number > 0')
     return np.diag(q), np.array([[float(r)]])
 

@@ -1,18 +1,27 @@
-"""ROS-free description of a tunable parameter, so that a control law or an observer declares
-its own parameters and a node turns them into ROS parameters with descriptors."""
+"""ROS-free description of a tunable parameter and the one check of its values: a control law,
+an observer or a node declares its parameters as ParamSpecs; the nodes turn them into ROS
+parameters with descriptors, and the nodes, make_law / make_observer and auv_bag check every
+value with `ParamSpec.validate` (kind, inclusive range, array length and element range)."""
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
-from typing import Union
+from typing import Iterable, Mapping, Union
 
 ParamValue = Union[bool, int, float, str, list]
+
+KINDS = ('double', 'double_array', 'integer', 'bool', 'string')
 
 
 @dataclass(frozen=True)
 class ParamSpec:
     """One parameter: its kind ('double', 'double_array', 'integer', 'bool', 'string'), default,
-    a description (units and what is valid) and, for scalars, an inclusive range."""
+    a description (units and what is valid), the inclusive range [minimum, maximum] of a number
+    or of every element of a double array (None: unbounded on that side), the length of a
+    double array (None: any) and whether it can only be given at start-up. The default must be
+    valid and of the spec's kind."""
 
     name: str
     kind: str
@@ -21,7 +30,142 @@ class ParamSpec:
     minimum: float | None = None
     maximum: float | None = None
     read_only: bool = False
+    length: int | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in ('double', 'double_array', 'integer', 'bool', 'string'):
+        if self.kind not in KINDS:
             raise ValueError(f'unknown parameter kind {self.kind!r}')
+        if self.length is not None and self.kind != 'double_array':
+            raise ValueError(f'{self.name}: only a double_array has a length')
+        if self.kind in ('bool', 'string') and (self.minimum is not None
+                                                or self.maximum is not None):
+            raise ValueError(f'{self.name}: a {self.kind} has no range')
+        if repr(self.validate(self.default)) != repr(self.default):
+            raise ValueError(f'{self.name}: default {self.default!r} is not of kind {self.kind}')
+
+    def valid(self) -> str:
+        """What is valid, in words: 'a finite number in [1e-06, 1e+06]', 'a list of 4 finite
+        numbers', 'an integer >= 0', ..."""
+        bounds = _bounds(self.minimum, self.maximum)
+        if self.kind == 'double':
+            return 'a finite number' + bounds
+        if self.kind == 'integer':
+            return 'an integer' + bounds
+        if self.kind == 'bool':
+            return 'true or false'
+        if self.kind == 'string':
+            return 'a string'
+        count = '' if self.length is None else f'{self.length} '
+        return f'a list of {count}finite numbers' + (f', each{bounds}' if bounds else '')
+
+    def validate(self, value: object, label: str | None = None) -> ParamValue:
+        """`value` in the spec's kind (an integer given for a double becomes a float, any
+        sequence of numbers for a double array a list of floats) when it is valid; otherwise
+        ValueError '<label> = <value>: must be <what is valid>' (label: the name by default,
+        e.g. 'lqr.r' for a law's parameter)."""
+        label = self.name if label is None else label
+        if self.kind == 'double':
+            if _is_real(value) and math.isfinite(value) and self._within(value):
+                return float(value)
+        elif self.kind == 'integer':
+            if isinstance(value, numbers.Integral) and not isinstance(value, bool) \
+                    and self._within(value):
+                return int(value)
+        elif self.kind == 'bool':
+            if isinstance(value, bool):
+                return value
+        elif self.kind == 'string':
+            if isinstance(value, str):
+                return value
+        else:
+            items = _items(value)
+            if items is not None:
+                value = items               # shown as given, also when it was an iterator
+                if self.length is not None and len(items) != self.length:
+                    raise ValueError(f'{label} = {_show(items)}: expected {self.length} '
+                                     f'{self.name}, got {len(items)}; must be {self.valid()}')
+                if all(_is_real(v) and math.isfinite(v) and self._within(v) for v in items):
+                    return [float(v) for v in items]
+        raise ValueError(f'{label} = {_show(value)}: must be {self.valid()}')
+
+    def _within(self, value: float) -> bool:
+        return (self.minimum is None or value >= self.minimum) \
+            and (self.maximum is None or value <= self.maximum)
+
+
+# A node's declaration: (prefix, specs) groups, each spec declared as `prefix + spec.name`.
+ParamGroups = Iterable[tuple[str, Iterable[ParamSpec]]]
+
+
+def defaults(specs: Iterable[ParamSpec]) -> dict[str, ParamValue]:
+    """{name: default} of the specs (arrays copied: a caller cannot change a declaration)."""
+    return {spec.name: list(spec.default) if isinstance(spec.default, list) else spec.default
+            for spec in specs}
+
+
+def validate_values(specs: Iterable[ParamSpec], values: Mapping[str, object],
+                    owner: str) -> dict[str, ParamValue]:
+    """{name: validated value} of every given value, each checked against its spec and named
+    '<owner>.<name>' in the error; ValueError for a name no spec declares (listing the valid
+    ones) or for the first invalid value."""
+    by_name = {spec.name: spec for spec in specs}
+    checked = {}
+    for name, value in values.items():
+        if name not in by_name:
+            raise ValueError(f'{owner} has no parameter {name!r}; valid: {sorted(by_name)}')
+        checked[name] = by_name[name].validate(value, f'{owner}.{name}')
+    return checked
+
+
+def parameter_values(specs: Iterable[ParamSpec], values: Mapping[str, object],
+                     owner: str) -> dict[str, ParamValue]:
+    """The defaults of the specs with the given values validated on top (validate_values)."""
+    specs = tuple(specs)
+    return {**defaults(specs), **validate_values(specs, values, owner)}
+
+
+def declared_parameters(groups: ParamGroups) -> dict[str, ParamSpec]:
+    """{full name: spec} of a node's declaration, in declaration order."""
+    return {prefix + spec.name: spec for prefix, specs in groups for spec in specs}
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _items(value: object) -> list | None:
+    """The elements of a sequence given for an array; None for a scalar or a string."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
+        return None
+    try:
+        return list(value)
+    except TypeError:                   # a 0-d numpy array
+        return None
+
+
+def _number(value: float) -> str:
+    return str(int(value)) if isinstance(value, numbers.Integral) else f'{value:g}'
+
+
+def _bounds(minimum: float | None, maximum: float | None) -> str:
+    if minimum is not None and maximum is not None:
+        return f' in [{_number(minimum)}, {_number(maximum)}]'
+    if minimum is not None:
+        return f' >= {_number(minimum)}'
+    if maximum is not None:
+        return f' <= {_number(maximum)}'
+    return ''
+
+
+def _show(value: object) -> str:
+    """A given value as the user wrote it (numpy scalars as plain numbers)."""
+    if isinstance(value, (bool, str, bytes)):
+        return repr(value)
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    items = _items(value)
+    if items is None:
+        return repr(value)
+    return '[' + ', '.join(_show(v) for v in items) + ']'

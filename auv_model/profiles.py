@@ -97,24 +97,25 @@ def resolve_profile_path(name_or_path: str) -> Path:
     raise ProfileError(f'unknown vehicle profile {name_or_path!r}; available: {available}')
 
 
+def _refuse_unknown(mapping: dict, valid: list[str], what: str, valid_word: str) -> None:
+    for key in mapping:
+        if key not in valid:
+            raise ProfileError(f'{what} {key!r}; {valid_word}: {valid}')
+
+
 def parse_profile(data: Any, source: str = '<profile>') -> VehicleProfile:
     """Validate a parsed profile document and build the VehicleProfile."""
     if not isinstance(data, dict):
         raise ProfileError(f'{source}: a profile is a mapping with keys {sorted(_TOP_LEVEL_KEYS)}')
-    for key in data:
-        if key not in _TOP_LEVEL_KEYS:
-            raise ProfileError(f'{source}: unknown key {key!r}; allowed: '
-                               f'{sorted(_TOP_LEVEL_KEYS)}')
+    _refuse_unknown(data, sorted(_TOP_LEVEL_KEYS), f'{source}: unknown key', 'allowed')
     for key in ('profile', 'coefficients'):
         if key not in data:
             raise ProfileError(f'{source}: missing key {key!r}')
     coefficients = data['coefficients']
     if not isinstance(coefficients, dict):
         raise ProfileError(f'{source}: key coefficients must be a mapping')
-    for key in coefficients:
-        if key not in COEFFICIENT_UNITS:
-            raise ProfileError(f'{source}: unknown coefficient {key!r}; known: '
-                               f'{list(COEFFICIENT_UNITS)}')
+    _refuse_unknown(coefficients, list(COEFFICIENT_UNITS), f'{source}: unknown coefficient',
+                    'known')
     values: dict[str, float] = {}
     for key, unit in COEFFICIENT_UNITS.items():
         if key not in coefficients:

@@ -1,4 +1,9 @@
-"""auv_observer: state estimation from depth (and imu) measurements and the commands."""
+"""auv_observer: state estimation from depth (and imu) measurements and the commands.
+
+ROS-free core (layer 1): `observers/` (one module per observer and the registry), `runner`
+(sample scheduling and input handling, shared with `auv_bag reestimate`), `parameters` (every
+parameter, declared once). ROS shell (layer 3): `node`. May import `auv_model` and, in `node`
+only, rclpy and `auv_ros`; never another node package, `auv_tools`, `auv_bag` or benchmarks."""
 
 import os as _os
 

@@ -10,8 +10,6 @@ estimate's stamp is always the stamp of the newest measurement it incorporates.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
@@ -21,47 +19,24 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from auv_model.model import DivingPlaneModel
-from auv_model.params import ParamSpec
 from auv_model.profiles import ProfileError, load_profile
 from auv_observer_node.observers import (NO_OBSERVER, OBSERVERS, ObserverConfigError,
                                          StateObserver, make_observer)
-from auv_observer_node.runner import EstimatorRunner
-from auv_sim_node.plant import check_command
-from auv_tools.messages import (OUTPUT_EVENTS, SUITE_QOS, diagnostic_array, input_events,
-                                quaternion_to_pitch, stamp_to_ns, state_to_odometry)
-from auv_tools.ros_main import run_node
-from auv_tools.ros_params import ConfigurationError, ParameterSet, validate_selection
+from auv_observer_node.parameters import PARAMETER_GROUPS
+from auv_observer_node.runner import EstimatorRunner, initial_estimate
+from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, diagnostic_array, input_events,
+                              quaternion_to_pitch, stamp_to_ns, state_to_odometry)
+from auv_ros.ros_main import run_node
+from auv_ros.ros_params import ConfigurationError, ParameterSet, validate_selection
 
 _LOG_THROTTLE = 2.0
-
-OBSERVER_NODE_PARAMETERS = (
-    ParamSpec('observer', 'string', 'luenberger',
-              f'state observer: one of {sorted([*OBSERVERS, NO_OBSERVER])} (none publishes '
-              'nothing; remap the controller to ground_truth)'),
-    ParamSpec('vehicle_profile', 'string', 'remus_thesis',
-              'nominal vehicle model the observer uses (name or YAML path)', read_only=True),
-    ParamSpec('trigger', 'string', 'input',
-              'input: estimate each sample as it arrives (the sensor rate; lowest latency; '
-              'always so with use_sim_time); timer: publish the latest estimate at '
-              'publish_rate', read_only=True),
-    ParamSpec('publish_rate', 'double', 100.0,
-              'estimate rate (Hz) with trigger timer; also the rate the discretisation is '
-              'checked at', minimum=1.0, maximum=2000.0, read_only=True),
-    ParamSpec('initialize_from_measurement', 'bool', True,
-              'start from the first depth measurement (other states 0); false: initial_estimate'),
-    ParamSpec('initial_estimate', 'double_array', [0.0, 0.0, 0.0, 0.0],
-              'initial [depth, pitch, heave velocity, pitch rate] when not initialised from '
-              'the measurement'),
-)
 
 
 class ObserverNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('auv_observer', **kwargs)
         self.parameters = ParameterSet(self)
-        self.parameters.declare(OBSERVER_NODE_PARAMETERS)
-        for name, cls in OBSERVERS.items():
-            self.parameters.declare(cls.parameters, prefix=f'{name}.')
+        self.parameters.declare_groups(PARAMETER_GROUPS)
         p = self.parameters.value
         try:
             self.model = DivingPlaneModel.from_profile(load_profile(p('vehicle_profile')))
@@ -78,10 +53,10 @@ class ObserverNode(Node):
             for name in OBSERVERS:            # every observer's parameters must be usable
                 self._build(name, {})
             observer = self._build(self.observer_name, {})
+            start = initial_estimate(p('initialize_from_measurement'), p('initial_estimate'))
         except ObserverConfigError as exc:
             raise ConfigurationError(str(exc)) from exc
-        self.runner = EstimatorRunner(observer, self._initial_estimate(
-            p('initialize_from_measurement'), p('initial_estimate')))
+        self.runner = EstimatorRunner(observer, start)
         self.rejected = self.runner.counters
         self._candidate: tuple[str, StateObserver | None] | None = None
         self.estimate_pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS,
@@ -110,21 +85,13 @@ class ObserverNode(Node):
         values.update(overrides)
         return make_observer(name, self.model, self.period, values)
 
-    @staticmethod
-    def _initial_estimate(from_measurement: bool, values: list) -> np.ndarray | None:
-        if from_measurement:
-            return None
-        if len(values) != 4 or not all(math.isfinite(v) for v in values):
-            raise ConfigurationError('initial_estimate must be 4 finite numbers')
-        return np.array(values, dtype=float)
-
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         proposed = {p.name: p.value for p in parameters}
         try:
             changed, observer = validate_selection(proposed, 'observer', self.observer_name,
                                                    OBSERVERS, self._build)
             if 'initial_estimate' in proposed:
-                self._initial_estimate(False, list(proposed['initial_estimate']))
+                initial_estimate(False, list(proposed['initial_estimate']))
         except (ObserverConfigError, ConfigurationError) as exc:
             self._candidate = None
             return SetParametersResult(successful=False, reason=str(exc))
@@ -142,7 +109,7 @@ class ObserverNode(Node):
         names = {p.name for p in parameters}
         if names & {'initialize_from_measurement', 'initial_estimate'}:
             p = self.parameters.value
-            self.runner.initial_estimate = self._initial_estimate(
+            self.runner.initial_estimate = initial_estimate(
                 p('initialize_from_measurement'), p('initial_estimate'))
 
     def _log_observer(self, observer: StateObserver | None) -> None:
@@ -151,56 +118,49 @@ class ObserverNode(Node):
         else:
             self.get_logger().info(f'observer {observer.describe()} at {1 / self.period:g} Hz')
 
-    # --- inputs ---------------------------------------------------------------------------
+    # --- inputs (the handling itself is EstimatorRunner.on_depth/on_imu/on_command) ---------
     def _on_depth(self, msg: PointStamped) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
-        if self.runner.is_duplicate(stamp):
-            self._republish()
-            return
-        if not self.runner.add_depth(stamp, msg.point.z):
+        outcome = self.runner.on_depth(stamp_to_ns(msg.header.stamp), msg.point.z,
+                                       self.lockstep, self._estimating())
+        if outcome.rejected is not None:
             self._warn_rejected('depth', msg.point.z)
-            return
-        self._process()
+        self._publish(outcome.estimates)
 
     def _on_imu(self, msg: Imu) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
-        if self.runner.is_duplicate(stamp):
-            return
         pitch = quaternion_to_pitch(msg.orientation)
-        if not self.runner.add_imu(stamp, pitch, msg.angular_velocity.y):
+        outcome = self.runner.on_imu(stamp_to_ns(msg.header.stamp), pitch,
+                                     msg.angular_velocity.y, self.lockstep, self._estimating())
+        if outcome.rejected is not None:
             self._warn_rejected('imu', (pitch, msg.angular_velocity.y))
-            return
-        self._process()
+        self._publish(outcome.estimates)
 
     def _on_command(self, msg: JointState) -> None:
-        check = check_command(msg.name, msg.position, limit=0.0)
-        if check.rejected is not None:
-            self.rejected[f'command_{check.rejected}'] += 1
+        outcome = self.runner.on_command(stamp_to_ns(msg.header.stamp), msg.name,
+                                         msg.position, self.lockstep, self._estimating())
+        if outcome.rejected is not None:
             self._warn_rejected('stern_plane_cmd', (list(msg.name), list(msg.position)))
-            return
-        self.runner.add_command(stamp_to_ns(msg.header.stamp), check.value)
-        self._process()
+        self._publish(outcome.estimates)
 
     def _warn_rejected(self, topic: str, value) -> None:
         self.get_logger().warn(f'rejected {topic} input {value!r}; rejected so far: '
                                f'{dict(self.rejected)}', throttle_duration_sec=_LOG_THROTTLE)
 
     # --- output ---------------------------------------------------------------------------
-    def _process(self) -> None:
-        if self.event_driven and self.observer_name != NO_OBSERVER:
-            for stamp, estimate in self.runner.process_ready(wait_for_command=self.lockstep):
+    def _estimating(self) -> bool:
+        """Inputs are estimated as they arrive (trigger input, lockstep) by an observer."""
+        return self.event_driven and self.observer_name != NO_OBSERVER
+
+    def _publish(self, estimates: list[tuple[int, np.ndarray]]) -> None:
+        if self.observer_name != NO_OBSERVER:
+            for stamp, estimate in estimates:
                 self.estimate_pub.publish(state_to_odometry(estimate, stamp))
 
     def _on_timer(self) -> None:
         if self.observer_name == NO_OBSERVER:
             return
         self.runner.process_latest()
-        self._republish()
-
-    def _republish(self) -> None:
         latest = self.runner.latest()
-        if latest is not None and self.observer_name != NO_OBSERVER:
-            self.estimate_pub.publish(state_to_odometry(latest[1], latest[0]))
+        self._publish([] if latest is None else [latest])
 
     def _publish_diagnostics(self) -> None:
         """Once a second (node clock): which observer runs, what it rejected."""

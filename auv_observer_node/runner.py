@@ -4,6 +4,12 @@ Each sample k (stamp t_k) is processed once: the observer propagates from t_(k-1
 command held over that interval and incorporates the depth (and imu, if it uses it) of t_k.
 In event mode (lockstep) a sample waits until the command answering sample k-1 has arrived,
 so that a lockstep run is deterministic whatever order DDS delivers the topics in.
+
+`on_depth`, `on_imu` and `on_command` are the whole handling of one input message (duplicate
+stamps, rejection and its counter, then processing): the observer node's callbacks and
+`auv_bag reestimate` both call them, so a re-estimate runs exactly what the live node ran. An
+observer that does not use the imu is handed NaN pitch and pitch rate whether or not the imu
+of that sample arrived first, so what it computes never depends on the arrival order.
 """
 
 from __future__ import annotations
@@ -11,14 +17,43 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import numpy as np
 
+from auv_model.command import check_command
 from auv_model.model import Measurement
-from auv_observer_node.observers.base import StateObserver
+from auv_observer_node.observers.base import ObserverConfigError, StateObserver
 
 _MAX_GAP_NS = 1_000_000_000      # a gap above 1 s between samples re-initialises the observer
 _MAX_PENDING = 100
+
+Estimates = list[tuple[int, np.ndarray]]
+
+
+class InitialEstimateError(ObserverConfigError):
+    """The initial estimate given is not 4 finite numbers."""
+
+
+def initial_estimate(from_measurement: bool, values: Sequence[float]) -> np.ndarray | None:
+    """The observer's start: None (from the first measurement) or the 4 given values
+    [z, theta, w, q]; InitialEstimateError unless they are 4 finite numbers."""
+    if from_measurement:
+        return None
+    values = list(values)
+    if len(values) != 4 or not all(math.isfinite(v) for v in values):
+        raise InitialEstimateError('initial_estimate must be 4 finite numbers')
+    return np.array(values, dtype=float)
+
+
+@dataclass(frozen=True)
+class InputOutcome:
+    """What one input message produced: the (stamp, estimate) pairs to publish, in order (for
+    a repeated depth stamp, the latest estimate again), and the counter key it was rejected
+    under (None if accepted)."""
+
+    estimates: Estimates = field(default_factory=list)
+    rejected: str | None = None
 
 
 @dataclass
@@ -38,7 +73,50 @@ class EstimatorRunner:
     counters: Counter = field(default_factory=Counter)
     _pending: dict[int, _Sample] = field(default_factory=dict)
     _estimate: np.ndarray | None = None
-    _last_measurement: Measurement | None = None
+    _last_measurement: Measurement | None = None   # what the observer was handed last
+    _last_sample: _Sample | None = None            # the newest sample processed, imu included
+    _restart: bool = False                         # reset at the next sample (observer switch)
+
+    # --- one input message (the node's callbacks, auv_bag reestimate) ------------------
+    def on_depth(self, stamp_ns: int, depth: float, wait_for_command: bool,
+                 process: bool = True) -> InputOutcome:
+        """A depth reading. A repeat of the newest processed stamp (a lockstep republish)
+        returns the latest estimate to publish again; otherwise the reading is stored and,
+        with `process`, every ready sample is processed (process_ready)."""
+        if self.is_duplicate(stamp_ns):
+            latest = self.latest()
+            return InputOutcome([] if latest is None else [latest])
+        if not self.add_depth(stamp_ns, depth):
+            return InputOutcome(rejected='depth_not_finite')
+        return InputOutcome(self._ready(wait_for_command, process))
+
+    def on_imu(self, stamp_ns: int, pitch: float, pitch_rate: float, wait_for_command: bool,
+               process: bool = True) -> InputOutcome:
+        """An imu reading (pitch from the orientation, pitch rate). A repeat of the newest
+        processed stamp only completes that sample's record (see replace_observer)."""
+        if self.is_duplicate(stamp_ns):
+            if math.isfinite(pitch) and math.isfinite(pitch_rate):
+                self._complete_last_sample(pitch, pitch_rate)
+            return InputOutcome()
+        if not self.add_imu(stamp_ns, pitch, pitch_rate):
+            return InputOutcome(rejected='imu_not_finite')
+        return InputOutcome(self._ready(wait_for_command, process))
+
+    def on_command(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
+                   wait_for_command: bool, process: bool = True) -> InputOutcome:
+        """A stern_plane_cmd (JointState names and positions), checked as the sim checks it
+        but without a limit (auv_model.command.check_command); rejections are counted as
+        `command_<reason>`."""
+        check = check_command(names, positions, limit=0.0)
+        if check.rejected is not None:
+            key = f'command_{check.rejected}'
+            self.counters[key] += 1
+            return InputOutcome(rejected=key)
+        self.add_command(stamp_ns, check.value)
+        return InputOutcome(self._ready(wait_for_command, process))
+
+    def _ready(self, wait_for_command: bool, process: bool) -> Estimates:
+        return self.process_ready(wait_for_command) if process else []
 
     # --- inputs (return False when the value was rejected) ------------------------------
     def add_depth(self, stamp_ns: int, depth: float) -> bool:
@@ -80,7 +158,7 @@ class EstimatorRunner:
         """A repeat of the sample already processed (a lockstep republish)."""
         return self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns
 
-    def process_ready(self, wait_for_command: bool) -> list[tuple[int, np.ndarray]]:
+    def process_ready(self, wait_for_command: bool) -> Estimates:
         """Process every complete pending sample in stamp order; with `wait_for_command`, a
         sample waits for the command answering the previous one unless a newer sample is
         already complete. Returns the (stamp, estimate) pairs produced."""
@@ -103,7 +181,7 @@ class EstimatorRunner:
             produced.append((stamp, self._incorporate(stamp, sample)))
         return produced
 
-    def process_latest(self) -> list[tuple[int, np.ndarray]]:
+    def process_latest(self) -> Estimates:
         """Real-time mode: process only the newest complete sample, with the latest command."""
         complete = [s for s, v in self._pending.items() if self._complete(v)
                     and (self.last_stamp_ns is None or s > self.last_stamp_ns)]
@@ -115,17 +193,25 @@ class EstimatorRunner:
             del self._pending[s]
         return [(stamp, self._incorporate(stamp, sample))]
 
+    def _measurement(self, observer: StateObserver, sample: _Sample) -> Measurement:
+        """What `observer` is handed: the imu values only if it uses the imu."""
+        if observer.uses_imu:
+            return Measurement(sample.depth, sample.pitch, sample.pitch_rate)
+        return Measurement(sample.depth, math.nan, math.nan)
+
     def _incorporate(self, stamp_ns: int, sample: _Sample) -> np.ndarray:
-        measurement = Measurement(sample.depth, sample.pitch, sample.pitch_rate)
+        measurement = self._measurement(self.observer, sample)
         gap = None if self.last_stamp_ns is None else stamp_ns - self.last_stamp_ns
-        if gap is None or gap > _MAX_GAP_NS:
-            if gap is not None:
+        if gap is None or gap > _MAX_GAP_NS or self._restart:
+            if gap is not None and gap > _MAX_GAP_NS:
                 self.counters['reinitialised_after_gap'] += 1
             self.observer.reset(measurement, self.initial_estimate if gap is None else None)
+            self._restart = False
         else:
             self.observer.update(measurement, self.command, gap * 1e-9)
         self.last_stamp_ns = stamp_ns
         self._last_measurement = measurement
+        self._last_sample = sample
         self._estimate = self.observer.estimate()
         return self._estimate
 
@@ -134,9 +220,32 @@ class EstimatorRunner:
             return None
         return self.last_stamp_ns, self._estimate
 
+    # --- observer switch ------------------------------------------------------------------
     def replace_observer(self, observer: StateObserver) -> None:
-        """Switch observer; the new one starts from the newest measurement processed."""
+        """Switch observer; the new one starts from the newest sample processed. If it uses
+        the imu and that sample's imu has not arrived yet, it starts when the imu arrives or
+        from the next sample, whichever comes first (never from a NaN pitch)."""
         self.observer = observer
-        if self._last_measurement is not None:
-            observer.reset(self._last_measurement, None)
-            self._estimate = observer.estimate()
+        self._restart = False
+        if self._last_sample is None:
+            return
+        if observer.uses_imu and not math.isfinite(self._last_sample.pitch):
+            self._restart = True
+            return
+        self._reset_from_last_sample()
+
+    def _complete_last_sample(self, pitch: float, pitch_rate: float) -> None:
+        """The imu of the newest processed sample, arriving after it was processed."""
+        sample = self._last_sample
+        if sample is None or math.isfinite(sample.pitch):
+            return
+        sample.pitch, sample.pitch_rate = pitch, pitch_rate
+        if self._restart:
+            self._restart = False
+            self._reset_from_last_sample()
+
+    def _reset_from_last_sample(self) -> None:
+        measurement = self._measurement(self.observer, self._last_sample)
+        self.observer.reset(measurement, None)
+        self._last_measurement = measurement
+        self._estimate = self.observer.estimate()

@@ -1,4 +1,9 @@
-"""auv_sim: the nonlinear diving-plane plant as a ROS 2 node (core in `plant`, ROS in `node`)."""
+"""auv_sim: the nonlinear diving-plane plant as a ROS 2 node.
+
+ROS-free core (layer 1): `plant` (the plant of thesis eq. 3.2 with fin limit, lag, noise),
+`lockstep` (the lockstep and real-time scheduling), `parameters` (every parameter, declared
+once). ROS shell (layer 3): `node`. May import `auv_model` and, in `node` only, rclpy and
+`auv_ros`; never another node package, `auv_tools`, `auv_bag` or benchmarks."""
 
 import os as _os
 

@@ -1,6 +1,6 @@
 """ROS-free core of auv_sim: the plant of thesis eq. 3.2 integrated with RK4 under a
 zero-order-hold stern-plane command, with fin limit, first-order fin lag, bounded random input
-uncertainty (thesis 4.5.2) and seeded sensor noise; and the check every command passes."""
+uncertainty (thesis 4.5.2) and seeded sensor noise."""
 
 from __future__ import annotations
 
@@ -13,8 +13,6 @@ import numpy as np
 from auv_model.integrate import rk4_step, substeps
 from auv_model.model import DivingPlaneModel, Measurement
 
-STERN_PLANE_JOINT = 'stern_plane'
-
 
 @dataclass(frozen=True)
 class PlantConfig:
@@ -26,33 +24,6 @@ class PlantConfig:
     pitch_noise_std: float = 0.0          # rad
     pitch_rate_noise_std: float = 0.0     # rad/s
     seed: int = 0
-
-
-@dataclass(frozen=True)
-class CommandCheck:
-    """Outcome of checking one stern-plane command message."""
-
-    value: float | None        # the angle to hold, None if rejected
-    rejected: str | None       # why it was rejected (a counter key), None if accepted
-    saturated: bool = False
-
-
-def check_command(names: Sequence[str], positions: Sequence[float],
-                  limit: float) -> CommandCheck:
-    """Accept a JointState-like command only if it names `stern_plane` once with a finite
-    position; saturate it to +-limit when a limit is set."""
-    names = list(names)
-    if names.count(STERN_PLANE_JOINT) != 1:
-        return CommandCheck(None, 'wrong_joint_name')
-    index = names.index(STERN_PLANE_JOINT)
-    if len(positions) != len(names):
-        return CommandCheck(None, 'no_position')
-    value = float(positions[index])
-    if not math.isfinite(value):
-        return CommandCheck(None, 'not_finite')
-    if limit > 0.0 and abs(value) > limit:
-        return CommandCheck(math.copysign(limit, value), None, saturated=True)
-    return CommandCheck(value, None)
 
 
 class PlantSimulator:

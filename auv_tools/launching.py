@@ -36,8 +36,22 @@ def allocate_domain_id() -> int:
     raise RuntimeError(f'every ROS domain in {_DOMAIN_RANGE} is taken by another run')
 
 
+# s of wall time a lockstep sim should hold t = 0 after a gated recorder subscribed to
+# ground_truth, so that the recorder's own match of ground_truth completes too.
+GATED_START_DELAY = 0.3
+
+
+def loop_topics(observer: bool = True, generated_reference: bool = False) -> list[str]:
+    """The topics the lockstep loop publishes at every step besides ground_truth: a lockstep
+    gate that makes the bag start at t = 0 on all of them."""
+    return ['depth', 'imu', 'stern_plane', '/clock', 'stern_plane_cmd',
+            *(['state_estimate'] if observer else []),
+            *(['depth_setpoint'] if generated_reference else [])]
+
+
 FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / 'config' / 'fastdds_localhost.xml'
 _FASTDDS_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+_DISCOVERY_VARIABLES = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS', *_FASTDDS_VARIABLES)
 
 
 def node_environment(base: Mapping[str, str] | None = None, **extra: str) -> dict[str, str]:
@@ -49,6 +63,15 @@ def node_environment(base: Mapping[str, str] | None = None, **extra: str) -> dic
     if not any(env.get(name) for name in _FASTDDS_VARIABLES) and FASTDDS_PROFILE.is_file():
         env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
     return env
+
+
+def discover_as(env: Mapping[str, str]) -> None:
+    """Make this process's ROS participants discover peers as processes started in `env` do
+    (discovery range, static peers, Fast DDS profile); the domain is chosen per rclpy context.
+    Call it before this process creates its first participant."""
+    for name in _DISCOVERY_VARIABLES:
+        if name in env and os.environ.get(name) != env[name]:
+            os.environ[name] = env[name]
 
 
 def isolate_this_process() -> int:
@@ -86,11 +109,15 @@ class NodeProcess:
     process: subprocess.Popen
     log_path: Path
     returncode: int | None = field(default=None)
+    interrupted: bool = field(default=False)
 
     def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT (as Ctrl-C), then SIGKILL after `timeout` s. Returns the exit code."""
+        """SIGINT (as Ctrl-C) unless interrupt() sent it, then SIGKILL after `timeout` s.
+        Returns the exit code. (A second SIGINT could arrive once the interpreter has put the
+        default handler back on its way out, and kill the process with -2.)"""
         if self.process.poll() is None:
-            self.process.send_signal(signal.SIGINT)
+            if not self.interrupted:
+                self.interrupt()
             try:
                 self.process.wait(timeout)
             except subprocess.TimeoutExpired:
@@ -101,8 +128,9 @@ class NodeProcess:
 
     def interrupt(self) -> None:
         """SIGINT (as Ctrl-C) without waiting; stop() then waits."""
-        if self.process.poll() is None:
+        if self.process.poll() is None and not self.interrupted:
             self.process.send_signal(signal.SIGINT)
+            self.interrupted = True
 
     def output(self) -> str:
         return self.log_path.read_text(errors='replace') if self.log_path.exists() else ''
@@ -122,10 +150,12 @@ def spawn(name: str, command: list[str], log_path: Path,
 def start_node(executable: str, parameters: Mapping[str, object] | None = None,
                remaps: Mapping[str, str] | None = None, log_dir: Path | None = None,
                params_file: str | None = None, extra_args: list[str] | None = None,
-               env: Mapping[str, str] | None = None) -> NodeProcess:
+               env: Mapping[str, str] | None = None,
+               command: list[str] | None = None) -> NodeProcess:
     """Start one node from its entry point with `--ros-args -p name:=value -r from:=to`, in
-    `env` (default: node_environment())."""
-    args = [entry_point(executable), '--ros-args']
+    `env` (default: node_environment()); `command` runs instead of the entry point (a wrapper
+    of the same node; the process and its log are still named after `executable`)."""
+    args = [*(command or [entry_point(executable)]), '--ros-args']
     if params_file:
         args += ['--params-file', params_file]
     for name, value in (parameters or {}).items():

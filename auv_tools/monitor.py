@@ -10,7 +10,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from auv_tools.messages import SUITE_QOS, input_events, odometry_to_state, stamp_to_ns
+from auv_ros.messages import SUITE_QOS, input_events, odometry_to_state, stamp_to_ns
 
 
 @dataclass
@@ -19,10 +19,12 @@ class Series:
 
     values: dict[int, tuple] = field(default_factory=dict)
     received: int = 0
+    newest_ns: int = -1
 
     def add(self, stamp_ns: int, value: tuple) -> None:
         self.received += 1
         self.values.setdefault(stamp_ns, value)
+        self.newest_ns = max(self.newest_ns, stamp_ns)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         stamps = sorted(self.values)
@@ -39,13 +41,16 @@ class LoopMonitor(Node):
         self.estimate = Series()
         self.fin = Series()
         self.command = Series()
-        for message_type, topic, callback in (
-                (Odometry, 'ground_truth', self._odometry(self.truth)),
-                (Odometry, 'state_estimate', self._odometry(self.estimate)),
-                (JointState, 'stern_plane', self._joint(self.fin)),
-                (JointState, 'stern_plane_cmd', self._joint(self.command))):
-            self.create_subscription(message_type, topic, callback, SUITE_QOS,
-                                     event_callbacks=input_events(self, topic))
+        self._series: dict[str, Series] = {}          # resolved topic -> its series
+        for message_type, topic, series, callback in (
+                (Odometry, 'ground_truth', self.truth, self._odometry),
+                (Odometry, 'state_estimate', self.estimate, self._odometry),
+                (JointState, 'stern_plane', self.fin, self._joint),
+                (JointState, 'stern_plane_cmd', self.command, self._joint)):
+            subscription = self.create_subscription(message_type, topic, callback(series),
+                                                    SUITE_QOS,
+                                                    event_callbacks=input_events(self, topic))
+            self._series[subscription.topic_name] = series
 
     @staticmethod
     def _odometry(series: Series):
@@ -57,6 +62,11 @@ class LoopMonitor(Node):
             value = tuple(msg.position) if len(msg.position) else (float('nan'),)
             series.add(stamp_to_ns(msg.header.stamp), value)
         return callback
+
+    def newest_stamps(self) -> dict[str, int]:
+        """The newest stamp received per topic (resolved name; -1: none), for the end of a
+        run (auv_tools.run.LoopRun.wait_for_end)."""
+        return {topic: series.newest_ns for topic, series in self._series.items()}
 
     def latest_truth_time(self) -> float:
         return max(self.truth.values) * 1e-9 if self.truth.values else -1.0

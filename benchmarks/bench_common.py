@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from auv_tools.launching import NodeProcess, spawn
-from auv_tools.messages import stamp_to_ns
+from auv_ros.messages import stamp_to_ns
 from auv_tools.monitor import LoopMonitor
 
 HERE = Path(__file__).resolve().parent

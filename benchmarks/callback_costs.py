@@ -32,8 +32,8 @@ from sensor_msgs.msg import Imu, JointState
 from auv_controller_node.node import ControllerNode
 from auv_observer_node.node import ObserverNode
 from auv_sim_node.node import SimNode
-from auv_tools.messages import (SUITE_QOS, ns_to_stamp, pitch_to_quaternion, state_to_odometry,
-                                stern_plane_message)
+from auv_ros.messages import (SUITE_QOS, ns_to_stamp, pitch_to_quaternion, state_to_odometry,
+                              stern_plane_message)
 from bench_common import print_machine_info, print_table
 
 PERIOD_NS = 10_000_000

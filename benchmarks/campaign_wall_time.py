@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from auv_bag.campaign import load_campaign
+from auv_bag.campaign_spec import load_campaign
 from auv_tools.launching import entry_point, isolate_this_process
 from bench_common import load_average, print_machine_info, print_table
 

@@ -1,4 +1,4 @@
-"""One of the suite's nodes run as its entry point runs it (auv_tools.ros_main.run_node), but
+"""One of the suite's nodes run as its entry point runs it (auv_ros.ros_main.run_node), but
 spun by rclpy.experimental.EventsExecutor instead of the SingleThreadedExecutor: an
 experiment for the benchmarks (`--executor events`), not a replacement for the entry points.
 

@@ -20,7 +20,6 @@ import cProfile
 import gc
 import io
 import pstats
-import signal
 import tempfile
 import time
 from collections import defaultdict
@@ -28,22 +27,16 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
-from auv_controller_node.node import ControllerNode
 from auv_observer_node.node import ObserverNode
 from auv_sim_node.node import SimNode
-from auv_tools.launching import NodeProcess, isolate_this_process, start_node
-from auv_tools.messages import stamp_to_ns
+from auv_tools.launching import NodeProcess, isolate_this_process
+from auv_tools.run import ROLES, LoopRun, LoopSpec, Session, first_exit
+from auv_ros.messages import stamp_to_ns
 from bench_common import cpu_seconds, load_average, print_machine_info, print_table, start_relay
 from relay_nodes import HopA, make_node
 
-CONFIG = Path(__file__).resolve().parent.parent / 'config'
-NODES = {'sim': ('auv_sim_node', SimNode), 'observer': ('auv_observer_node', ObserverNode),
-         'controller': ('auv_controller_node', ControllerNode)}
 RELAY_STEPS = 10 ** 9
 
 
@@ -86,30 +79,52 @@ def instrument(node: Node, times: CallbackTimes) -> None:
         publisher.publish = times.wrap(f'  publish {publisher.topic_name}', publisher.publish)
 
 
-def build(name: str, lockstep: bool, context: rclpy.Context, log_dir: Path
-          ) -> tuple[Node, list[NodeProcess]]:
-    """The in-process node and the two other processes of its loop."""
-    if name.startswith('relay_'):
+class Relay:
+    """The relay counterpart of auv_tools.run.LoopRun: one hop in this process, the other two
+    as `relay_nodes.py` subprocesses."""
+
+    def __init__(self, name: str, log_dir: Path) -> None:
+        self.session = Session()
         role = name[-1]
-        node = make_node(role, RELAY_STEPS, bare=False, min_subscribers=0, context=context,
-                         namespace='/relay')
-        return node, [start_relay(r, log_dir, steps=RELAY_STEPS,
-                                  extra_args=['--min-subscribers', '0'])
-                      for r in 'abc' if r != role]
-    overrides = {'lockstep': lockstep} if name == 'sim' else {'use_sim_time': lockstep}
-    node = NODES[name][1](context=context, parameter_overrides=[
-        Parameter(k, value=v) for k, v in overrides.items()])
-    params_file = str(CONFIG / 'lockstep.yaml') if lockstep else None
-    others = {'sim': {'lockstep': lockstep}, 'observer': {'observer': 'luenberger'},
-              'controller': {'controller': 'lqr'}}
-    return node, [start_node(NODES[n][0], others[n], log_dir=log_dir, params_file=params_file)
-                  for n in NODES if n != name]
+        self.node = self.session.add(make_node, role=role, steps=RELAY_STEPS, bare=False,
+                                     min_subscribers=0, namespace='/relay')
+        self.processes = [start_relay(r, log_dir, steps=RELAY_STEPS,
+                                      extra_args=['--min-subscribers', '0'])
+                          for r in 'abc' if r != role]
+
+    def stop(self) -> dict[str, int]:
+        """SIGINT one by one, hop a last, spinning the in-process hop meanwhile;
+        NodeProcess.stop reaps or escalates."""
+        codes = {}
+        for process in sorted(self.processes, key=lambda p: p.name == 'relay_a'):
+            process.interrupt()
+            self.session.wait(lambda: process.process.poll() is not None, 10.0)
+            codes[process.name] = process.stop()
+        self.session.close()
+        return codes
+
+
+Built = tuple[Node, Session, list[NodeProcess], LoopRun | Relay]
+
+
+def build(name: str, lockstep: bool, log_dir: Path) -> Built:
+    """The in-process node, its session, the two other processes of its loop, and what stops
+    them: for the suite an auv_tools.run.LoopRun (config/lockstep.yaml in lockstep, no
+    end_time) with the node `in_process`."""
+    if name.startswith('relay_'):
+        relay = Relay(name, log_dir)
+        return relay.node, relay.session, relay.processes, relay
+    assert name in ROLES
+    loop = LoopRun(LoopSpec(controller='lqr', observer='luenberger', duration=None,
+                            lockstep=lockstep, in_process=frozenset({name})), log_dir)
+    loop.start()
+    return loop.nodes[name], loop.session, loop.processes, loop
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--node', required=True,
-                        choices=[*NODES, 'relay_a', 'relay_b', 'relay_c'])
+                        choices=[*ROLES, 'relay_a', 'relay_b', 'relay_c'])
     parser.add_argument('--mode', choices=['lockstep', 'realtime'], default='lockstep')
     parser.add_argument('--gc', choices=['default', 'freeze', 'disable'], default='default',
                         help='in-process garbage collector during the run (an experiment)')
@@ -129,21 +144,18 @@ def main(argv: list[str] | None = None) -> int:
           f'logs in {log_dir}')
     print('machine:')
     print_machine_info()
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    node, processes = build(args.node, lockstep, context, log_dir)
-    executor.add_node(node)
+    node, session, processes, run = build(args.node, lockstep, log_dir)
+    executor = session.executor
     times = CallbackTimes()
     instrument(node, times)
     spins = 0
     spin_cpu = 0
     try:
         begin = time.monotonic()
-        while time.monotonic() - begin < 3.0 or _step(node) == 0:
-            executor.spin_once(timeout_sec=0.1)
-            if time.monotonic() - begin > 60.0:
-                raise TimeoutError('the loop did not start within 60 s')
+        problem = session.wait(lambda: time.monotonic() - begin >= 3.0 and _step(node) > 0,
+                               60.0, lambda: first_exit(processes))
+        if problem:
+            raise TimeoutError(f'the loop did not start: {problem}')
         if args.gc == 'freeze':
             gc.collect()
             gc.freeze()
@@ -170,10 +182,8 @@ def main(argv: list[str] | None = None) -> int:
         steps = _step(node) - step0
         process_cpu = cpu_seconds() - cpu0
     finally:
-        codes = stop(processes, executor)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        codes = run.stop()
+        codes = codes.exit_codes if isinstance(run, LoopRun) else codes
     rows = []
     for label in times.wall:
         wall = np.array(times.wall[label]) * 1e-3
@@ -203,27 +213,13 @@ def _step(node: Node) -> int:
     """Steps so far: the sim's (relay a's) counter, else the stamp of the newest estimate,
     command or relayed message in periods."""
     if isinstance(node, (SimNode, HopA)):
-        return node.step
+        return node.schedule.step if isinstance(node, SimNode) else node.step
     if hasattr(node, 'out'):                          # relay b or c
         return stamp_to_ns(node.out.header.stamp) // 10_000_000
     if isinstance(node, ObserverNode):
         latest = node.runner.latest()
         return 0 if latest is None else latest[0] // 10_000_000
-    return (node.state_stamp_ns or 0) // 10_000_000
-
-
-def stop(processes: list[NodeProcess], executor: SingleThreadedExecutor) -> dict[str, int]:
-    """SIGINT one by one, the sim last (in lockstep its /clock is what wakes the others),
-    spinning the in-process node meanwhile; NodeProcess.stop reaps or escalates."""
-    codes = {}
-    ordered = sorted(processes, key=lambda p: p.name in ('auv_sim_node', 'relay_a'))
-    for process in ordered:
-        process.process.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 10.0
-        while process.process.poll() is None and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-        codes[process.name] = process.stop()
-    return codes
+    return (node.supervisor.state_stamp_ns or 0) // 10_000_000
 
 
 if __name__ == '__main__':

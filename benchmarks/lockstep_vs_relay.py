@@ -1,36 +1,31 @@
 """Lockstep step time of the suite against a bare three-hop DDS relay, in the same run.
 
 Suite: auv_sim_node, auv_observer_node (luenberger) and auv_controller_node (lqr) from their
-entry points with config/lockstep.yaml, as auv_tools.demo.run_closed_loop starts them, for
-60 s of vehicle time at 100 Hz. Relay: benchmarks/relay_nodes.py a, b, c (same message types,
-QoS SUITE_QOS, SingleThreadedExecutor, three processes, no computation). Both are watched by
-the same in-process monitor (auv_tools.monitor.LoopMonitor: ground_truth, state_estimate,
-stern_plane, stern_plane_cmd), whose receipt times of the samples at t = 1 s and t = 60 s
-give the wall time per step. The CPU time each process uses over that window is reported too.
+entry points with config/lockstep.yaml, started and stopped by auv_tools.run as the demo and
+the campaign run them, for 60 s of vehicle time at 100 Hz. Relay: benchmarks/relay_nodes.py
+a, b, c (same message types, QoS SUITE_QOS, SingleThreadedExecutor, three processes, no
+computation). Both are watched by the same in-process monitor (auv_tools.monitor.LoopMonitor:
+ground_truth, state_estimate, stern_plane, stern_plane_cmd), whose receipt times of the
+samples at t = 1 s and t = 60 s give the wall time per step. The CPU time each process uses
+over that window is reported too.
 """
 
 from __future__ import annotations
 
 import argparse
-import re
 import signal
 import statistics
 import sys
 import tempfile
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-
-from auv_tools.launching import (NodeProcess, format_parameter, isolate_this_process,
-                                 start_node)
+from auv_tools.launching import NodeProcess, isolate_this_process
+from auv_tools.run import LoopRun, LoopSpec, Session, first_exit
 from bench_common import (TimedMonitor, cpu_seconds, load_average, print_machine_info,
-                          print_table, start_process, start_relay)
+                          print_table, start_relay)
 
 HERE = Path(__file__).resolve().parent
-CONFIG = HERE.parent / 'config'
 PERIOD_NS = 10_000_000                       # 100 Hz
 
 
@@ -43,52 +38,36 @@ class RunResult:
     notes: list[str] = field(default_factory=list)
 
 
-def drive(processes: list[NodeProcess], monitor: TimedMonitor,
-          executor: SingleThreadedExecutor, start_ns: int, end_ns: int,
-          wall_timeout: float) -> tuple[float, dict[str, float]]:
+def drive(session: Session, processes: list[NodeProcess], monitor: TimedMonitor,
+          start_ns: int, end_ns: int, wall_timeout: float) -> tuple[float, dict[str, float]]:
     """Spin the monitor until the sample stamped end_ns has arrived; returns ms per step and
     each process's CPU ms per step between the receipts of start_ns and end_ns."""
-    begin = time.monotonic()
-    cpu_start: dict[str, float] | None = None
-    while monitor.latest_truth_ns < end_ns:
-        executor.spin_once(timeout_sec=0.1)
-        if cpu_start is None and monitor.latest_truth_ns >= start_ns:
-            cpu_start = {p.name: cpu_seconds(p.process.pid) for p in processes}
+    cpu_start: dict[str, float] = {}
+
+    def reached_end() -> bool:
+        if not cpu_start and monitor.latest_truth_ns >= start_ns:
+            cpu_start.update({p.name: cpu_seconds(p.process.pid) for p in processes})
             cpu_start['monitor'] = cpu_seconds()
-        if time.monotonic() - begin > wall_timeout:
-            raise TimeoutError(f'no sample at t = {end_ns * 1e-9:g} s within {wall_timeout} s')
-        dead = [p for p in processes if p.process.poll() is not None]
-        if dead:
-            raise RuntimeError(f'{dead[0].name} exited with {dead[0].process.returncode}:\n'
-                               f'{dead[0].output()[-2000:]}')
+        return monitor.latest_truth_ns >= end_ns
+    problem = session.wait(reached_end, wall_timeout, lambda: first_exit(processes))
+    if problem:
+        raise RuntimeError(f'no sample at t = {end_ns * 1e-9:g} s: {problem}')
     cpu_end = {p.name: cpu_seconds(p.process.pid) for p in processes}
     cpu_end['monitor'] = cpu_seconds()
     first, last = monitor.window(start_ns, end_ns)
     steps = (last - first) // PERIOD_NS
-    assert cpu_start is not None
     cpu = {name: (cpu_end[name] - cpu_start[name]) * 1e3 / steps for name in cpu_end}
     return monitor.ms_per_step(start_ns, end_ns, PERIOD_NS), cpu
 
 
-def start_suite(log_dir: Path, executor: str) -> list[NodeProcess]:
+def suite_spec(executor: str) -> LoopSpec:
     """sim, observer, controller with config/lockstep.yaml: from their entry points, or with
-    --executor events through events_executor_trial.py (same parameters)."""
-    params_file = str(CONFIG / 'lockstep.yaml')
-    # No end_time: a finished sim stops publishing /clock, and the observer and the controller
-    # (no wall-clock timer) would then never wake to see SIGINT.
-    nodes = [('sim', {'lockstep': True, 'lockstep_min_subscribers': 1}),
-             ('observer', {'observer': 'luenberger'}), ('controller', {'controller': 'lqr'})]
-    if executor == 'single':
-        return [start_node(f'auv_{name}_node', parameters, log_dir=log_dir,
-                           params_file=params_file) for name, parameters in nodes]
-    processes = []
-    for name, parameters in nodes:
-        args = [str(HERE / 'events_executor_trial.py'), name, '--ros-args', '--params-file',
-                params_file]
-        for key, value in parameters.items():
-            args += ['-p', f'{key}:={format_parameter(value)}']
-        processes.append(start_process(f'auv_{name}_node', args, log_dir))
-    return processes
+    --executor events through events_executor_trial.py (same parameters). No end_time: the
+    run ends when the monitor has the window's last sample."""
+    commands = {} if executor == 'single' else {
+        role: [sys.executable, str(HERE / 'events_executor_trial.py'), role]
+        for role in ('sim', 'observer', 'controller')}
+    return LoopSpec(controller='lqr', observer='luenberger', duration=None, commands=commands)
 
 
 def run(kind: str, duration: float, skip: float, log_dir: Path, wall_timeout: float,
@@ -96,55 +75,41 @@ def run(kind: str, duration: float, skip: float, log_dir: Path, wall_timeout: fl
     """One run: kind is suite, relay or bare (the relay without the suite-like extras)."""
     start_ns, end_ns = round(skip * 1e9), round(duration * 1e9)
     steps = end_ns // PERIOD_NS + 100         # the relay runs 1 s past the window
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    namespace = '/' if kind == 'suite' else '/relay'
-    monitor = TimedMonitor(context=context, namespace=namespace)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(monitor)
-    processes: list[NodeProcess] = []
     notes: list[str] = []
+    if kind == 'suite':
+        with LoopRun(suite_spec(executor_kind), log_dir, watch=True) as loop:
+            monitor = loop.add(TimedMonitor)
+            loop.start()
+            ms, cpu = drive(loop.session, loop.processes, monitor, start_ns, end_ns,
+                            wall_timeout)
+            median = monitor.median_interval_ms(start_ns, end_ns, PERIOD_NS)
+        outcome = loop.outcome
+        codes = outcome.exit_codes
+        notes.append(f'monitor received '
+                     f'{monitor.fraction_received(start_ns, end_ns, PERIOD_NS):.1%} of samples')
+        notes.append(f'sim lockstep misses {outcome.sim_status.get("misses", "?")} (its last '
+                     '/diagnostics)')
+        return RunResult(ms, median, cpu, codes, notes)
+    session = Session()
+    monitor = session.add(TimedMonitor, namespace='/relay')
+    processes: list[NodeProcess] = []
     try:
-        if kind == 'suite':
-            processes = start_suite(log_dir, executor_kind)
-        else:
-            processes = [start_relay(role, log_dir, steps=steps, bare=kind == 'bare',
-                                     executor=executor_kind) for role in 'abc']
-        ms, cpu = drive(processes, monitor, executor, start_ns, end_ns, wall_timeout)
+        processes = [start_relay(role, log_dir, steps=steps, bare=kind == 'bare',
+                                 executor=executor_kind) for role in 'abc']
+        ms, cpu = drive(session, processes, monitor, start_ns, end_ns, wall_timeout)
         median = monitor.median_interval_ms(start_ns, end_ns, PERIOD_NS)
         notes.append(f'monitor received '
                      f'{monitor.fraction_received(start_ns, end_ns, PERIOD_NS):.1%} of samples')
-        for _ in range(5):
-            executor.spin_once(timeout_sec=0.05)
     finally:
-        codes = stop_all(processes, kind, executor)
-        executor.shutdown()
-        monitor.destroy_node()
-        rclpy.try_shutdown(context=context)
-    if kind == 'suite':
-        match = re.search(r'lockstep misses (\d+)', processes[0].output())
-        notes.append(f'sim lockstep misses {match.group(1) if match else "?"}')
+        codes = stop_relay(processes, session)
+        session.close()
     return RunResult(ms, median, cpu, codes, notes)
 
 
-def stop_all(processes: list[NodeProcess], kind: str,
-             executor: SingleThreadedExecutor) -> dict[str, int]:
-    """Stop cleanly. Suite: observer first (the loop still runs, the next sample wakes it),
-    then the controller (woken by the /clock the sim republishes every 0.2 s), then the sim.
-    Relay: the nodes exit by themselves after the last step; SIGINT only if they do not."""
-    if kind == 'suite':
-        order = [processes[1], processes[2], processes[0]] if len(processes) == 3 \
-            else processes
-    else:
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and any(p.process.poll() is None
-                                                  for p in processes):
-            executor.spin_once(timeout_sec=0.05)
-        order = processes
-    codes = {}
-    for process in order:
-        codes[process.name] = process.stop()
-    return codes
+def stop_relay(processes: list[NodeProcess], session: Session) -> dict[str, int]:
+    """The relay nodes exit by themselves after the last step; SIGINT only if they do not."""
+    session.wait(lambda: all(p.process.poll() is not None for p in processes), 5.0)
+    return {process.name: process.stop() for process in processes}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,7 +2,8 @@
 
 auv_sim runs in this process (auv_sim_node.node.SimNode, the entry point's code, on a private
 rclpy Context with a SingleThreadedExecutor spun in the main thread); auv_observer_node
-(luenberger) and auv_controller_node (lqr) run as subprocesses from their entry points, with
+(luenberger) and auv_controller_node (lqr) run as subprocesses from their entry points (the
+loop started and stopped by auv_tools.run, the sim `in_process`), with
 the default trigger (input) and, for comparison, trigger:=timer. The sim records, per command,
 receipt time - header stamp (= the stamp of the measurement it answers) and counts the periods
 that ended without a new command; the first second after the first command (discovery) is
@@ -18,7 +19,6 @@ import argparse
 import cProfile
 import io
 import pstats
-import signal
 import sys
 import tempfile
 import time
@@ -26,11 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-from auv_sim_node.node import SimNode
-from auv_tools.launching import NodeProcess, isolate_this_process, start_node
+from auv_tools.launching import NodeProcess, isolate_this_process
+from auv_tools.run import LoopRun, LoopSpec, Session, first_exit
 from bench_common import cpu_seconds, load_average, print_machine_info, print_table, start_relay
 from relay_nodes import RealtimeHopA
 
@@ -56,67 +54,62 @@ def run_realtime(trigger: str, steps: int, skip: float, log_dir: Path,
                  profile_path: Path | None = None) -> LatencyResult:
     """One run: `steps` sim periods after the first command, measured after the skip.
     trigger: input or timer (the suite), or relay (the baseline without computation)."""
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
+    loop: LoopRun | None = None
     if trigger == 'relay':
-        sim = RealtimeHopA(context=context, namespace='/relay')
+        session = Session()
+        sim = session.add(RealtimeHopA, namespace='/relay')
         processes = [start_relay(role, log_dir, realtime=True) for role in 'bc']
     else:
-        sim = SimNode(context=context)        # real time (lockstep false), the defaults
         extra = {} if trigger == 'input' else {'trigger': trigger}
-        processes = [
-            start_node('auv_observer_node', {'observer': 'luenberger', **extra},
-                       log_dir=log_dir),
-            start_node('auv_controller_node', {'controller': 'lqr', **extra},
-                       log_dir=log_dir),
-        ]
-    executor.add_node(sim)
+        # real time (lockstep false), the sim's defaults
+        loop = LoopRun(LoopSpec(controller='lqr', observer='luenberger', duration=None,
+                                lockstep=False, in_process=frozenset({'sim'}),
+                                observer_params=extra, controller_params=extra), log_dir)
+        loop.start()
+        session, sim, processes = loop.session, loop.nodes['sim'], loop.processes
     wall_timeout = 60.0 + 3.0 * steps * sim.period
     profiler = cProfile.Profile() if profile_path else None
-    begin = time.monotonic()
-    first_at = None
-    first_step = skip_index = skip_missed = skip_step = 0
+    first: list[int] = []                       # the step of the first command
+    window: dict[str, int] = {}                 # the state at the end of the skip
     cpu_start: dict[str, float] = {}
-    next_check = begin
+    first_at = [0.0]
+
+    def measured() -> bool:
+        now = time.monotonic()
+        if not first:
+            if sim.command_timing.latencies_ns:
+                first.append(sim.schedule.step)
+                first_at[0] = now
+        elif not cpu_start and now - first_at[0] >= skip:
+            window.update(index=len(sim.command_timing.latencies_ns),
+                          missed=sim.command_timing.periods_without_command,
+                          step=sim.schedule.step)
+            cpu_start.update({p.name: cpu_seconds(p.process.pid) for p in processes})
+            cpu_start['sim'] = cpu_seconds()
+            if profiler:
+                profiler.enable()
+        elif cpu_start and sim.schedule.step - first[0] >= steps:
+            return True
+        return False
     try:
-        while True:
-            executor.spin_once()               # the sim's 100 Hz timer wakes it at least
-            now = time.monotonic()
-            if first_at is None:
-                if sim.command_latencies_ns:
-                    first_at, first_step = now, sim.step
-            elif not cpu_start and now - first_at >= skip:
-                skip_index = len(sim.command_latencies_ns)
-                skip_missed, skip_step = sim.periods_without_command, sim.step
-                cpu_start = {p.name: cpu_seconds(p.process.pid) for p in processes}
-                cpu_start['sim'] = cpu_seconds()
-                if profiler:
-                    profiler.enable()
-            elif cpu_start and sim.step - first_step >= steps:
-                break
-            if now >= next_check:
-                next_check = now + 0.5
-                if now - begin > wall_timeout:
-                    raise TimeoutError(f'{steps} steps not done within {wall_timeout:.0f} s')
-                dead = [p for p in processes if p.process.poll() is not None]
-                if dead:
-                    raise RuntimeError(f'{dead[0].name} exited with '
-                                       f'{dead[0].process.returncode}:\n'
-                                       f'{dead[0].output()[-2000:]}')
+        problem = session.wait(measured, wall_timeout, lambda: first_exit(processes))
+        if problem:
+            raise RuntimeError(f'{steps} steps not done: {problem}')
         if profiler:
             profiler.disable()
         cpu_end = {p.name: cpu_seconds(p.process.pid) for p in processes}
         cpu_end['sim'] = cpu_seconds()
-        latencies = np.array(list(sim.command_latencies_ns)[skip_index:], dtype=float) * 1e-6
-        periods = sim.step - skip_step
-        missed = sim.periods_without_command - skip_missed
+        latencies = np.array(list(sim.command_timing.latencies_ns)[window['index']:],
+                             dtype=float) * 1e-6
+        periods = sim.schedule.step - window['step']
+        missed = sim.command_timing.periods_without_command - window['missed']
     finally:
-        codes = stop_all(processes, executor)
         sim.report()
-        executor.shutdown()
-        sim.destroy_node()
-        rclpy.try_shutdown(context=context)
+        if loop is not None:
+            codes = loop.stop().exit_codes
+        else:
+            codes = stop_all(processes, session)
+            session.close()
     if profiler and profile_path:
         profiler.dump_stats(str(profile_path))
         text = io.StringIO()
@@ -127,19 +120,12 @@ def run_realtime(trigger: str, steps: int, skip: float, log_dir: Path,
     return LatencyResult(trigger, latencies, periods, missed, cpu, codes)
 
 
-def stop_all(processes: list[NodeProcess], executor: SingleThreadedExecutor) -> dict[str, int]:
-    """SIGINT to the subprocesses while the sim keeps publishing (an input-triggered observer
-    has no timer: only a message wakes it to see the signal), then NodeProcess.stop (reaps,
-    or escalates to SIGKILL after its timeout)."""
+def stop_all(processes: list[NodeProcess], session: Session) -> dict[str, int]:
+    """SIGINT to the relay's subprocesses while hop a keeps publishing, then NodeProcess.stop
+    (reaps, or escalates to SIGKILL after its timeout)."""
     for process in processes:
-        if process.process.poll() is None:
-            process.process.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + 10.0
-    try:
-        while time.monotonic() < deadline and any(p.process.poll() is None for p in processes):
-            executor.spin_once(timeout_sec=0.02)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        process.interrupt()
+    session.wait(lambda: all(p.process.poll() is not None for p in processes), 10.0)
     return {p.name: p.stop() for p in processes}
 
 

@@ -10,7 +10,9 @@ absolute time.sleep schedule at --rate, one message on each of depth, imu, groun
 stern_plane, stern_plane_cmd, state_estimate, depth_setpoint and /clock, with SUITE_QOS and the
 suite's message content (frames, a JointState named stern_plane, ...). /parameter_events and
 /diagnostics are not published at the rate (the suite publishes them rarely); what the nodes
-publish there by themselves is listed too. It starts when the recorder has matched every topic.
+publish there by themselves is listed too. The publisher starts once the recorder's
+subscriptions are in the graph (auv_tools.run's watcher), and publishes when it has matched
+every topic.
 Tick i is stamped base + i * period (base = the publisher's wall time at the start, in the
 header stamp, or in Clock.clock), so the bag gives each message's sequence number exactly and
 lost, duplicated and reordered messages are counted. The recorder's CPU time (/proc, all
@@ -37,6 +39,7 @@ from pathlib import Path
 
 from auv_bag.definitions import SUITE_TOPICS
 from auv_tools.launching import NodeProcess, entry_point, isolate_this_process
+from auv_tools.run import RECORDER_NODE, LoopWatcher, Session, first_exit
 from bench_common import cpu_seconds, load_average, print_machine_info, print_table, \
     start_process
 
@@ -48,7 +51,7 @@ MATCH_TIMEOUT = 30.0              # s the publisher waits for the recorder's sub
 SETTLE = 0.5                      # s after matching, for the recorder's side of discovery
 ACK_TIMEOUT = 10.0                # s the publisher waits for the recorder's acknowledgements
 TAIL = 1.0                        # s between the end of publishing and the recorder's SIGINT
-POLL = 0.01                       # s between looks at the logs
+POLL = 0.01                       # s between looks at the publisher's log
 
 
 def topic_key(name: str) -> str:
@@ -64,7 +67,7 @@ def _messages() -> dict[str, object]:
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu, JointState
 
-    from auv_tools.messages import BODY_FRAME, WORLD_FRAME
+    from auv_ros.messages import BODY_FRAME, WORLD_FRAME
 
     messages: dict[str, object] = {}
     for name in ('depth', 'depth_setpoint'):
@@ -125,7 +128,7 @@ def publish(rate: float, duration: float, report: Path) -> int:
     from rclpy.duration import Duration
 
     from auv_bag.definitions import message_class
-    from auv_tools.messages import SUITE_QOS
+    from auv_ros.messages import SUITE_QOS
 
     period_ns = round(1e9 / rate)
     ticks = round(rate * duration)
@@ -267,8 +270,21 @@ def read_bag(bag: Path, report: dict) -> BagCounts:
     return counts
 
 
+def wait_for_subscriptions(session: Session, watcher: LoopWatcher, recorder: NodeProcess,
+                           timeout: float) -> None:
+    """Until the watcher sees the recorder's subscriptions to every published topic in the
+    graph; RuntimeError if it exits first or they do not appear within `timeout` s."""
+    topics = [topic_key(t) for t in BENCH_TOPICS]
+    problem = session.wait(lambda: not watcher.not_subscribed(RECORDER_NODE, topics), timeout,
+                           lambda: first_exit([recorder]))
+    if problem:
+        raise RuntimeError(f'the recorder did not subscribe: {problem}:\n'
+                           f'{recorder.output()[-2000:]}')
+
+
 def wait_for_line(process: NodeProcess, prefix: str, timeout: float) -> None:
-    """Poll the process's log until a line starts with prefix; RuntimeError if it exits."""
+    """Poll the publisher's log until a line starts with prefix (its protocol: started,
+    finished); RuntimeError if it exits."""
     deadline = time.monotonic() + timeout
     pattern = re.compile(rf'^{re.escape(prefix)}', re.MULTILINE)
     while not pattern.search(process.output()):
@@ -300,12 +316,18 @@ def run(args: argparse.Namespace, work: Path) -> int:
     """One recording; prints the tables and returns 0 unless a process failed."""
     bag = work / 'bag'
     report_path = work / 'publisher.json'
+    # The watcher's node exists before the recorder: its /parameter_events are not recorded.
+    session = Session()
+    watcher = session.add(LoopWatcher)
     recorder = start_process('auv_bag_record', [entry_point('auv_bag'), 'record', '-o', str(bag),
                                                 '--compression', args.compression], work)
     publisher: NodeProcess | None = None
     codes: dict[str, int] = {}
     try:
-        wait_for_line(recorder, 'recording', 60.0)
+        try:
+            wait_for_subscriptions(session, watcher, recorder, 60.0)
+        finally:
+            session.close()
         publisher = start_process('publisher', [str(Path(__file__).resolve()), 'publish',
                                                 '--rate', str(args.rate), '--duration',
                                                 str(args.duration), '--report',

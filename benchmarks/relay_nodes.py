@@ -46,7 +46,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 
-from auv_tools.messages import BODY_FRAME, SUITE_QOS, WORLD_FRAME, stamp_to_ns
+from auv_ros.messages import BODY_FRAME, SUITE_QOS, WORLD_FRAME, stamp_to_ns
 
 PERIOD_NS = 10_000_000            # 100 Hz, as the suite's sensor rate
 _WATCHDOG_PERIOD = 0.02           # s, as auv_sim

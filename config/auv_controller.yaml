@@ -25,6 +25,36 @@ auv_controller:
     fallback_controller: lqr
     # period (s, node clock) of the /diagnostics status [read-only]
     diagnostics_period: 1.0
+    envelope:
+      # switch to the fallback law when |pitch| exceeds this (rad; 60 deg)
+      max_pitch: 1.0471975511965976
+      # switch to the fallback when |cos(pitch)| drops below this under a law that divides
+      #   by cos(pitch)
+      min_cos_pitch: 0.1
+    reference:
+      # depth reference: one of ['setpoint', 'constant', 'step', 'ramp', 'sine',
+      #   'waypoints']; setpoint = the depth_setpoint topic, the others are generated here
+      #   and published on it
+      type: setpoint
+      # constant depth; start depth of step and ramp; mean of the sine (m)
+      depth: 0.0
+      # final depth of step and ramp (m)
+      target_depth: 0.0
+      # time of the step, start of the ramp and of the waypoints (s since the first state
+      #   estimate)
+      start_time: 0.0
+      # ramp rate (m/s)
+      rate: 0.1
+      # sine amplitude (m)
+      amplitude: 1.0
+      # sine period (s)
+      period: 20.0
+      # waypoint depths (m), visited in order
+      waypoints: [0.0]
+      # hold at each waypoint (s)
+      dwell: 10.0
+      # rate limit of the waypoint transitions (m/s)
+      max_rate: 0.2
     pole_placement:
       # closed-loop poles of A - B F (1/s): 4 real numbers < 0 (thesis 3.14)
       poles: [-1.0, -2.0, -3.0, -4.0]

@@ -47,3 +47,22 @@ auv_sim:
     lockstep_start_delay: 0.0
     # vehicle time (s) at which the simulation stops advancing; 0 = never [read-only]
     end_time: 0.0
+    parameter_scale:
+      # factor on Zw of the simulated vehicle only [read-only]
+      Zw: 1.0
+      # factor on Zq of the simulated vehicle only [read-only]
+      Zq: 1.0
+      # factor on Zwdot of the simulated vehicle only [read-only]
+      Zwdot: 1.0
+      # factor on Xudot of the simulated vehicle only [read-only]
+      Xudot: 1.0
+      # factor on Mw of the simulated vehicle only [read-only]
+      Mw: 1.0
+      # factor on Mq of the simulated vehicle only [read-only]
+      Mq: 1.0
+      # factor on Mqdot of the simulated vehicle only [read-only]
+      Mqdot: 1.0
+      # factor on Zuud of the simulated vehicle only [read-only]
+      Zuud: 1.0
+      # factor on Muud of the simulated vehicle only [read-only]
+      Muud: 1.0

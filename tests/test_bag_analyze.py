@@ -94,7 +94,7 @@ def test_divergence_rule_spares_a_lagging_tracker():
 
 
 @pytest.fixture(scope='module')
-def lockstep_bag(tmp_path_factory):
+def lockstep_bag(tmp_path_factory, written_stamps):
     """A 3 s lockstep run (LQR + Luenberger, fin limit 0.3 rad) recorded in-process."""
     from auv_bag.recorder import BagRecorder
     from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
@@ -103,13 +103,13 @@ def lockstep_bag(tmp_path_factory):
     bag = tmp_path_factory.mktemp('analyze') / 'lqr_run'
     with loop() as harness:
         recorder = harness.add(BagRecorder, output=bag)
+        written = written_stamps(recorder)
         monitor = harness.add(LoopMonitor)
         lockstep_sim(harness, 3.0, lockstep_min_subscribers=2, stern_plane_limit=0.3)
         observer_node(harness, observer='luenberger')
         controller_node(harness, controller='lqr')
-        harness.spin_until(lambda: monitor.latest_truth_time() >= 3.0 - 1e-9)
-        for _ in range(20):
-            harness.executor.spin_once(timeout_sec=0.02)
+        # Until the run is over and the recorder has written all the monitor heard.
+        harness.spin_until(lambda: written.complete(3.0, monitor))
         recorder.close()
     return bag, monitor
 

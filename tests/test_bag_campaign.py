@@ -1,7 +1,7 @@
 """`auv_bag campaign`: the campaign files expand into their runs, the report's pieces (claims,
 tracking error), the smoke campaign end to end through the real nodes (entry points, lockstep,
-a domain per run, a gated recorder each) with its report, figures and `--report-only`, and
-docs/results.md as the thesis campaign wrote it."""
+a domain per run, a gated recorder each) with its report, figures and `--report-only`, a run
+that fails reported rather than raised, and docs/results.md as the thesis campaign wrote it."""
 
 from __future__ import annotations
 
@@ -21,8 +21,10 @@ from auv_model import DivingPlaneModel, load_profile
 from auv_model.metrics import settling_time
 from auv_model.reference import Reference
 from auv_sim_node.plant import PlantConfig, PlantSimulator
-from auv_bag.campaign import RunSpec, load_campaign
+from auv_bag.campaign import attempt_run
+from auv_bag.campaign_spec import RunSpec, load_campaign
 from auv_bag.campaign_report import claim_for, tracking_error_percent
+from auv_tools.launching import allocate_domain_id
 
 ROOT = Path(__file__).resolve().parent.parent
 SMOKE = ROOT / 'config' / 'campaigns' / 'smoke.yaml'
@@ -125,6 +127,16 @@ def test_smoke_campaign_end_to_end(tmp_path):
     assert done.returncode == 0, done.stdout + done.stderr
     assert table_rows(again.read_text()) == rows           # same bags, same numbers
     assert (tmp_path / 'again_figures').is_dir()
+
+
+@pytest.mark.ros
+def test_a_run_whose_nodes_refuse_their_configuration_is_reported_not_raised(tmp_path):
+    spec = RunSpec(0, 'g', 'x0', 'lqr', 'lqr', 'luenberger', 'luenberger', 'remus_9000', 1.0)
+    result = attempt_run(spec, tmp_path, allocate_domain_id())
+    # The recorder started (a bag directory), then the first node found dead, with its log.
+    assert ' exited 2: ' in result.failed and 'unknown vehicle profile' in result.failed
+    assert result.bag == tmp_path / 'bags' / spec.name
+    assert (tmp_path / 'logs' / spec.name / 'auv_sim_node.log').is_file()
 
 
 def test_results_md_is_the_thesis_campaign_report():

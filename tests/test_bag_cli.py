@@ -1,5 +1,6 @@
 """`auv_bag` as a user runs it: refusals, SIGINT (clean close) and SIGKILL (salvage), and
-`info`/`reindex` on truncated and corrupted files."""
+`info`/`reindex` on truncated and corrupted files; `read_bag`'s messages, streamed from the files
+and merged in log-time order."""
 
 from __future__ import annotations
 
@@ -12,15 +13,18 @@ from pathlib import Path
 import pytest
 import rclpy
 import yaml
+from mcap.reader import make_reader
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from auv_bag.bag_info import info_text, load, reindex
+from auv_bag import player
+from auv_bag.bag_info import info_text, load, mcap_files, reindex
 from auv_bag.bagfile import BagWriter
-from auv_bag.scan import OP_CHUNK, iter_records, scan
+from auv_bag.player import read_bag
+from auv_bag.scan import ScanError, scan
 from auv_tools.launching import entry_point
-from auv_tools.messages import SUITE_QOS, stern_plane_message
+from auv_ros.messages import SUITE_QOS, stern_plane_message
 
 
 def auv_bag(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
@@ -77,15 +81,21 @@ def test_truncated_file_is_salvaged(written_bag, tmp_path):
     assert auv_bag('reindex', str(tmp_path / 'dir')).returncode == 0
     info = yaml.safe_load((tmp_path / 'dir' / 'metadata.yaml').read_text())
     assert info['rosbag2_bagfile_information']['message_count'] == salvaged
+    # The player's reader salvages the same messages, and says why the rest is lost.
+    bag = read_bag(cut)
+    assert len(bag.messages) == sum(1 for _ in bag.messages) == salvaged
+    assert any('file truncated after' in problem for problem in bag.problems)
 
 
 def test_corrupted_chunk_is_reported_and_the_rest_salvaged(written_bag, tmp_path):
-    data = bytearray((written_bag / 'bag_0.mcap').read_bytes())
-    chunks = [(begin, end) for _, opcode, begin, end in iter_records(data, 8, len(data))
-              if opcode == OP_CHUNK]
+    with open(written_bag / 'bag_0.mcap', 'rb') as handle:
+        chunks = make_reader(handle).get_summary().chunk_indexes
     assert len(chunks) > 10
-    begin, end = chunks[len(chunks) // 2]
+    chunk = chunks[len(chunks) // 2]
+    begin = chunk.chunk_start_offset + 9          # after the opcode and length
+    end = chunk.chunk_start_offset + chunk.chunk_length
     middle = (begin + end) // 2                   # inside the compressed records
+    data = bytearray((written_bag / 'bag_0.mcap').read_bytes())
     data[middle:middle + 32] = bytes(b ^ 0xFF for b in data[middle:middle + 32])
     broken = tmp_path / 'broken.mcap'
     broken.write_bytes(bytes(data))
@@ -112,6 +122,17 @@ class Talker(Node):
         self.publisher.publish(stern_plane_message(0.01 * self.sent, self.sent * 1_000_000))
 
 
+SALVAGEABLE = 150      # messages in complete chunks on disk before the recorder is stopped
+
+
+def _salvageable(path: Path) -> int:
+    """The messages in the complete chunks of a file being written (0 before it exists)."""
+    try:
+        return scan(path).message_count
+    except (OSError, ScanError):          # not created, or its magic not written, yet
+        return 0
+
+
 def _record_while_talking(tmp_path: Path, stop: signal.Signals) -> tuple[Path, int, str]:
     bag = tmp_path / 'live'
     process = subprocess.Popen([entry_point('auv_bag'), 'record', '-o', str(bag),
@@ -123,12 +144,16 @@ def _record_while_talking(tmp_path: Path, stop: signal.Signals) -> tuple[Path, i
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(talker)
     try:
-        start = time.monotonic()
-        while time.monotonic() - start < 20.0:
+        # Stop the recorder once the file holds enough complete chunks (its writes reach the
+        # file chunk by chunk), however long a loaded machine takes to deliver them.
+        deadline, next_look, salvageable = time.monotonic() + 30.0, 0.0, 0
+        while time.monotonic() < deadline and salvageable <= SALVAGEABLE:
             executor.spin_once(timeout_sec=0.01)
-            if talker.publisher.get_subscription_count() and talker.sent > 1200:
-                break
+            if time.monotonic() >= next_look:
+                salvageable = _salvageable(bag / 'live_0.mcap')
+                next_look = time.monotonic() + 0.1
         assert talker.publisher.get_subscription_count() == 1, 'the recorder never subscribed'
+        assert salvageable > SALVAGEABLE, f'{salvageable} messages on disk after 30 s'
         process.send_signal(stop)
         output, _ = process.communicate(timeout=20)
     finally:
@@ -182,3 +207,50 @@ def test_split_by_size_reads_back_with_rosbags(tmp_path):
     assert sum(f.message_count for f in metadata.files) == 1000
     with Reader(tmp_path / 'split') as reader:
         assert sum(1 for _ in reader.messages()) == 1000
+
+
+def test_read_bag_merges_files_in_log_time_order_on_every_pass(tmp_path):
+    """Log times going back and forth (and repeating) across chunks and split files: every pass
+    over `messages` is the recorded messages stably sorted by log time (ties in file order)."""
+    from rclpy.serialization import serialize_message
+    writer = BagWriter(tmp_path / 'scrambled', compression='none', chunk_size=2048,
+                       max_bag_size=20_000)
+    topics = ('/stern_plane', '/stern_plane_cmd')
+    for topic in topics:
+        writer.add_topic(topic, 'sensor_msgs/msg/JointState', [])
+    written = []
+    for i in range(1000):
+        log_time = (i * 7919) % 600 * 1000        # i and i + 600 tie
+        data = serialize_message(stern_plane_message(0.001 * i, i))
+        writer.write(topics[i % 2], data, log_time, i)
+        written.append((topics[i % 2], log_time, i, data))
+    writer.close()
+    assert len(mcap_files(tmp_path / 'scrambled')) > 2
+    bag = read_bag(tmp_path / 'scrambled')
+    expected = sorted(written, key=lambda w: w[1])
+    for _ in range(2):
+        assert [(m.topic, m.log_time, m.publish_time, m.data) for m in bag.messages] == expected
+    assert len(bag.messages) == 1000
+    some = bag.messages.select(['/stern_plane_cmd'], first=300_000)
+    wanted = [w for w in expected if w[0] == '/stern_plane_cmd' and w[1] >= 300_000]
+    assert [(m.topic, m.log_time, m.publish_time, m.data) for m in some] == wanted
+    assert len(some) == len(wanted) > 0
+
+
+def test_read_bag_streams_chunk_by_chunk(written_bag, monkeypatch):
+    """A bag recorded in time order: the first message comes after decoding one chunk, and a
+    pass decodes each chunk once."""
+    decoded = []
+
+    def counting(result):
+        for unit in iter_chunks(result):
+            decoded.append(len(unit))
+            yield unit
+    iter_chunks = player.iter_chunks
+    monkeypatch.setattr(player, 'iter_chunks', counting)
+    bag = read_bag(written_bag)
+    messages = iter(bag.messages)
+    first = next(messages)
+    assert first.log_time == 5 and len(decoded) == 1
+    assert 1 + sum(1 for _ in messages) == 2000
+    assert len(decoded) == scan(written_bag / 'bag_0.mcap').chunks and sum(decoded) == 2000

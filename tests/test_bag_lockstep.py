@@ -16,7 +16,7 @@ from auv_bag.bag_info import info_text, load
 from auv_bag.definitions import SUITE_TOPICS, type_hash
 from auv_bag.recorder import BagRecorder
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
-from auv_tools.messages import quaternion_to_pitch, stamp_to_ns
+from auv_ros.messages import quaternion_to_pitch, stamp_to_ns
 from auv_tools.monitor import LoopMonitor
 
 pytestmark = pytest.mark.ros
@@ -25,24 +25,20 @@ ODOMETRY = 'nav_msgs/msg/Odometry'
 
 
 @pytest.fixture(scope='module')
-def recorded(tmp_path_factory):
+def recorded(tmp_path_factory, written_stamps):
     """(bag path, monitor, recorder counts) of one 3 s lockstep run."""
     bag = tmp_path_factory.mktemp('bags') / 'run'
     with loop() as harness:
         recorder = harness.add(BagRecorder, output=bag, chunk_size=16 * 1024,
                                parameter_overrides=[])
+        written = written_stamps(recorder)
         monitor = harness.add(LoopMonitor)
         lockstep_sim(harness, DURATION, lockstep_min_subscribers=2)
         observer_node(harness)
         controller_node(harness)
-        harness.spin_until(lambda: monitor.latest_truth_time() >= DURATION - 1e-9)
-        # The sim has stopped at end_time: wait for the command that answers its last sample
-        # (one callback per spin: under load, a fixed count of spins was not always enough),
-        # then drain what is still in flight.
-        last = round(DURATION * 1e9)
-        harness.spin_until(lambda: last in monitor.command.values, wall_timeout=20.0)
-        for _ in range(20):
-            harness.executor.spin_once(timeout_sec=0.02)
+        # Until the run is over (the command answering the sample at end_time included) and
+        # the recorder has written everything the monitor heard, and the sim's final counters.
+        harness.spin_until(lambda: written.complete(DURATION, monitor))
         summary = recorder.close()
         counts = {t: (c.received, c.written) for t, c in recorder.counts.items()}
     return bag, monitor, counts, summary

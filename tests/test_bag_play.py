@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -25,6 +26,7 @@ from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from auv_bag import player as player_module
 from auv_bag.player import BagPlayer, parse_qos_profiles, playback_qos
 from auv_tools.inprocess import loop
 
@@ -72,14 +74,18 @@ def play(bag, listen=('depth', 'stern_plane_cmd'), **kwargs):
     received: dict[str, list] = {t: [] for t in listen}
     with loop() as harness:
         sink = harness.add(Node, node_name='sink')
+        subscriptions = []
         for topic in listen:
             cls = PointStamped if 'depth' in topic else JointState
-            sink.create_subscription(
+            subscriptions.append(sink.create_subscription(
                 cls, topic, lambda msg, t=topic: received[t].append((time.monotonic(), msg)),
-                1000)
+                1000))
         player = harness.add(BagPlayer, bag=bag, **kwargs)
         assert player.wait_for_subscribers(1, timeout=10.0)
-        time.sleep(0.2)                  # let the reverse discovery settle as well
+        # The reverse discovery as well: each sink subscription on a played topic has matched.
+        played = {p.topic_name for p in player.publishers_by_topic.values()}
+        harness.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in subscriptions
+                                       if s.topic_name in played), wall_timeout=10.0)
         player.start()
         harness.spin_until(lambda: player.done, wall_timeout=30.0)
         expected = len(player.messages)
@@ -174,3 +180,22 @@ def test_cli_plays_bare_mcap_with_clock(rosbags_bag):
     times = [c.clock.sec * 10**9 + c.clock.nanosec for c in clocks]
     assert times == sorted(times) and len(times) > 20
     assert T0 + 10**9 <= times[0] and times[-1] == T0 + (COUNT - 1) * PERIOD_NS
+
+
+def test_stop_during_a_looping_playback_ends_its_reader(rosbags_bag, monkeypatch):
+    """The messages are streamed by a reader thread, a few ahead (fewer than the bag holds, so
+    it is waiting on the playback): stop() in the middle of a looping playback ends the
+    playback and that reader (no thread, no open file left behind)."""
+    monkeypatch.setattr(player_module, 'READ_AHEAD', 8)
+    received: list = []
+    with loop() as harness:
+        sink = harness.add(Node, node_name='stop_sink')
+        sink.create_subscription(PointStamped, 'depth', received.append, 1000)
+        player = harness.add(BagPlayer, bag=rosbags_bag, loop=True, topics=['depth'])
+        assert player.wait_for_subscribers(1, timeout=10.0)
+        player.start()
+        harness.spin_until(lambda: len(received) >= 10, wall_timeout=10.0)
+        assert not player.done                  # looping: it only ends when stopped
+        player.stop()
+        assert player.done and player.error is None
+    assert [t for t in threading.enumerate() if t.name == 'auv_bag_read'] == []

@@ -1,11 +1,12 @@
 """`auv_bag reestimate` on bags recorded in-process from lockstep runs (luenberger on
-remus_thesis, hgo_reduced on remus_min_phase): the observer re-run without DDS reproduces the
-estimates the live observer published in the same run, and the new bag holds them."""
+remus_thesis, hgo_reduced on remus_min_phase): the observer re-run without DDS reproduces, bit
+for bit, the estimates the live observer published in the same run, and the new bag holds them."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
+from typing import Callable
 
 import pytest
 from rosbags.rosbag2 import Reader
@@ -15,7 +16,7 @@ from auv_bag.bagfile import BagError
 from auv_bag.recorder import BagRecorder
 from auv_bag.reestimate import parse_assignments, reestimate
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
-from auv_tools.messages import quaternion_to_pitch
+from auv_ros.messages import odometry_to_state, quaternion_to_pitch, state_to_odometry
 from auv_tools.monitor import LoopMonitor
 
 pytestmark = pytest.mark.ros
@@ -23,18 +24,19 @@ DURATION = 2.0
 TOLERANCE = 1e-9
 
 
-def record(bag, observer: str, profile: str | None) -> LoopMonitor:
-    """One lockstep run recorded by BagRecorder beside a LoopMonitor."""
+def record(bag, observer: str, profile: str | None, watch: Callable) -> LoopMonitor:
+    """One lockstep run recorded by BagRecorder beside a LoopMonitor; `watch` is the
+    written_stamps fixture."""
     common = {'vehicle_profile': profile} if profile else {}
     with loop() as harness:
         recorder = harness.add(BagRecorder, output=bag, parameter_overrides=[])
+        written = watch(recorder)
         monitor = harness.add(LoopMonitor)
         lockstep_sim(harness, DURATION, lockstep_min_subscribers=2, **common)
         observer_node(harness, observer=observer, **common)
         controller_node(harness, **common)
-        harness.spin_until(lambda: monitor.latest_truth_time() >= DURATION - 1e-9)
-        for _ in range(20):
-            harness.executor.spin_once(timeout_sec=0.02)
+        # Until the run is over and the recorder has written all the monitor heard.
+        harness.spin_until(lambda: written.complete(DURATION, monitor))
         recorder.close()
     return monitor
 
@@ -43,10 +45,11 @@ RUNS = [('luenberger', None), ('hgo_reduced', 'remus_min_phase')]
 
 
 @pytest.fixture(scope='module', params=RUNS, ids=[observer for observer, _ in RUNS])
-def recorded(request, tmp_path_factory):
+def recorded(request, tmp_path_factory, written_stamps):
     observer, profile = request.param
     bag = tmp_path_factory.mktemp('reestimate') / f'run_{observer}'
-    return bag, observer, profile or 'remus_thesis', record(bag, observer, profile)
+    monitor = record(bag, observer, profile, written_stamps)
+    return bag, observer, profile or 'remus_thesis', monitor
 
 
 def test_reproduces_live_estimates(recorded, capsys):
@@ -60,9 +63,10 @@ def test_reproduces_live_estimates(recorded, capsys):
     assert len(live) > DURATION * 50
     assert set(result.recorded) == set(live)
     assert set(result.estimates) == set(live)
-    worst = max(abs(a - b) for stamp, value in live.items()
-                for a, b in zip(value, result.estimates[stamp]))
-    assert worst < TOLERANCE
+    # The node's own input handling (EstimatorRunner.on_depth/on_imu/on_command) on the same
+    # inputs: the estimates the live node published, bit for bit through the same message.
+    for stamp, value in live.items():
+        assert odometry_to_state(state_to_odometry(result.estimates[stamp], stamp)) == value
     assert result.max_difference_to_recorded() < TOLERANCE
     rms = result.rms()
     assert set(rms) == {'depth', 'pitch', 'heave_velocity', 'pitch_rate'}

@@ -14,9 +14,9 @@ from rclpy.parameter_client import AsyncParameterClient
 
 from auv_controller_node.laws import LAWS
 from auv_controller_node.node import ControllerNode
-from auv_tools.messages import stamp_to_ns
+from auv_ros.messages import stamp_to_ns
 from auv_tools.monitor import LoopMonitor
-from auv_tools.ros_params import ConfigurationError
+from auv_ros.ros_params import ConfigurationError
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, overrides
 
 pytestmark = pytest.mark.ros
@@ -57,7 +57,7 @@ def test_the_guard_refuses_every_normal_form_law_on_the_non_minimum_phase_vehicl
             assert '+10.8' in result.reason and '-2.163' in result.reason, result.reason
             for valid in ('full_state_smc', 'lqr', 'pole_placement'):
                 assert valid in result.reason
-            assert controller.law.name == 'lqr'
+            assert controller.supervisor.law.name == 'lqr'
         with pytest.raises(ConfigurationError, match='non-minimum phase'):
             harness.add(ControllerNode, parameter_overrides=overrides(
                 {'controller': 'smc', 'use_sim_time': True}))
@@ -73,9 +73,9 @@ def test_the_envelope_switches_to_the_fallback_before_pitch_reaches_90_degrees()
         harness.spin_until(lambda: monitor.latest_truth_time() >= 5.0)
         harness.spin_until(lambda: any(s.level == DiagnosticStatus.WARN
                                        for _, s in monitor.statuses), wall_timeout=10.0)
-        assert controller.law.name == 'lqr' and controller.selected.name == \
+        assert controller.supervisor.law.name == 'lqr' and controller.supervisor.selected.name == \
             'feedback_linearization'
-        switched_ns = controller.fallback_stamp_ns
+        switched_ns = controller.supervisor.fallback_stamp_ns
     stamps, truth = monitor.truth.arrays()
     pitch = np.degrees(np.abs(truth[:, 1]))
     crossed = np.argmax(pitch > 60.0)

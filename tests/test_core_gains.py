@@ -13,7 +13,6 @@ import pytest
 import scipy.signal
 
 from auv_controller_node.laws import LAWS, LawConfigError, make_law
-from auv_model import DivingPlaneModel, load_profile
 from auv_model.analysis import (controllability_matrix, controllability_rank, is_minimum_phase,
                                 observability_matrix, observability_rank,
                                 zero_dynamics_eigenvalues)
@@ -22,20 +21,6 @@ from auv_model.reference import Reference
 
 PLACEMENT_POLES = [-1.0, -2.0, -3.0, -4.0]          # thesis 3.5, (3.17)
 OBSERVER_POLES = [-1.5, -2.5, -3.5, -4.5]           # thesis 3.6.1
-
-
-def _model(name: str) -> DivingPlaneModel:
-    return DivingPlaneModel.from_profile(load_profile(name))
-
-
-@pytest.fixture(scope='module')
-def thesis_model() -> DivingPlaneModel:
-    return _model('remus_thesis')
-
-
-@pytest.fixture(scope='module')
-def thesis_ab(thesis_model: DivingPlaneModel) -> tuple[np.ndarray, np.ndarray]:
-    return thesis_model.linearize()
 
 
 def _sorted_real(values: np.ndarray) -> np.ndarray:
@@ -173,12 +158,10 @@ def test_open_loop_eigenvalues_unstable(thesis_ab) -> None:
     assert max(roots) > 0.0
 
 
-@pytest.mark.parametrize('profile', ['remus_thesis', 'remus_min_phase'])
-def test_controllable_and_observable(profile: str) -> None:
+def test_controllable_and_observable(any_model) -> None:
     """Rank 4 (thesis 3.4.1 / 3.4.2)."""
-    model = _model(profile)
-    a, b = model.linearize()
-    c = model.C
+    a, b = any_model.linearize()
+    c = any_model.C
     assert controllability_rank(a, b) == 4
     assert observability_rank(a, c) == 4
     ctrb = controllability_matrix(a, b)
@@ -193,9 +176,9 @@ def test_controllable_and_observable(profile: str) -> None:
     # notes section 2: Muud = +6.15 -> -0.92 and -9.37 (minimum phase)
     ('remus_min_phase', [-0.92, -9.37], [0.005, 0.005], True),
 ])
-def test_zero_dynamics(profile: str, expected: list[float], tolerance: list[float],
+def test_zero_dynamics(model_of, profile: str, expected: list[float], tolerance: list[float],
                        minimum_phase: bool) -> None:
-    model = _model(profile)
+    model = model_of(profile)
     a, b = model.linearize()
     c = model.C
     zeros = np.asarray(zero_dynamics_eigenvalues(a, b, c))
@@ -263,12 +246,12 @@ def test_ackermann_rejects_uncontrollable_pair() -> None:
 @pytest.mark.parametrize('name, params, fragment', [
     ('pole_placement', {'poles': [-1.0, -2.0, -3.0, 0.0]}, '< 0'),
     ('pole_placement', {'poles': [-1.0, -2.0, 1.0, -3.0]}, '< 0'),
-    ('pole_placement', {'poles': [-1.0, -2.0]}, 'give 4 real numbers'),
+    ('pole_placement', {'poles': [-1.0, -2.0]}, 'expected 4 poles'),
     ('pole_placement', {'poles': [-1.0, float('nan'), -3.0, -4.0]}, 'finite'),
     ('lqr', {'q_diagonal': [1.0, 1.0, -1.0, 1.0]}, '>= 0'),
     ('lqr', {'q_diagonal': [1.0, 1.0, 1.0]}, 'expected 4'),
-    ('lqr', {'r': 0.0}, '> 0'),
-    ('lqr', {'r': -2.0}, '> 0'),
+    ('lqr', {'r': 0.0}, 'in [1e-09, 1e+09]'),
+    ('lqr', {'r': -2.0}, 'in [1e-09, 1e+09]'),
 ])
 def test_laws_reject_bad_parameters(thesis_model, name: str, params: dict,
                                     fragment: str) -> None:

@@ -12,21 +12,17 @@ import pytest
 import scipy.linalg
 
 from auv_controller_node.laws import make_law
-from auv_model import DivingPlaneModel, Measurement, load_profile
+from auv_model import Measurement
 from auv_model.reference import Reference
 from auv_observer_node.observers import (OBSERVERS, ObserverConfigError, default_parameters,
                                          make_observer)
 from auv_observer_node.observers.base import StateObserver
-from auv_observer_node.observers.hgo_common import check_array, check_eps, matched_gain
+from auv_observer_node.observers.hgo_common import matched_gain
 from auv_sim_node.plant import PlantConfig, PlantSimulator
 
 PERIOD = 0.01                      # s, the node's default rate (100 Hz)
 PROFILES = ('remus_thesis', 'remus_min_phase')
 HGO = ('hgo_reduced', 'hgo_full')
-
-
-def vehicle(profile: str) -> DivingPlaneModel:
-    return DivingPlaneModel.from_profile(load_profile(profile))
 
 
 def depth_rate(x: np.ndarray, u: float) -> np.ndarray:
@@ -82,11 +78,11 @@ def closed_loop(observer: StateObserver, x0: tuple[float, ...],
 
 @pytest.mark.parametrize('poles', [[-3.0, -5.0, -7.0, -11.0], [-20.0, -20.0, -20.0, -20.0],
                                    [-4.0 + 3.0j, -4.0 - 3.0j, -9.0, -30.0]])
-def test_matched_gain_places_the_sampled_poles(poles: list[complex]) -> None:
+def test_matched_gain_places_the_sampled_poles(thesis_ab, poles: list[complex]) -> None:
     """eig((I - L C) Phi) = exp(p dt) on the sampled linearised plant (thesis 3.6, which is
     unstable and non-minimum phase); compared as characteristic polynomials, which are well
     conditioned where repeated eigenvalues are not."""
-    a, _ = vehicle('remus_thesis').linearize()
+    a, _ = thesis_ab
     phi = scipy.linalg.expm(a * PERIOD)
     c = np.array([[1.0, 0.0, 0.0, 0.0]])
     gain = matched_gain(phi, c, np.array(poles), PERIOD)
@@ -96,27 +92,14 @@ def test_matched_gain_places_the_sampled_poles(poles: list[complex]) -> None:
                                atol=1e-9)
 
 
-def test_checks_name_the_parameter_and_what_is_valid() -> None:
-    for value in (0.0, -0.01, math.nan, math.inf, 'x', True):
-        with pytest.raises(ObserverConfigError, match=r'hgo_x\.eps .*finite number > 0'):
-            check_eps('hgo_x', value)
-    assert check_eps('hgo_x', 1) == 1.0
-    for value in ([1.0], [1.0, 0.0], [1.0, -2.0], [1.0, math.nan], 'ab', [[1.0, 2.0]]):
-        with pytest.raises(ObserverConfigError, match=r'hgo_x\.saturation .*2 finite '
-                           r'numbers > 0 \(depth, rate\)|must be 2 numbers'):
-            check_array('hgo_x', 'saturation', value, ('depth', 'rate'))
-
-
-@pytest.mark.parametrize('profile', PROFILES)
 @pytest.mark.parametrize('name', HGO)
-def test_defaults_build_at_every_node_rate(profile: str, name: str) -> None:
+def test_defaults_build_at_every_node_rate(any_model, name: str) -> None:
     """The node builds every observer with its defaults at startup (publish_rate 1..2000 Hz):
     the implemented one-step map (central differences of update() at the origin) is stable
     and equals the designed (I - L C) Phi, whose spectral radius is max |exp(p dt)|."""
     assert name in OBSERVERS
-    model = vehicle(profile)
     for rate in (1.0, 10.0, 100.0, 2000.0):
-        observer = make_observer(name, model, 1.0 / rate)
+        observer = make_observer(name, any_model, 1.0 / rate)
         dt = 1.0 / rate
         design = (np.eye(observer.state_size)
                   - np.outer(observer.gain(dt), observer._output_row())) \
@@ -130,16 +113,15 @@ def test_defaults_build_at_every_node_rate(profile: str, name: str) -> None:
 
 
 @pytest.mark.parametrize('name', HGO)
-def test_every_eps_in_range_is_stable_at_100_hz(name: str) -> None:
+def test_every_eps_in_range_is_stable_at_100_hz(thesis_model, name: str) -> None:
     """Stable for eps from the ParamSpec minimum (1e-4) to its maximum (1) at 100 Hz, the
     thesis's 0.001..0.05 included: no eps in the range has to be refused."""
     spec = next(s for s in OBSERVERS[name].parameters if s.name == 'eps')
-    model = vehicle('remus_thesis')
     for eps in (spec.minimum, 0.001, 0.005, 0.05, spec.maximum):
-        observer = make_observer(name, model, PERIOD, {'eps': eps})
+        observer = make_observer(name, thesis_model, PERIOD, {'eps': eps})
         design = (np.eye(observer.state_size)
                   - np.outer(observer.gain(PERIOD), observer._output_row())) \
             @ observer.linear_prediction(PERIOD)
         assert np.max(np.abs(np.linalg.eigvals(design))) < 1.0
     with pytest.raises(ObserverConfigError, match='sample period'):
-        make_observer(name, model, 0.0)
+        make_observer(name, thesis_model, 0.0)

@@ -12,17 +12,17 @@ import pytest
 from auv_model import Measurement
 from auv_model.analysis import zero_dynamics_eigenvalues
 from auv_observer_node.observers import ObserverConfigError, make_observer
-from test_core_hgo_common import PERIOD, PROFILES, Trace, closed_loop, vehicle
+from test_core_hgo_common import PERIOD, PROFILES, Trace, closed_loop
 
 X0 = (1.0, 0.0, 0.0, 0.0)
 WRONG = [0.9, 0.1, 0.1, -0.1]       # 0.1 m, 0.1 rad, 0.1 m/s, -0.1 rad/s off
 C_NF = np.array([[0.0, 0.0, 1.0, 0.0]])    # y = xi1 (4.23)
 
 
-def test_thesis_coefficients_are_rejected_with_the_roots() -> None:
+def test_thesis_coefficients_are_rejected_with_the_roots(thesis_model) -> None:
     """a = 1, 2, 3, 4 (4.97): s^4 + s^3 + 2 s^2 + 3 s + 4 has roots 0.5085 +- 1.445j."""
     with pytest.raises(ObserverConfigError) as info:
-        make_observer('hgo_full', vehicle('remus_thesis'), PERIOD,
+        make_observer('hgo_full', thesis_model, PERIOD,
                       {'coefficients': [1.0, 2.0, 3.0, 4.0]})
     message = str(info.value)
     assert 'hgo_full.coefficients' in message and 'not Hurwitz' in message
@@ -31,25 +31,25 @@ def test_thesis_coefficients_are_rejected_with_the_roots() -> None:
 
 
 @pytest.mark.parametrize('params, match', [
-    ({'coefficients': [4.0, 6.0, 4.0]}, r'hgo_full\.coefficients .*4 finite numbers > 0'),
+    ({'coefficients': [4.0, 6.0, 4.0]}, r'hgo_full\.coefficients .*expected 4 coefficients'),
     ({'coefficients': [4.0, 6.0, 4.0, 1.0, 1.0]}, r'hgo_full\.coefficients'),
     ({'coefficients': [4.0, 6.0, 0.0, 1.0]}, r'hgo_full\.coefficients'),
     ({'coefficients': [1.0, 1.0, 1.0, 1.0]}, r'hgo_full\.coefficients .*not Hurwitz'),
-    ({'eps': 0.0}, r'hgo_full\.eps .*> 0'),
-    ({'eps': -0.05}, r'hgo_full\.eps .*> 0'),
+    ({'eps': 0.0}, r'hgo_full\.eps .*in \[0\.0001, 1\]'),
+    ({'eps': -0.05}, r'hgo_full\.eps .*in \[0\.0001, 1\]'),
     ({'eps': math.inf}, r'hgo_full\.eps'),
     ({'saturation': [1000.0, 1.0, 2.0]}, r'hgo_full\.saturation'),
     ({'saturation': [1000.0, math.pi / 2.0, 2.0, 2.0]}, r'hgo_full\.saturation.*< pi/2'),
 ])
-def test_rejects_unusable_parameters(params: dict, match: str) -> None:
+def test_rejects_unusable_parameters(thesis_model, params: dict, match: str) -> None:
     with pytest.raises(ObserverConfigError, match=match):
-        make_observer('hgo_full', vehicle('remus_thesis'), PERIOD, params)
+        make_observer('hgo_full', thesis_model, PERIOD, params)
 
 
-def test_defaults() -> None:
+def test_defaults(thesis_model) -> None:
     """Binomial (s + 1)^4 scaled by eps = 0.05: four poles at -20 1/s, exp(-0.2) = 0.819
     per 10 ms sample; from depth alone."""
-    observer = make_observer('hgo_full', vehicle('remus_thesis'), PERIOD)
+    observer = make_observer('hgo_full', thesis_model, PERIOD)
     assert not observer.uses_imu
     np.testing.assert_array_equal(observer.coefficients, [4.0, 6.0, 4.0, 1.0])
     np.testing.assert_allclose(observer.alpha, [80.0, 2400.0, 32000.0, 160000.0])
@@ -60,7 +60,7 @@ def test_defaults() -> None:
 
 
 @pytest.mark.parametrize('profile', PROFILES)
-def test_printed_injection_against_the_implemented_one(profile: str) -> None:
+def test_printed_injection_against_the_implemented_one(model_of, profile: str) -> None:
     """Linearised at the origin, 4.97 as printed has the error matrix A_nf - alpha C (alpha_i
     into eta1', eta2', xi1', xi2'). Its characteristic polynomial is not the a-polynomial:
     as eps -> 0 two eigenvalues go to -inf with xi and the other two tend to the zero
@@ -69,7 +69,7 @@ def test_printed_injection_against_the_implemented_one(profile: str) -> None:
     (zero dynamics +10.80, -2.16): unstable for every eps; remus_min_phase: stable, but the slowest
     eigenvalue is -0.99 at eps = 0.05 (zero dynamics -9.37, -0.92), not -20. The implemented
     gain gives exactly s^4 + alpha1 s^3 + ... + alpha4 on both."""
-    model = vehicle(profile)
+    model = model_of(profile)
     a, b = model.linearize()
     zeros = np.real(zero_dynamics_eigenvalues(a, b, model.C))
     slowest = {}
@@ -93,12 +93,12 @@ def test_printed_injection_against_the_implemented_one(profile: str) -> None:
 
 
 @pytest.mark.parametrize('profile, settle', [('remus_min_phase', 2.94), ('remus_thesis', 2.05)])
-def test_output_feedback_lqr_converges(profile: str, settle: float) -> None:
+def test_output_feedback_lqr_converges(model_of, profile: str, settle: float) -> None:
     """LQR of the profile on the estimate, plant from 1 m, estimate [0.1 m, 0.1 rad, 0.1 m/s,
     -0.1 rad/s] off, depth only (no imu values). Measured: error < 1e-6 from `settle` s on
     (2.94 s, 2.05 s), 4.4e-15 / 5.0e-15 at 5 s; depth 5.6e-4 m / 3.7e-5 m at 20 s. The
     estimate never leaves the saturation bounds."""
-    observer = make_observer('hgo_full', vehicle(profile), PERIOD)
+    observer = make_observer('hgo_full', model_of(profile), PERIOD)
     trace = closed_loop(observer, X0, WRONG, 20.0)
     error = trace.error().max(axis=1)
     assert np.max(error[Trace.index(settle + 0.5):]) < 1e-6
@@ -107,26 +107,24 @@ def test_output_feedback_lqr_converges(profile: str, settle: float) -> None:
     assert abs(trace.x[-1, 0]) < 1e-3                     # measured 5.6e-4 / 3.7e-5
 
 
-@pytest.mark.parametrize('profile', PROFILES)
-def test_stable_at_100_hz_for_the_smallest_thesis_eps(profile: str) -> None:
+def test_stable_at_100_hz_for_the_smallest_thesis_eps(any_model) -> None:
     """eps = 0.001 (poles -1000 1/s, 10 x the 100 Hz sample rate; spectral radius measured
     9.3e-4 / 7.1e-4): from a small error [0.01 m, 0.01 rad, 0.01 m/s, 0] the estimate error
     is < 1e-6 after 0.47 s / 0.12 s (measured, LQR on the estimate); what remains after 1 s,
     3.1e-10 / 1.2e-9, is rounding amplified by the near-deadbeat gains (|L| ~ 1e6)."""
-    observer = make_observer('hgo_full', vehicle(profile), PERIOD, {'eps': 0.001})
+    observer = make_observer('hgo_full', any_model, PERIOD, {'eps': 0.001})
     assert observer.spectral_radius < 2e-3
     trace = closed_loop(observer, X0, [0.99, 0.01, 0.01, 0.0], 3.0)
     assert np.max(trace.error()[Trace.index(1.0):]) < 1e-7
 
 
-@pytest.mark.parametrize('profile', PROFILES)
-def test_peaking_is_clipped_in_the_estimate_only(profile: str) -> None:
+def test_peaking_is_clipped_in_the_estimate_only(any_model) -> None:
     """eps = 0.005 from [0.5 m, 0.2 rad, 0.3 m/s, -0.1 rad/s] off: the internal eta2 peaks
     above 1e6 (measured 1.3e6 / 1.1e6) and the internal pitch eta1 above 5e4 rad, far out of
     the bounds, while the estimate stays inside [1000 m, 1 rad, 2 m/s, 2 rad/s]; the error
     is < 1e-6 after 0.86 s / 0.67 s and 1.3e-10 / 7.4e-11 after 1.2 s (measured, true-state
     LQR)."""
-    observer = make_observer('hgo_full', vehicle(profile), PERIOD, {'eps': 0.005})
+    observer = make_observer('hgo_full', any_model, PERIOD, {'eps': 0.005})
     trace = closed_loop(observer, X0, [0.5, 0.2, 0.3, -0.1], 2.0, feedback='true')
     assert np.max(np.abs(trace.internal[:, 1])) > 1e6
     assert np.max(np.abs(trace.internal[:, 0])) > 5e4
@@ -134,8 +132,8 @@ def test_peaking_is_clipped_in_the_estimate_only(profile: str) -> None:
     assert np.max(trace.error()[Trace.index(1.2):]) < 1e-8
 
 
-def test_reset_from_the_measurement_or_the_initial_estimate() -> None:
-    observer = make_observer('hgo_full', vehicle('remus_thesis'), PERIOD)
+def test_reset_from_the_measurement_or_the_initial_estimate(thesis_model) -> None:
+    observer = make_observer('hgo_full', thesis_model, PERIOD)
     observer.reset(Measurement(4.0, math.nan, math.nan), None)
     np.testing.assert_allclose(observer.estimate(), [4.0, 0.0, 0.0, 0.0], atol=1e-15)
     x0 = np.array([3.0, 0.1, 0.2, -0.3])

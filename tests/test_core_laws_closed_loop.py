@@ -56,20 +56,6 @@ def simulate(law: ControlLaw, plant: DivingPlaneModel, x0, duration: float,
     return Run(np.arange(len(x)) * PERIOD, x, np.array(commands))
 
 
-def _model(name: str) -> DivingPlaneModel:
-    return DivingPlaneModel.from_profile(load_profile(name))
-
-
-@pytest.fixture(scope='module')
-def min_phase() -> DivingPlaneModel:
-    return _model('remus_min_phase')
-
-
-@pytest.fixture(scope='module')
-def thesis() -> DivingPlaneModel:
-    return _model('remus_thesis')
-
-
 # --- Every normal-form law on the minimum-phase vehicle -------------------------------------
 
 # law: (|z| < 2 cm for t >= T [s], overshoot bound %, |pitch| bound deg). Measured from X0:
@@ -96,9 +82,10 @@ CONVERGENCE = {
 
 
 @pytest.mark.parametrize('name', sorted(CONVERGENCE))
-def test_normal_form_law_converges_on_min_phase(name: str, min_phase: DivingPlaneModel) -> None:
+def test_normal_form_law_converges_on_min_phase(name: str,
+                                                min_phase_model: DivingPlaneModel) -> None:
     settle, overshoot_bound, pitch_bound = CONVERGENCE[name]
-    run = simulate(make_law(name, min_phase), min_phase, X0, settle + 1.0)
+    run = simulate(make_law(name, min_phase_model), min_phase_model, X0, settle + 1.0)
     z = run.x[:, 0]
     assert np.max(np.abs(z[run.t >= settle])) < BAND
     assert settling_time(run.t, z, 0.0) <= settle
@@ -106,13 +93,13 @@ def test_normal_form_law_converges_on_min_phase(name: str, min_phase: DivingPlan
     assert math.degrees(np.max(np.abs(run.x[:, 1]))) < pitch_bound
 
 
-def test_inverse_optimal_overshoot_is_that_of_s2_s_1(min_phase: DivingPlaneModel) -> None:
+def test_inverse_optimal_overshoot_is_that_of_s2_s_1(min_phase_model: DivingPlaneModel) -> None:
     """v = -xi1 - xi2 makes depth obey s^2 + s + 1 exactly (zeta = 0.5): overshoot
     exp(-pi zeta / sqrt(1 - zeta^2)) = 16.3 %, not the < 0.6 % the thesis reports (4.6.2)."""
     roots = np.roots([1.0, 1.0, 1.0])
     zeta = -np.real(roots[0]) / abs(roots[0])
     expected = 100.0 * math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta ** 2))
-    run = simulate(make_law('inverse_optimal', min_phase), min_phase, X0, 5.0)
+    run = simulate(make_law('inverse_optimal', min_phase_model), min_phase_model, X0, 5.0)
     assert overshoot_percent(run.x[:, 0], 0.0) == pytest.approx(expected, abs=0.1)
 
 
@@ -127,11 +114,12 @@ class _Printed429(ControlLaw):
         return -lf2_h / lg_lf_h - 8.0 * (x[0] - reference.depth) - 6.0 * lf_h
 
 
-def test_printed_4_29_diverges_on_min_phase(min_phase: DivingPlaneModel) -> None:
+def test_printed_4_29_diverges_on_min_phase(min_phase_model: DivingPlaneModel) -> None:
     """The printed form gives xi2' = B31 cos(x2) (-f1 xi1 - f2 xi2): with B31 < 0 that is
     positive feedback. Measured: depth runs from 1 m to 1.94 m while |pitch| passes 60 deg at
     1.37 s; the divided form (feedback_linearization) settles in 2.3 s."""
-    run = simulate(_Printed429(min_phase, {}), min_phase, X0, 3.0, stop_pitch=math.radians(60))
+    run = simulate(_Printed429(min_phase_model, {}), min_phase_model, X0, 3.0,
+                   stop_pitch=math.radians(60))
     assert run.t[-1] < 2.0
     assert run.x[-1, 0] > 1.5
 
@@ -146,9 +134,9 @@ FULL_STATE = {'pole_placement': (5.5, 1.0), 'lqr': (9.0, 6.0), 'full_state_smc':
 
 
 @pytest.mark.parametrize('name', sorted(FULL_STATE))
-def test_full_state_law_stabilises_remus_thesis(name: str, thesis: DivingPlaneModel) -> None:
+def test_full_state_law_stabilises_remus_thesis(name: str, thesis_model: DivingPlaneModel) -> None:
     settle, overshoot_bound = FULL_STATE[name]
-    run = simulate(make_law(name, thesis), thesis, X0, settle + 1.0)
+    run = simulate(make_law(name, thesis_model), thesis_model, X0, settle + 1.0)
     z = run.x[:, 0]
     assert np.max(np.abs(z[run.t >= settle])) < BAND
     assert overshoot_percent(z, 0.0) <= overshoot_bound
@@ -156,9 +144,9 @@ def test_full_state_law_stabilises_remus_thesis(name: str, thesis: DivingPlaneMo
     assert np.max(np.abs(run.x[-1, 1:])) < 0.01
 
 
-def test_full_state_smc_stabilises_min_phase_too(min_phase: DivingPlaneModel) -> None:
+def test_full_state_smc_stabilises_min_phase_too(min_phase_model: DivingPlaneModel) -> None:
     """It does not rely on the zero dynamics: measured 2 % settling 2.45 s on remus_min_phase."""
-    run = simulate(make_law('full_state_smc', min_phase), min_phase, X0, 4.0)
+    run = simulate(make_law('full_state_smc', min_phase_model), min_phase_model, X0, 4.0)
     assert np.max(np.abs(run.x[run.t >= 3.0, 0])) < BAND
 
 
@@ -170,9 +158,9 @@ def test_full_state_smc_stabilises_min_phase_too(min_phase: DivingPlaneModel) ->
 # less than 6 cm by then and the stern plane has reached 800-1600 rad.
 @pytest.mark.parametrize('name', sorted(CONVERGENCE))
 def test_normal_form_law_loses_pitch_on_remus_thesis(name: str,
-                                                     thesis: DivingPlaneModel) -> None:
+                                                     thesis_model: DivingPlaneModel) -> None:
     limit = math.radians(60.0)
-    run = simulate(make_law(name, thesis), thesis, X0, 1.0, stop_pitch=limit)
+    run = simulate(make_law(name, thesis_model), thesis_model, X0, 1.0, stop_pitch=limit)
     assert abs(run.x[-1, 1]) > limit
     assert run.t[-1] < 0.5
     assert np.max(np.abs(run.x[:, 0] - 1.0)) < 0.1       # depth barely moved: it "holds" depth
@@ -192,12 +180,13 @@ SEEDS = (1, 2, 3, 4, 5)
 
 
 @pytest.mark.parametrize('name', sorted(ROBUST))
-def test_robust_laws_converge_under_uncertainty(name: str, min_phase: DivingPlaneModel) -> None:
+def test_robust_laws_converge_under_uncertainty(name: str,
+                                                min_phase_model: DivingPlaneModel) -> None:
     """Input uncertainty uniform in +-0.1 rad (redrawn every period) and +-20 % on the
     hydrodynamic coefficients; the law keeps the nominal model. Measured 2 % settling over
     seeds 1-5: smc 10.51-10.83 s, optimal_smc 10.53-10.77 s, lyapunov_redesign 6.60-6.67 s
     (nominal: 10.65, 10.64, 6.63 s); max |pitch| 11.2, 12.0, 22.2 deg."""
-    law = make_law(name, min_phase)
+    law = make_law(name, min_phase_model)
     settle = ROBUST[name]
     for seed in SEEDS:
         config = PlantConfig(input_uncertainty=0.1, seed=seed)
@@ -215,8 +204,8 @@ RESIDUAL = {'smc': 1.0e-3, 'optimal_smc': 1.0e-3, 'lyapunov_redesign': 5.0e-4}
 
 
 @pytest.mark.parametrize('name', sorted(RESIDUAL))
-def test_input_uncertainty_residual(name: str, min_phase: DivingPlaneModel) -> None:
-    law = make_law(name, min_phase)
+def test_input_uncertainty_residual(name: str, min_phase_model: DivingPlaneModel) -> None:
+    law = make_law(name, min_phase_model)
     for seed in SEEDS:
         config = PlantConfig(input_uncertainty=0.1, seed=seed)
         run = simulate(law, _uncertain_plant(seed), (0.0, 0.0, 0.0, 0.0), 6.0, config)
@@ -242,12 +231,12 @@ def _tracking_error(run: Run) -> np.ndarray:
 
 @pytest.mark.parametrize('uncertainty, seed', [(0.0, 0), (0.1, 3)])
 def test_robust_optimal_tracking_follows_a_sine(uncertainty: float, seed: int,
-                                                min_phase: DivingPlaneModel) -> None:
+                                                min_phase_model: DivingPlaneModel) -> None:
     """From rest at 0 m (e2(0) = -A w): the initial error peaks at 6.2 % of A and is within 1 %
     after 4.1 s; from 15 s to 30 s max |e| / A measured 0.0017 % nominal and 0.018 % with
     0.1 rad input uncertainty (0.58 % / 0.59 % from 5 s), inside the thesis's +-1 %."""
-    law = make_law('robust_optimal_tracking', min_phase)
-    run = simulate(law, min_phase, (0.0, 0.0, 0.0, 0.0), 30.0,
+    law = make_law('robust_optimal_tracking', min_phase_model)
+    run = simulate(law, min_phase_model, (0.0, 0.0, 0.0, 0.0), 30.0,
                    PlantConfig(input_uncertainty=uncertainty, seed=seed), sine)
     error = np.abs(_tracking_error(run)) / AMPLITUDE
     assert np.max(error[run.t >= 5.0]) < 0.01
@@ -256,11 +245,11 @@ def test_robust_optimal_tracking_follows_a_sine(uncertainty: float, seed: int,
 
 
 def test_printed_4_91_without_reference_derivatives_does_not_track(
-        min_phase: DivingPlaneModel) -> None:
+        min_phase_model: DivingPlaneModel) -> None:
     """(4.91) as printed uses xi2 (not xi2 - r') and no r'': the same law fed r only lags the
     sine by 55 % of A (measured, 15-30 s), far outside the claimed +-1 %."""
-    law = make_law('robust_optimal_tracking', min_phase)
-    run = simulate(law, min_phase, (0.0, 0.0, 0.0, 0.0), 30.0,
+    law = make_law('robust_optimal_tracking', min_phase_model)
+    run = simulate(law, min_phase_model, (0.0, 0.0, 0.0, 0.0), 30.0,
                    reference=lambda t: Reference(sine(t).depth))
     error = np.abs(_tracking_error(run)) / AMPLITUDE
     assert np.max(error[run.t >= 15.0]) > 0.3

@@ -18,33 +18,19 @@ from auv_controller_node.laws.feedback_linearization import FeedbackLinearizatio
 from auv_controller_node.laws.normal_form_laws import (DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B,
                                                        NormalFormLaw, sat,
                                                        sontag_double_integrator)
-from auv_model import DivingPlaneModel, load_profile
+from auv_model import DivingPlaneModel
 from auv_model.analysis import zero_dynamics_eigenvalues
 from auv_model.design import DesignError, sliding_surface
 from auv_model.normal_form import (from_normal_form, lie_derivatives, normal_form_rhs,
                                    to_normal_form)
 from auv_model.params import ParamSpec
 from auv_model.reference import Reference
+from auv_observer_node.observers import OBSERVERS, ObserverConfigError, make_observer
 
-PROFILES = ('remus_thesis', 'remus_min_phase')
 NORMAL_FORM_LAWS = ('feedback_linearization', 'smc', 'feedback_linearization_smc', 'optimal',
                     'optimal_smc', 'lyapunov_redesign', 'inverse_optimal',
                     'robust_optimal_tracking')
 CHAPTER_4_LAWS = NORMAL_FORM_LAWS + ('full_state_smc',)
-
-
-def _model(name: str) -> DivingPlaneModel:
-    return DivingPlaneModel.from_profile(load_profile(name))
-
-
-@pytest.fixture(scope='module', params=PROFILES)
-def any_model(request) -> DivingPlaneModel:
-    return _model(request.param)
-
-
-@pytest.fixture(scope='module')
-def min_phase() -> DivingPlaneModel:
-    return _model('remus_min_phase')
 
 
 def _random_states(rng: np.random.Generator, count: int) -> list[np.ndarray]:
@@ -65,18 +51,13 @@ def test_every_chapter_4_law_is_registered_with_its_flags() -> None:
     assert not LAWS['full_state_smc'].divides_by_cos_pitch
 
 
-@pytest.mark.parametrize('name', CHAPTER_4_LAWS)
+@pytest.mark.parametrize('name', LAWS)
 def test_defaults_construct_on_both_profiles(name: str, any_model: DivingPlaneModel) -> None:
-    """The node builds every law at start-up on either profile, so defaults must be valid."""
+    """The node builds every law at start-up on either profile, so defaults must be valid
+    (ParamSpec itself refuses a default outside its kind, range or length)."""
     specs = LAWS[name].parameters
-    assert all(isinstance(s, ParamSpec) for s in specs)
+    assert all(isinstance(s, ParamSpec) and s.description for s in specs)
     assert len({s.name for s in specs}) == len(specs)
-    for spec in specs:
-        assert spec.description
-        if spec.minimum is not None:
-            assert spec.default >= spec.minimum
-        if spec.maximum is not None:
-            assert spec.default <= spec.maximum
     law = make_law(name, any_model)
     assert law.describe().startswith(name)
     d = law.command(np.array([1.0, 0.05, 0.1, -0.02]), Reference(0.5))
@@ -134,10 +115,10 @@ def test_linearised_zero_dynamics_of_the_c_form(any_model: DivingPlaneModel) -> 
     np.testing.assert_allclose(ours, expected, rtol=1e-6, atol=1e-6)
 
 
-def test_zero_dynamics_sign_per_profile() -> None:
+def test_zero_dynamics_sign_per_profile(model_of) -> None:
     """remus_thesis: one unstable zero (non-minimum phase); remus_min_phase: both stable."""
     for name, stable in (('remus_thesis', False), ('remus_min_phase', True)):
-        model = _model(name)
+        model = model_of(name)
         a, b = model.linearize()
         zeros = np.real(zero_dynamics_eigenvalues(a, b, model.C))
         assert bool(np.all(zeros < 0.0)) is stable, (name, zeros)
@@ -145,8 +126,8 @@ def test_zero_dynamics_sign_per_profile() -> None:
 
 # --- Designed gains against the thesis ------------------------------------------------------
 
-def test_optimal_gain_matches_thesis_4_50(min_phase: DivingPlaneModel) -> None:
-    law = make_law('optimal', min_phase)
+def test_optimal_gain_matches_thesis_4_50(min_phase_model: DivingPlaneModel) -> None:
+    law = make_law('optimal', min_phase_model)
     np.testing.assert_allclose(law.gain, [0.316, 0.856], atol=1e-3)
     # Closed form of the double-integrator ARE with Q = diag(q1, q2), R = 1.
     np.testing.assert_allclose(law.gain, [math.sqrt(0.1), math.sqrt(0.1 + 2 * math.sqrt(0.1))],
@@ -157,11 +138,12 @@ def test_optimal_gain_matches_thesis_4_50(min_phase: DivingPlaneModel) -> None:
     residual = a.T @ p + p @ a - p @ b @ b.T @ p / r + q
     assert np.max(np.abs(residual)) < 1e-10
     np.testing.assert_allclose(law.gain, (b.T @ p)[0] / r, atol=1e-12)
-    assert make_law('optimal_smc', min_phase).gain == pytest.approx(law.gain, abs=1e-12)
+    assert make_law('optimal_smc', min_phase_model).gain == pytest.approx(law.gain, abs=1e-12)
 
 
-def test_lyapunov_redesign_design_matches_thesis_4_74_4_76(min_phase: DivingPlaneModel) -> None:
-    law = make_law('lyapunov_redesign', min_phase)
+def test_lyapunov_redesign_design_matches_thesis_4_74_4_76(
+        min_phase_model: DivingPlaneModel) -> None:
+    law = make_law('lyapunov_redesign', min_phase_model)
     np.testing.assert_allclose(np.linalg.eigvalsh(law.riccati), [0.732, 2.732], atol=1e-3)
     np.testing.assert_allclose(law.riccati, [[math.sqrt(3), 1.0], [1.0, math.sqrt(3)]],
                                atol=1e-9)                           # closed form, Q = I
@@ -179,25 +161,26 @@ def test_lyapunov_redesign_design_matches_thesis_4_74_4_76(min_phase: DivingPlan
     assert law.eps > law.epsilon_bound
 
 
-def test_riccati_nominal_is_the_one_v_certifies(min_phase: DivingPlaneModel) -> None:
+def test_riccati_nominal_is_the_one_v_certifies(min_phase_model: DivingPlaneModel) -> None:
     """V = xi^T P xi decreases along psi = -B^T P xi with V' <= -|xi|^2 (alpha3 = r^2 of 4.75),
     but not along the f1 = 8, f2 = 6 law of 4.29 (indefinite): hence the default nominal and
     the Lyapunov-equation P for nominal feedback_linearization."""
-    law = make_law('lyapunov_redesign', min_phase)
+    law = make_law('lyapunov_redesign', min_phase_model)
     a, b, p = DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B, law.riccati
     lqr_closed = a - b @ law.nominal_gain[None, :]
     derivative = lqr_closed.T @ p + p @ lqr_closed
     assert np.max(np.linalg.eigvalsh(derivative + np.eye(2))) < 1e-9
     fl_closed = a - b @ np.array([[8.0, 6.0]])
     assert np.max(np.linalg.eigvalsh(fl_closed.T @ p + p @ fl_closed)) > 0.0
-    fl = make_law('lyapunov_redesign', min_phase, {'nominal': 'feedback_linearization'})
+    fl = make_law('lyapunov_redesign', min_phase_model, {'nominal': 'feedback_linearization'})
     np.testing.assert_allclose(fl.nominal_gain, [8.0, 6.0])
     residual = fl_closed.T @ fl.riccati + fl.riccati @ fl_closed + np.eye(2)
     assert np.max(np.abs(residual)) < 1e-10
 
 
-def test_lyapunov_redesign_term_is_continuous_and_bounded(min_phase: DivingPlaneModel) -> None:
-    law = make_law('lyapunov_redesign', min_phase)
+def test_lyapunov_redesign_term_is_continuous_and_bounded(
+        min_phase_model: DivingPlaneModel) -> None:
+    law = make_law('lyapunov_redesign', min_phase_model)
     rng = np.random.default_rng(43)
     for _ in range(200):
         xi = rng.normal(size=2) * rng.choice([1e-3, 0.1, 3.0])
@@ -249,9 +232,9 @@ def test_sliding_surface_design_rejects_bad_poles(any_model: DivingPlaneModel) -
 # --- The formulas of the outer laws ---------------------------------------------------------
 
 def test_inverse_optimal_with_the_thesis_q_is_minus_xi1_minus_xi2(
-        min_phase: DivingPlaneModel) -> None:
+        min_phase_model: DivingPlaneModel) -> None:
     """Sontag's formula with q = xi2^2 - xi1^2 evaluates to v = -xi1 - xi2 (4.89)."""
-    law = make_law('inverse_optimal', min_phase)
+    law = make_law('inverse_optimal', min_phase_model)
     rng = np.random.default_rng(44)
     for _ in range(2000):
         xi = rng.normal(size=2) * rng.choice([1e-3, 1.0, 30.0])
@@ -284,8 +267,8 @@ def test_sontag_formula_meets_its_definition() -> None:
     ('robust_optimal_tracking', lambda xi: -xi[0] - xi[1]),
 ])
 def test_sliding_laws_evaluate_thesis_4_48_to_4_51_and_4_91(
-        name: str, extra, min_phase: DivingPlaneModel) -> None:
-    law = make_law(name, min_phase)
+        name: str, extra, min_phase_model: DivingPlaneModel) -> None:
+    law = make_law(name, min_phase_model)
     rng = np.random.default_rng(46)
     for _ in range(300):
         xi = rng.normal(size=2) * 2.0
@@ -315,88 +298,157 @@ class _ZeroCosLaw(FeedbackLinearizationLaw):
         return xi, lf2_h, 0.0
 
 
-def test_normal_form_law_at_cos_pitch_zero(min_phase: DivingPlaneModel) -> None:
+def test_normal_form_law_at_cos_pitch_zero(min_phase_model: DivingPlaneModel) -> None:
     """Near 90 deg the command grows like 1/cos (the envelope's job); at Lg Lf h = 0 exactly it
     raises ZeroDivisionError (an ArithmeticError, which the node turns into neutral)."""
     x = np.array([0.0, math.pi / 2, 0.0, 0.0])
-    assert abs(make_law('feedback_linearization', min_phase).command(x, Reference())) > 1e10
+    assert abs(make_law('feedback_linearization', min_phase_model).command(x, Reference())) > 1e10
     with pytest.raises(ZeroDivisionError, match='cos'):
-        _ZeroCosLaw(min_phase, default_parameters('feedback_linearization')).command(
+        _ZeroCosLaw(min_phase_model, default_parameters('feedback_linearization')).command(
             x, Reference())
 
 
 # --- Rejected parameters --------------------------------------------------------------------
+# Generated from the ParamSpecs of every registered law and observer: a new law, observer or
+# parameter is covered without a hand-written case.
 
-BAD_PARAMETERS = [
-    ('feedback_linearization', {'f1': -1.0}, 'f1'),
-    ('feedback_linearization', {'f2': 0.0}, 'f2'),
-    ('feedback_linearization', {'f1': math.nan}, 'f1'),
-    ('feedback_linearization', {'f2': 'six'}, 'f2'),
-    ('smc', {'sigma_coefficients': [0.5]}, 'sigma_coefficients'),
+PERIOD = 0.01          # s, the observer node's default rate
+_WRONG_KIND = {'double': 'one', 'integer': 1.5, 'bool': 'yes', 'string': 1.0,
+               'double_array': 'ones'}
+
+
+def _beyond(bound: float, direction: float, integer: bool) -> float:
+    """A value just outside an inclusive bound: by 1 for an integer, by half the bound (0.5
+    for a bound of 0) for a double."""
+    if integer:
+        return bound + direction
+    return bound + direction * (0.5 * abs(bound) if bound else 0.5)
+
+
+def unusable_values(spec: ParamSpec) -> list[tuple[str, object]]:
+    """(what, value) pairs the spec refuses: the wrong kind, non-finite numbers, each bound
+    crossed (by the number or by an element of an array), an array one element too long or
+    too short."""
+    cases: list[tuple[str, object]] = [('kind', _WRONG_KIND[spec.kind])]
+    bounds = [(what, bound, direction) for what, bound, direction in
+              (('below-minimum', spec.minimum, -1.0), ('above-maximum', spec.maximum, 1.0))
+              if bound is not None]
+    if spec.kind in ('double', 'integer'):
+        cases += [(what, _beyond(bound, direction, spec.kind == 'integer'))
+                  for what, bound, direction in bounds]
+    if spec.kind == 'double':
+        cases += [('nan', math.nan), ('inf', math.inf)]
+    if spec.kind == 'double_array' and spec.default:
+        rest = list(spec.default[1:])
+        cases += [('element-nan', [math.nan, *rest]), ('element-kind', ['a', *rest])]
+        cases += [(f'element-{what}', [_beyond(bound, direction, False), *rest])
+                  for what, bound, direction in bounds]
+        if spec.length is not None:
+            cases += [('too-long', [*spec.default, spec.default[-1]]),
+                      ('too-short', list(spec.default[:-1]))]
+    return cases
+
+
+def _cases(registry: dict) -> list:
+    return [pytest.param(name, spec, value, id=f'{name}.{spec.name}-{what}')
+            for name, entry in registry.items() for spec in entry.parameters
+            for what, value in unusable_values(spec)]
+
+
+def _assert_names_what_is_valid(message: str, name: str, spec: ParamSpec) -> None:
+    assert message.startswith(f'{name}.{spec.name} = '), message
+    assert spec.valid() in message, message
+
+
+@pytest.mark.parametrize('name, spec, value', _cases(LAWS))
+def test_every_law_parameter_refuses_what_its_spec_does_not_allow(
+        name: str, spec: ParamSpec, value: object, min_phase_model: DivingPlaneModel) -> None:
+    with pytest.raises(LawConfigError) as info:
+        make_law(name, min_phase_model, {spec.name: value})
+    _assert_names_what_is_valid(str(info.value), name, spec)
+
+
+@pytest.mark.parametrize('name, spec, value', _cases(OBSERVERS))
+def test_every_observer_parameter_refuses_what_its_spec_does_not_allow(
+        name: str, spec: ParamSpec, value: object, min_phase_model: DivingPlaneModel) -> None:
+    with pytest.raises(ObserverConfigError) as info:
+        make_observer(name, min_phase_model, PERIOD, {spec.name: value})
+    _assert_names_what_is_valid(str(info.value), name, spec)
+
+
+def test_an_unknown_parameter_is_refused_with_the_valid_names(
+        min_phase_model: DivingPlaneModel) -> None:
+    for name, law in LAWS.items():
+        with pytest.raises(LawConfigError, match=f'{name} has no parameter .no_such.'):
+            make_law(name, min_phase_model, {'no_such': 1.0})
+    for name, observer in OBSERVERS.items():
+        with pytest.raises(ObserverConfigError) as info:
+            make_observer(name, min_phase_model, PERIOD, {'no_such': 1.0})
+        assert all(spec.name in str(info.value) for spec in observer.parameters)
+
+
+# Refusals that depend on the design, not on the spec (stable sliding motion, detectability,
+# a^2 + q b^2 >= 0, the left half plane): still named by the law's parameter.
+SEMANTIC_REJECTIONS = [
     ('smc', {'sigma_coefficients': [-0.5, 1.5]}, 'sigma_coefficients'),
-    ('smc', {'eps': 0.0}, 'eps'),
-    ('smc', {'eps': -0.5}, 'eps'),
-    ('smc', {'switching_gain': 0.0}, 'switching_gain'),
-    ('feedback_linearization_smc', {'f1': -8.0}, 'f1'),
-    ('feedback_linearization_smc', {'switching_gain': -1.0}, 'switching_gain'),
-    ('feedback_linearization_smc', {'sigma_coefficients': [0.5, 1.5, 2.0]},
-     'sigma_coefficients'),
-    ('feedback_linearization_smc', {'f2': -6.0}, 'f2'),
-    ('feedback_linearization_smc', {'eps': 0.0}, 'eps'),
-    ('optimal', {'q_diagonal': [0.1]}, 'q_diagonal'),
+    ('optimal_smc', {'sigma_coefficients': [0.0, 1.0]}, 'sigma_coefficients'),
     ('optimal', {'q_diagonal': [0.0, 0.1]}, 'q_diagonal'),
     ('optimal', {'q_diagonal': [0.1, -1.0]}, 'q_diagonal'),
-    ('optimal', {'r': 0.0}, 'r'),
-    ('optimal', {'r': -1.0}, 'r'),
-    ('optimal_smc', {'r': 0.0}, 'r'),
-    ('optimal_smc', {'eps': -0.5}, 'eps'),
-    ('optimal_smc', {'sigma_coefficients': [0.0, 1.0]}, 'sigma_coefficients'),
-    ('optimal_smc', {'q_diagonal': [1.0]}, 'q_diagonal'),
-    ('optimal_smc', {'switching_gain': -1.0}, 'switching_gain'),
     ('lyapunov_redesign', {'nominal': 'pid'}, 'nominal'),
-    ('lyapunov_redesign', {'kappa0': 1.0}, 'kappa0'),
-    ('lyapunov_redesign', {'kappa0': -0.1}, 'kappa0'),
-    ('lyapunov_redesign', {'rho1': -1.0}, 'rho1'),
-    ('lyapunov_redesign', {'eps': 0.0}, 'eps'),
-    ('lyapunov_redesign', {'eta0': 0.0}, 'eta0'),
-    ('lyapunov_redesign', {'q_diagonal': [1.0]}, 'q_diagonal'),
-    ('lyapunov_redesign', {'r': 0.0}, 'r'),
-    ('lyapunov_redesign', {'nominal': 'feedback_linearization', 'f1': -1.0}, 'f1'),
-    ('lyapunov_redesign', {'nominal': 'feedback_linearization', 'f2': -1.0}, 'f2'),
-    ('lyapunov_redesign', {'f1': 0.0}, 'f1'),
     ('inverse_optimal', {'q_coefficients': [-2.0, 1.0]}, 'q_coefficients'),
     ('inverse_optimal', {'q_coefficients': [0.0, 0.0]}, 'q_coefficients'),
-    ('inverse_optimal', {'q_coefficients': [1.0]}, 'q_coefficients'),
     ('robust_optimal_tracking', {'q_coefficients': [0.0, -1.0]}, 'q_coefficients'),
-    ('robust_optimal_tracking', {'eps': 0.0}, 'eps'),
-    ('robust_optimal_tracking', {'sigma_coefficients': [1.0]}, 'sigma_coefficients'),
-    ('robust_optimal_tracking', {'switching_gain': -1.0}, 'switching_gain'),
-    ('full_state_smc', {'poles': [-1.0, -2.0]}, 'poles'),
     ('full_state_smc', {'poles': [0.0, -1.0, -2.0]}, 'poles'),
     ('full_state_smc', {'poles': [1.0, -2.0, -3.0]}, 'poles'),
-    ('full_state_smc', {'poles': [math.nan, -2.0, -3.0]}, 'poles'),
-    ('full_state_smc', {'switching_gain': 0.0}, 'switching_gain'),
-    ('full_state_smc', {'eps': 0.0}, 'eps'),
+    ('pole_placement', {'poles': [-1.0, -2.0, 0.5, -4.0]}, 'poles'),
 ]
 
 
-@pytest.mark.parametrize('name, overrides, parameter', BAD_PARAMETERS)
-def test_bad_parameters_are_rejected_naming_the_parameter(name: str, overrides: dict,
-                                                          parameter: str,
-                                                          min_phase: DivingPlaneModel) -> None:
+@pytest.mark.parametrize('name, overrides, parameter', SEMANTIC_REJECTIONS)
+def test_design_checks_refuse_naming_the_parameter(
+        name: str, overrides: dict, parameter: str, min_phase_model: DivingPlaneModel) -> None:
     with pytest.raises(LawConfigError) as info:
-        make_law(name, min_phase, overrides)
+        make_law(name, min_phase_model, overrides)
     assert f'{name}.{parameter}' in str(info.value)
 
 
-def test_every_law_has_a_rejection_case_per_parameter() -> None:
-    covered = {(name, parameter) for name, _, parameter in BAD_PARAMETERS}
-    for name in CHAPTER_4_LAWS:
-        for spec in LAWS[name].parameters:
-            assert (name, spec.name) in covered, (name, spec.name)
+def test_make_law_and_make_observer_take_given_values_in_their_kind(
+        min_phase_model: DivingPlaneModel) -> None:
+    """Given values replace the defaults, integers for doubles become floats (what
+    `ros2 param set` sends); what is not given keeps its default."""
+    law = make_law('lqr', min_phase_model, {'r': 2, 'q_diagonal': (2, 1, 1, 1)})
+    assert law.params == {'q_diagonal': [2.0, 1.0, 1.0, 1.0], 'r': 2.0}
+    assert isinstance(law.params['r'], float)
+    assert make_law('smc', min_phase_model, {'eps': 1}).params == {
+        'sigma_coefficients': [0.5, 1.5], 'eps': 1.0, 'switching_gain': 1.0}
+    observer = make_observer('hgo_reduced', min_phase_model, PERIOD, {'saturation': [3, 4]})
+    assert observer.params == {'eps': 0.005, 'saturation': [3.0, 4.0]}
+    np.testing.assert_array_equal(observer.bounds, [3.0, 4.0])
 
 
-def test_defaults_are_the_spec_defaults() -> None:
-    for name in CHAPTER_4_LAWS:
-        values = default_parameters(name)
-        assert set(values) == {s.name for s in LAWS[name].parameters}
+def test_param_spec_validation() -> None:
+    """Inclusive bounds, numbers in their kind, and refusals that say what is valid."""
+    gain = ParamSpec('gain', 'double', 1.0, 'a gain', minimum=0.5, maximum=2)
+    assert gain.validate(0.5) == 0.5
+    assert gain.validate(2) == 2.0 and isinstance(gain.validate(2), float)
+    assert gain.validate(np.float64(1.5)) == 1.5
+    for value in (0.4999, 2.0001, True, 'x', math.nan, [1.0]):
+        with pytest.raises(ValueError, match=r': must be a finite number in \[0\.5, 2\]$'):
+            gain.validate(value, 'law.gain')
+    poles = ParamSpec('poles', 'double_array', [-1.0, -2.0], 'poles', maximum=0.0, length=2)
+    assert poles.validate((-1, np.float64(-2.5))) == [-1.0, -2.5]
+    with pytest.raises(ValueError, match=r'^law\.poles = \[-1\.0, -2\.0, -3\.0\]: expected 2 '
+                       r'poles, got 3; must be a list of 2 finite numbers, each <= 0$'):
+        poles.validate([-1.0, -2.0, -3.0], 'law.poles')
+    with pytest.raises(ValueError, match=r'^poles = \[-1\.0, 0\.5\]: must be a list'):
+        poles.validate([-1.0, 0.5])
+    count = ParamSpec('count', 'integer', 3, 'a count', minimum=1)
+    assert count.validate(1) == 1
+    for value in (0, 1.0, True):
+        with pytest.raises(ValueError, match=r'^count = .*: must be an integer >= 1$'):
+            count.validate(value)
+    for kind, default, limits in (('double', 1, {}), ('double', 5.0, {'maximum': 1.0}),
+                                  ('double_array', [1.0], {'length': 2}),
+                                  ('string', 'a', {'minimum': 0.0}), ('float', 1.0, {})):
+        with pytest.raises(ValueError):
+            ParamSpec('bad', kind, default, 'an invalid declaration', **limits)

@@ -12,20 +12,11 @@ from scipy.integrate import solve_ivp
 from auv_controller_node.laws import make_law
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.integrate import rk4_integrate, rk4_step
-from auv_sim_node.plant import PlantConfig, PlantSimulator, check_command
+from auv_model.command import check_command
+from auv_sim_node.plant import PlantConfig, PlantSimulator
 from auv_model.reference import Reference
 
 PERIOD = 0.01          # s, controller period (100 Hz)
-
-
-@pytest.fixture(scope='module', params=['remus_thesis', 'remus_min_phase'])
-def any_model(request) -> DivingPlaneModel:
-    return DivingPlaneModel.from_profile(load_profile(request.param))
-
-
-@pytest.fixture(scope='module')
-def model() -> DivingPlaneModel:
-    return DivingPlaneModel.from_profile(load_profile('remus_thesis'))
 
 
 def _numeric_jacobians(model: DivingPlaneModel, x0: np.ndarray, d0: float,
@@ -56,10 +47,10 @@ def test_linearize_matches_finite_differences(any_model: DivingPlaneModel, x0: n
     np.testing.assert_allclose(b, b_num, rtol=0.0, atol=1e-6)
 
 
-def test_linearize_at_origin_is_thesis_3_6_3_7(model: DivingPlaneModel) -> None:
-    a, b = model.linearize()
+def test_linearize_at_origin_is_thesis_3_6_3_7(thesis_model: DivingPlaneModel) -> None:
+    a, b = thesis_model.linearize()
     # Thesis (3.6): row 1 is [0, -u, 1, 0]; (3.7): B = [0, 0, B31, B41]^T.
-    np.testing.assert_allclose(a[0], [0.0, -model.u, 1.0, 0.0])
+    np.testing.assert_allclose(a[0], [0.0, -thesis_model.u, 1.0, 0.0])
     np.testing.assert_allclose(a[1], [0.0, 0.0, 0.0, 1.0])
     np.testing.assert_allclose(b[:2, 0], [0.0, 0.0])     # the fin acts on heave and pitch only
 
@@ -85,18 +76,18 @@ def test_equilibrium_is_a_rest_point(any_model: DivingPlaneModel, depth: float) 
 
 # --- Plant RK4 vs solve_ivp ----------------------------------------------------------------
 
-def test_plant_sampled_lqr_matches_solve_ivp(model: DivingPlaneModel) -> None:
+def test_plant_sampled_lqr_matches_solve_ivp(thesis_model: DivingPlaneModel) -> None:
     """PlantSimulator (default PlantConfig: RK4, 1 ms step) under a 100 Hz sampled LQR with
     zero-order hold, 10 s from [1, 0, 0, 0], agrees with solve_ivp (DOP853, rtol=1e-10,
     atol=1e-12, one call per 10 ms interval with the same held command) to 1e-8 in every state
     at every sample (measured: ~1e-14)."""
-    law = make_law('lqr', model)
+    law = make_law('lqr', thesis_model)
     x0 = [1.0, 0.0, 0.0, 0.0]
-    sim = PlantSimulator(model, x0, PlantConfig())
+    sim = PlantSimulator(thesis_model, x0, PlantConfig())
     reference = np.array(x0)
 
     def rhs(_t: float, y: np.ndarray, d: float) -> list[float]:
-        return list(model.derivatives(*y, d))
+        return list(thesis_model.derivatives(*y, d))
 
     worst = 0.0
     for _ in range(round(10.0 / PERIOD)):
@@ -112,17 +103,17 @@ def test_plant_sampled_lqr_matches_solve_ivp(model: DivingPlaneModel) -> None:
     assert abs(sim.state[0]) < 0.5                # the loop actually ran and converged
 
 
-def test_rk4_continuous_feedback_matches_solve_ivp(model: DivingPlaneModel) -> None:
+def test_rk4_continuous_feedback_matches_solve_ivp(thesis_model: DivingPlaneModel) -> None:
     """rk4_step with d = -F x inside the right-hand side, 1 ms step, 10 s, vs solve_ivp
     (DOP853, rtol=1e-12, atol=1e-14): max deviation over all samples < 1e-10 (measured
     ~5e-13; RK4's own error at h = 1 ms)."""
-    gain = make_law('lqr', model).gain
+    gain = make_law('lqr', thesis_model).gain
     h = 0.001
 
     def closed_loop(x1: float, x2: float, x3: float, x4: float,
                     _d: float) -> tuple[float, float, float, float]:
         d = -(gain[0] * x1 + gain[1] * x2 + gain[2] * x3 + gain[3] * x4)
-        return model.derivatives(x1, x2, x3, x4, d)
+        return thesis_model.derivatives(x1, x2, x3, x4, d)
 
     steps = 10000
     states = np.empty((steps + 1, 4))
@@ -161,25 +152,25 @@ def test_rk4_step_is_the_fourth_order_taylor_map_on_affine_systems() -> None:
                                    atol=1e-13)
 
 
-def test_rk4_integrate_splits_into_equal_steps(model: DivingPlaneModel) -> None:
+def test_rk4_integrate_splits_into_equal_steps(thesis_model: DivingPlaneModel) -> None:
     x = (0.5, 0.1, -0.2, 0.05)
     by_hand = x
     for _ in range(4):
-        by_hand = rk4_step(model.derivatives, by_hand, 0.02, 0.0025)
-    assert rk4_integrate(model.derivatives, x, 0.02, 0.01, 0.003) == pytest.approx(
+        by_hand = rk4_step(thesis_model.derivatives, by_hand, 0.02, 0.0025)
+    assert rk4_integrate(thesis_model.derivatives, x, 0.02, 0.01, 0.003) == pytest.approx(
         by_hand, abs=1e-15)
 
 
-def test_plant_advance_uses_the_configured_rk4_step(model: DivingPlaneModel) -> None:
+def test_plant_advance_uses_the_configured_rk4_step(thesis_model: DivingPlaneModel) -> None:
     """One period is ceil(period / integration_step) equal RK4 steps with d held."""
     x0 = (0.5, 0.1, -0.2, 0.05)
     for step, period in ((0.001, PERIOD), (0.003, PERIOD), (0.02, PERIOD)):
-        sim = PlantSimulator(model, x0, PlantConfig(integration_step=step))
+        sim = PlantSimulator(thesis_model, x0, PlantConfig(integration_step=step))
         sim.advance(period, 0.1)
         n = max(1, math.ceil(period / step - 1e-9))
         by_hand = x0
         for _ in range(n):
-            by_hand = rk4_step(model.derivatives, by_hand, 0.1, period / n)
+            by_hand = rk4_step(thesis_model.derivatives, by_hand, 0.1, period / n)
         assert sim.state == pytest.approx(by_hand, abs=1e-15)
 
 
@@ -198,18 +189,19 @@ def _run_closed_loop(model: DivingPlaneModel, law_name: str, duration: float,
     ('lqr', 1e-4),
     ('pole_placement', 1e-7),
 ])
-def test_linear_laws_regulate_the_nonlinear_plant(model: DivingPlaneModel, law_name: str,
-                                                  state_bound: float) -> None:
-    sim = _run_closed_loop(model, law_name, 20.0)
+def test_linear_laws_regulate_the_nonlinear_plant(thesis_model: DivingPlaneModel,
+                                                  law_name: str, state_bound: float) -> None:
+    sim = _run_closed_loop(thesis_model, law_name, 20.0)
     assert np.max(np.abs(sim.state)) < state_bound
 
 
 # --- Actuator: limit, lag, uncertainty, noise -----------------------------------------------
 
-def test_fin_limit_is_respected(model: DivingPlaneModel) -> None:
+def test_fin_limit_is_respected(thesis_model: DivingPlaneModel) -> None:
     limit = 0.2374
-    law = make_law('pole_placement', model)            # asks for ~11 rad at t = 0
-    sim = PlantSimulator(model, [1.0, 0.0, 0.0, 0.0], PlantConfig(stern_plane_limit=limit))
+    law = make_law('pole_placement', thesis_model)     # asks for ~11 rad at t = 0
+    sim = PlantSimulator(thesis_model, [1.0, 0.0, 0.0, 0.0],
+                         PlantConfig(stern_plane_limit=limit))
     saturated = 0
     for _ in range(300):
         command = law.command(np.array(sim.state), Reference(0.0))
@@ -221,15 +213,16 @@ def test_fin_limit_is_respected(model: DivingPlaneModel) -> None:
     assert saturated > 0
 
 
-def test_fin_lag_is_first_order(model: DivingPlaneModel) -> None:
+def test_fin_lag_is_first_order(thesis_model: DivingPlaneModel) -> None:
     tau, step = 0.1, 0.1
-    sim = PlantSimulator(model, [0.0, 0.0, 0.0, 0.0], PlantConfig(fin_time_constant=tau))
+    sim = PlantSimulator(thesis_model, [0.0, 0.0, 0.0, 0.0],
+                         PlantConfig(fin_time_constant=tau))
     for _ in range(10):                                # 0.1 s = one time constant
         sim.advance(PERIOD, step)
     # The plant applies the lag exactly for a held target, so it holds to round-off.
     assert sim.fin_angle == pytest.approx(step * (1.0 - math.exp(-1.0)), abs=1e-12)
     assert 0.0 < sim.fin_angle < step
-    sim_no_lag = PlantSimulator(model, [0.0, 0.0, 0.0, 0.0], PlantConfig())
+    sim_no_lag = PlantSimulator(thesis_model, [0.0, 0.0, 0.0, 0.0], PlantConfig())
     sim_no_lag.advance(PERIOD, step)
     assert sim_no_lag.fin_angle == step
 
@@ -244,13 +237,13 @@ def _disturbances(model: DivingPlaneModel, seed: int, bound: float, n: int = 500
     return np.array(values)
 
 
-def test_input_uncertainty_bounded_and_seeded(model: DivingPlaneModel) -> None:
+def test_input_uncertainty_bounded_and_seeded(thesis_model: DivingPlaneModel) -> None:
     bound = 0.05
-    first = _disturbances(model, 7, bound)
+    first = _disturbances(thesis_model, 7, bound)
     assert np.all(np.abs(first) <= bound)
     assert np.max(first) > 0.8 * bound and np.min(first) < -0.8 * bound
-    np.testing.assert_array_equal(first, _disturbances(model, 7, bound))
-    assert not np.array_equal(first, _disturbances(model, 8, bound))
+    np.testing.assert_array_equal(first, _disturbances(thesis_model, 7, bound))
+    assert not np.array_equal(first, _disturbances(thesis_model, 8, bound))
 
 
 def _measurements(model: DivingPlaneModel, seed: int, n: int = 1000) -> np.ndarray:
@@ -264,20 +257,20 @@ def _measurements(model: DivingPlaneModel, seed: int, n: int = 1000) -> np.ndarr
     return np.array(rows)
 
 
-def test_noise_reproducible_for_a_seed(model: DivingPlaneModel) -> None:
-    first = _measurements(model, 3)
-    np.testing.assert_array_equal(first, _measurements(model, 3))
-    assert not np.array_equal(first, _measurements(model, 4))
+def test_noise_reproducible_for_a_seed(thesis_model: DivingPlaneModel) -> None:
+    first = _measurements(thesis_model, 3)
+    np.testing.assert_array_equal(first, _measurements(thesis_model, 3))
+    assert not np.array_equal(first, _measurements(thesis_model, 4))
     np.testing.assert_allclose(first.mean(axis=0), [2.0, 0.0, 0.0], atol=0.01)
     np.testing.assert_allclose(first.std(axis=0), [0.05, 0.01, 0.02], rtol=0.1)
-    quiet = PlantSimulator(model, [2.0, 0.1, 0.3, 0.2], PlantConfig()).measure()
+    quiet = PlantSimulator(thesis_model, [2.0, 0.1, 0.3, 0.2], PlantConfig()).measure()
     assert (quiet.depth, quiet.pitch, quiet.pitch_rate) == (2.0, 0.1, 0.2)
 
 
-def test_plant_rejects_bad_initial_state(model: DivingPlaneModel) -> None:
+def test_plant_rejects_bad_initial_state(thesis_model: DivingPlaneModel) -> None:
     for bad in ([0.0, 0.0, 0.0], [0.0, float('nan'), 0.0, 0.0]):
         with pytest.raises(ValueError):
-            PlantSimulator(model, bad, PlantConfig())
+            PlantSimulator(thesis_model, bad, PlantConfig())
 
 
 # --- Command check --------------------------------------------------------------------------

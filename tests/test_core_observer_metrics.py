@@ -11,7 +11,7 @@ import scipy.linalg
 from scipy.optimize import brentq
 
 from auv_controller_node.laws import make_law
-from auv_model import DivingPlaneModel, Measurement, load_profile
+from auv_model import DivingPlaneModel, Measurement
 from auv_model.design import zoh_discretize
 from auv_model.metrics import overshoot_percent, peak_abs, rms, settling_time, step_metrics
 from auv_observer_node.observers import ObserverConfigError, make_observer
@@ -20,21 +20,16 @@ from auv_model.reference import Reference
 PERIOD = 0.01
 
 
-@pytest.fixture(scope='module')
-def model() -> DivingPlaneModel:
-    return DivingPlaneModel.from_profile(load_profile('remus_thesis'))
-
-
 # --- Luenberger observer --------------------------------------------------------------------
 
-def test_luenberger_converges_on_linear_plant(model: DivingPlaneModel) -> None:
+def test_luenberger_converges_on_linear_plant(thesis_model: DivingPlaneModel) -> None:
     """Linear plant x[k+1] = Phi x[k] + Gamma d[k] (exact ZOH), LQR on the true state from
     [1, 0, 0, 0]; observer from a wrong estimate: |x - x_hat| < 1e-3 after 10 s (measured
     ~2e-5; initial error ~0.5)."""
-    observer = make_observer('luenberger', model, PERIOD)
-    a, b = model.linearize()
+    observer = make_observer('luenberger', thesis_model, PERIOD)
+    a, b = thesis_model.linearize()
     phi, gamma = zoh_discretize(a, b, PERIOD)
-    law = make_law('lqr', model)
+    law = make_law('lqr', thesis_model)
     x = np.array([1.0, 0.0, 0.0, 0.0])
     x_hat0 = np.array([0.5, 0.2, 0.3, -0.1])
     observer.reset(Measurement(x[0], x[1], x[3]), x_hat0)
@@ -50,22 +45,22 @@ def test_luenberger_converges_on_linear_plant(model: DivingPlaneModel) -> None:
     assert errors[-1] < 1e-2 * initial_error
 
 
-def test_luenberger_error_dynamics_without_input(model: DivingPlaneModel) -> None:
+def test_luenberger_error_dynamics_without_input(thesis_model: DivingPlaneModel) -> None:
     """With the plant at rest (x = 0, d = 0) the estimate evolves exactly as
     e[k+1] = expm((A - L C) dt) e[k] (thesis 3.22)."""
-    observer = make_observer('luenberger', model, PERIOD)
-    a, _ = model.linearize()
+    observer = make_observer('luenberger', thesis_model, PERIOD)
+    a, _ = thesis_model.linearize()
     e = np.array([0.3, -0.1, 0.2, 0.05])
     observer.reset(Measurement(0.0, 0.0, 0.0), e)
-    step = scipy.linalg.expm((a - observer.gain @ model.C) * PERIOD)
+    step = scipy.linalg.expm((a - observer.gain @ thesis_model.C) * PERIOD)
     for _ in range(50):
         observer.update(Measurement(0.0, 0.0, 0.0), 0.0, PERIOD)
         e = step @ e
     np.testing.assert_allclose(observer.estimate(), e, atol=1e-12)
 
 
-def test_luenberger_reset_from_measurement(model: DivingPlaneModel) -> None:
-    observer = make_observer('luenberger', model, PERIOD)
+def test_luenberger_reset_from_measurement(thesis_model: DivingPlaneModel) -> None:
+    observer = make_observer('luenberger', thesis_model, PERIOD)
     observer.reset(Measurement(4.0, 0.1, 0.2), None)
     np.testing.assert_array_equal(observer.estimate(), [4.0, 0.0, 0.0, 0.0])
 
@@ -76,14 +71,14 @@ def test_luenberger_reset_from_measurement(model: DivingPlaneModel) -> None:
     [-1.5, -2.5],
     [-1.5, float('nan'), -3.5, -4.5],
 ])
-def test_luenberger_rejects_bad_poles(model: DivingPlaneModel, poles: list[float]) -> None:
+def test_luenberger_rejects_bad_poles(thesis_model: DivingPlaneModel, poles: list[float]) -> None:
     with pytest.raises(ObserverConfigError, match='luenberger.poles'):
-        make_observer('luenberger', model, PERIOD, {'poles': poles})
+        make_observer('luenberger', thesis_model, PERIOD, {'poles': poles})
 
 
-def test_unknown_observer_lists_valid(model: DivingPlaneModel) -> None:
+def test_unknown_observer_lists_valid(thesis_model: DivingPlaneModel) -> None:
     with pytest.raises(ObserverConfigError) as info:
-        make_observer('kalman', model, PERIOD)
+        make_observer('kalman', thesis_model, PERIOD)
     assert 'luenberger' in str(info.value) and 'none' in str(info.value)
 
 
@@ -179,14 +174,11 @@ def test_step_metrics_row() -> None:
     assert math.isnan(step_metrics(t, depth, 1.0, fin).final_estimate_error)
 
 
-def test_luenberger_treats_stamp_jitter_as_one_period() -> None:
+def test_luenberger_treats_stamp_jitter_as_one_period(thesis_model: DivingPlaneModel) -> None:
     """Real-time stamps jitter; the sim integrates one period per sample, so intervals within
     10 % of the period use the nominal discretisation (one cached expm, not one per sample)."""
-    from auv_model import DivingPlaneModel, Measurement, load_profile
-    from auv_observer_node.observers import make_observer
-    model = DivingPlaneModel.from_profile(load_profile('remus_thesis'))
-    jittered = make_observer('luenberger', model, 0.01)
-    nominal = make_observer('luenberger', model, 0.01)
+    jittered = make_observer('luenberger', thesis_model, 0.01)
+    nominal = make_observer('luenberger', thesis_model, 0.01)
     start = Measurement(1.0, 0.0, 0.0)
     jittered.reset(start, None)
     nominal.reset(start, None)
@@ -197,7 +189,7 @@ def test_luenberger_treats_stamp_jitter_as_one_period() -> None:
         nominal.update(y, 0.1, 0.01)
     np.testing.assert_array_equal(jittered.estimate(), nominal.estimate())
     assert len(jittered._discrete) == 1
-    one, far = (make_observer('luenberger', model, 0.01) for _ in range(2))
+    one, far = (make_observer('luenberger', thesis_model, 0.01) for _ in range(2))
     for observer in (one, far):
         observer.reset(start, None)
     one.update(Measurement(0.9, 0.0, 0.0), 0.1, 0.01)

@@ -1,53 +1,39 @@
 """The nodes started as a user starts them: console scripts with --ros-args, params files,
-remaps and a namespace; one real-time run at 100 Hz (no timing thresholds asserted)."""
+remaps and a namespace; one real-time run at 100 Hz (no timing thresholds asserted). The loop
+runner (auv_tools.run) that starts them: a node that dies or a loop that never ends is a failed
+outcome, not an exception."""
 
 from __future__ import annotations
 
 import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
-from rclpy.executors import SingleThreadedExecutor
 
 from auv_tools.launching import start_node
 from auv_tools.monitor import LoopMonitor
+from auv_tools.run import ROLES, LoopRun, LoopSpec, final_sample_bound_ns, run_loop
 
 pytestmark = pytest.mark.ros
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
-NAMESPACE = ['-r', '__ns:=/auv1']
 
 
 def test_real_time_loop_closes_at_100_hz(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    monitor = LoopMonitor(context=context, namespace='/auv1')
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(monitor)
-    processes = [
-        start_node('auv_sim_node', log_dir=tmp_path, params_file=str(CONFIG / 'auv_sim.yaml'),
-                   extra_args=NAMESPACE),
-        start_node('auv_observer_node', log_dir=tmp_path,
-                   params_file=str(CONFIG / 'auv_observer.yaml'), extra_args=NAMESPACE),
-        start_node('auv_controller_node', {'controller': 'lqr'}, log_dir=tmp_path,
-                   params_file=str(CONFIG / 'auv_controller.yaml'), extra_args=NAMESPACE),
-    ]
-    try:
-        start = time.monotonic()
-        # 12 s of vehicle time once the loop has closed (the sim starts on its own).
-        while len(monitor.command.values) < 1200 and time.monotonic() - start < 90.0:
-            executor.spin_once(timeout_sec=0.1)
-            assert all(p.process.poll() is None for p in processes), \
-                [p.output()[-2000:] for p in processes]
-    finally:
-        codes = [p.stop() for p in processes]
-        executor.shutdown()
-        monitor.destroy_node()
-        rclpy.try_shutdown(context=context)
-    assert len(monitor.command.values) >= 1200, 'the loop did not close'
+    # Each node with its params file (config/auv_*.yaml, the defaults), in a namespace, in
+    # real time with no end_time: the run lasts until the monitor has seen 1200 commands.
+    spec = LoopSpec(duration=None, lockstep=False, namespace='/auv1',
+                    params_files={role: str(CONFIG / f'auv_{role}.yaml') for role in ROLES})
+    with LoopRun(spec, tmp_path) as run:
+        monitor = run.add(LoopMonitor, namespace='/auv1')
+        run.start()
+        # 12 s of vehicle time once the loop has closed (the sim starts on its own); a node
+        # that exits before makes the wait fail.
+        closed = run.wait(lambda: len(monitor.command.values) >= 1200, timeout=90.0,
+                          what='1200 commands')
+    assert closed, run.outcome.failed
+    processes = run.outcome.processes
     stamps, truth = monitor.truth.arrays()
     command_stamps, commands = monitor.command.arrays()
     fin_stamps, applied = monitor.fin.arrays()
@@ -71,7 +57,8 @@ def test_real_time_loop_closes_at_100_hz(tmp_path):
         output = process.output()
         assert 'Traceback' not in output, output[-3000:]
         assert 'stopped' in output                     # counters logged at Ctrl-C
-    assert codes == [0, 0, 0]
+    assert run.outcome.exit_codes == {'auv_sim_node': 0, 'auv_observer_node': 0,
+                                      'auv_controller_node': 0}
 
 
 def exit_code(process, timeout: float = 30.0) -> int | None:
@@ -112,3 +99,39 @@ def test_the_demo_runs_the_lockstep_loop_from_the_entry_points_and_stops_cleanly
     # 301 samples; the t = 0 sample is re-sent every 0.2 s until the loop closes, so a few
     # identical repeats of it are recorded too.
     assert 301 <= counts['/ground_truth'] <= 340 and counts['/stern_plane_cmd'] >= 300
+
+
+def test_a_loop_whose_nodes_refuse_their_configuration_is_a_failed_outcome(tmp_path):
+    outcome, _ = run_loop(LoopSpec(profile='remus_9000', duration=1.0), tmp_path)
+    # The first node found dead, with the tail of its log; the others were stopped (those
+    # still starting up by the SIGINT).
+    dead, _, rest = outcome.failed.partition(' exited 2: ')
+    assert 'unknown vehicle profile' in rest
+    assert outcome.exit_codes[dead] == 2
+    assert sorted(outcome.exit_codes) == ['auv_controller_node', 'auv_observer_node',
+                                          'auv_sim_node']
+    assert all(p.log_path.parent == tmp_path for p in outcome.processes)
+
+
+def test_a_loop_that_never_reaches_its_end_times_out_as_a_failed_outcome():
+    # In process (no start-up cost): the sim holds t = 0 for 5 ground_truth subscribers, of
+    # which there is one (the controller's, state feedback).
+    spec = LoopSpec(observer='none', duration=1.0, in_process=frozenset(ROLES),
+                    sim={'lockstep_min_subscribers': 5}, wall_timeout=3.0)
+    outcome, _ = run_loop(spec)
+    assert outcome.failed.startswith('timed out after')
+    assert 'waiting for the sim to reach end_time; sim: ' in outcome.failed
+    assert outcome.nodes['sim'].schedule.step == 0 and not outcome.nodes['sim'].schedule.finished
+
+
+def test_the_final_sample_bound_separates_the_last_sample_from_the_one_before():
+    """From the sim's final /diagnostics values: half a period below the last sample."""
+    period = 10_000_000
+    lockstep = {'time': '5.000', 'steps': '500', 'lockstep': 'True'}
+    bound = final_sample_bound_ns(lockstep, stamp_ns=123)
+    assert 500 * period >= bound > 499 * period
+    # Real time: the samples are stamped with the wall clock, the status just after the last.
+    realtime = {'time': '5.000', 'steps': '500', 'lockstep': 'False'}
+    last = 1_700_000_000_000_000_000
+    bound = final_sample_bound_ns(realtime, stamp_ns=last + 200_000)
+    assert last >= bound > last - period

@@ -16,7 +16,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 from geometry_msgs.msg import PointStamped
 
-from auv_tools.messages import SUITE_QOS, stamp_to_ns, stern_plane_message
+from auv_ros.messages import SUITE_QOS, stamp_to_ns, stern_plane_message
 from auv_tools.monitor import LoopMonitor
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node, run_full_loop
 
@@ -76,7 +76,7 @@ def test_live_switch_from_neutral_to_lqr_changes_the_command_stream():
         assert future.result().results[0].successful
         switched_at = monitor.latest_truth_time()
         harness.spin_until(lambda: monitor.latest_truth_time() >= 20.0)
-        assert controller.law.name == 'lqr'
+        assert controller.supervisor.law.name == 'lqr'
     stamps, commands = monitor.command.arrays()
     t = stamps * 1e-9
     assert np.all(commands[t < 2.0] == 0.0)             # neutral before the switch
@@ -94,7 +94,7 @@ def test_rejected_parameters_leave_the_law_unchanged_and_say_why():
         client_node = harness.add(LoopMonitor, name='param_client')
         client = AsyncParameterClient(client_node, 'auv_controller')
         assert client.wait_for_services(timeout_sec=10.0)
-        gain = controller.law.gain.copy()
+        gain = controller.supervisor.law.gain.copy()
 
         def set_one(name, value):
             future = client.set_parameters([Parameter(name, value=value)])
@@ -114,21 +114,21 @@ def test_rejected_parameters_leave_the_law_unchanged_and_say_why():
             result = set_one(name, value)
             assert not result.successful, (name, value)
             assert expected in result.reason, (name, value, result.reason)
-            assert controller.law.name == 'lqr'
-            np.testing.assert_array_equal(controller.law.gain, gain)
+            assert controller.supervisor.law.name == 'lqr'
+            np.testing.assert_array_equal(controller.supervisor.law.gain, gain)
         unknown = set_one('controller', 'bang_bang')
         for law in ('lqr', 'neutral', 'pole_placement'):
             assert law in unknown.reason
 
         # Integers where doubles are expected are accepted (ros2 param set sends `1`).
         assert set_one('lqr.r', 2).successful
-        assert controller.law.params['r'] == 2.0
-        assert not np.allclose(controller.law.gain, gain)
+        assert controller.supervisor.law.params['r'] == 2.0
+        assert not np.allclose(controller.supervisor.law.gain, gain)
         assert set_one('pole_placement.poles', [-1, -2, -3, -5]).successful
         assert set_one('controller', 'pole_placement').successful
-        assert controller.law.name == 'pole_placement'
+        assert controller.supervisor.law.name == 'pole_placement'
         a, b = controller.model.linearize()
-        poles = np.sort(np.linalg.eigvals(a - b @ controller.law.gain[None, :]).real)
+        poles = np.sort(np.linalg.eigvals(a - b @ controller.supervisor.law.gain[None, :]).real)
         np.testing.assert_allclose(poles, [-5, -3, -2, -1], atol=1e-8)
 
 
@@ -165,7 +165,7 @@ def test_bad_commands_never_reach_the_plant():
     with loop() as harness:
         script_node = harness.add(CommandScript, script=script)
         sim = lockstep_sim(harness, 0.3, stern_plane_limit=0.2374)
-        harness.spin_until(lambda: sim.finished)
+        harness.spin_until(lambda: sim.schedule.finished)
         harness.spin_until(lambda: script_node.latest_truth_time() >= 0.3)
     assert dict(sim.rejected) == {'not_finite': 2, 'wrong_joint_name': 1, 'no_position': 1}
     assert sim.saturated == 1
@@ -176,7 +176,7 @@ def test_bad_commands_never_reach_the_plant():
         assert applied[step + 1] == pytest.approx(0.05)   # the last valid command, held
     assert applied[15] == pytest.approx(0.2374)
     assert all(math.isfinite(v) for v in applied.values())
-    assert sim.misses == 0                                 # rejected answers still step
+    assert sim.schedule.misses == 0                                 # rejected answers still step
 
 
 class EstimateScript(LoopMonitor):
@@ -200,8 +200,8 @@ def test_stale_state_input_makes_the_controller_go_neutral_and_resume():
         sim = lockstep_sim(harness, 3.0, lockstep_timeout=0.5)
         controller = controller_node(harness, controller='lqr', stale_periods=5)
         harness.spin_until(lambda: script.latest_truth_time() >= 3.0)
-        misses = sim.misses
-        assert not controller.stale
+        misses = sim.schedule.misses
+        assert not controller.supervisor.stale
     stamps, commands = script.command.arrays()
     t = stamps * 1e-9
     during = commands[(t > 1.0 + 0.06) & (t < 2.0)][:, 0]
@@ -235,9 +235,10 @@ def test_nodes_survive_malformed_input():
             pubs['state_estimate'].publish(bad_state)
             pubs['stern_plane_cmd'].publish(JointState(name=['a', 'b'], position=[1.0]))
             pubs['depth_setpoint'].publish(bad_setpoint)
-        harness.spin_until(lambda: sim.finished)
+        harness.spin_until(lambda: sim.schedule.finished)
         harness.spin_until(lambda: observer.rejected['depth_not_finite'] >= 3
-                           and controller.rejected['state_not_finite'] >= 3
-                           and controller.rejected['setpoint_invalid'] >= 3, wall_timeout=10.0)
-        assert controller.depth_reference == 0.0
-        assert sim.step == 100 and sim.misses == 0
+                           and controller.supervisor.rejected['state_not_finite'] >= 3
+                           and controller.supervisor.rejected['setpoint_invalid'] >= 3,
+                           wall_timeout=10.0)
+        assert controller.supervisor.depth_reference == 0.0
+        assert sim.schedule.step == 100 and sim.schedule.misses == 0

@@ -1,13 +1,20 @@
 """The observer node's parameters: validation through the parameter service, run-time
-switching, and re-initialisation of the new observer from the latest measurement."""
+switching, and re-initialisation of the new observer from the latest measurement; its input
+callbacks (duplicates republished, rejected inputs counted and logged)."""
 
 from __future__ import annotations
 
+import math
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
+from geometry_msgs.msg import PointStamped
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from sensor_msgs.msg import Imu
 
+from auv_ros.messages import ns_to_stamp, stamp_to_ns, stern_plane_message
 from auv_tools.monitor import LoopMonitor
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
 
@@ -57,3 +64,33 @@ def test_observer_parameters_are_validated_and_switching_reinitialises():
     # rebuilt one restarted from the newest depth measurement.
     assert error[before][-1] > 0.2
     assert error[after][0] < 1e-3
+
+
+def test_callbacks_republish_duplicates_and_log_rejected_inputs(capfd):
+    """The node's callbacks hand each message to EstimatorRunner.on_depth/on_imu/on_command:
+    a repeated depth stamp publishes the latest estimate again, rejected inputs are counted
+    and logged."""
+    with loop() as harness:
+        node = observer_node(harness, observer='hgo_full')
+        sent = []
+        node.estimate_pub = SimpleNamespace(publish=sent.append)
+        depth = PointStamped()
+        depth.point.z = 1.0
+        node._on_depth(depth)
+        node._on_depth(depth)                       # the sim republishing sample 0
+        assert [stamp_to_ns(m.header.stamp) for m in sent] == [0, 0] and sent[0] == sent[1]
+        assert sent[0].pose.pose.position.z == 1.0
+        depth.header.stamp = ns_to_stamp(10_000_000)
+        depth.point.z = math.nan
+        node._on_depth(depth)
+        node._on_command(stern_plane_message(0.1, 0, joint='rudder'))
+        imu = Imu()
+        imu.header.stamp = ns_to_stamp(10_000_000)
+        imu.orientation.w = 1.0
+        imu.angular_velocity.y = math.inf
+        node._on_imu(imu)
+        assert len(sent) == 2
+        assert dict(node.rejected) == {'depth_not_finite': 1, 'command_wrong_joint_name': 1,
+                                       'imu_not_finite': 1}
+    assert "rejected depth input nan; rejected so far: {'depth_not_finite': 1}" in \
+        capfd.readouterr().err

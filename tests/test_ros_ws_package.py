@@ -1,12 +1,16 @@
 """ROS-free checks of the colcon/ament_python package in ros_ws/src/auv_diving_control: it must
-stay in step with pyproject.toml (version, console scripts) and its symlinks must resolve to
-the top-level packages (one copy of the code). Parses files only; runs nothing."""
+stay in step with pyproject.toml (version, console scripts, runtime dependencies) and its
+symlinks must resolve to the top-level packages (one copy of the code). Every third-party
+import of the suite must be a declared dependency of both. Parses files only; runs nothing."""
 
 from __future__ import annotations
 
 import ast
 import configparser
+import importlib.metadata
 import os
+import re
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -15,20 +19,47 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 PACKAGE_NAME = 'auv_diving_control'
 PACKAGE = REPO / 'ros_ws' / 'src' / PACKAGE_NAME
-LINKED = ('auv_model', 'auv_sim_node', 'auv_observer_node', 'auv_controller_node', 'auv_tools',
-          'config')
-EXEC_DEPENDS = {'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'nav_msgs', 'rosgraph_msgs',
-                'diagnostic_msgs', 'rcl_interfaces', 'python3-numpy', 'python3-scipy',
-                'python3-yaml'}
+SUITE = ('auv_model', 'auv_ros', 'auv_sim_node', 'auv_observer_node', 'auv_controller_node',
+         'auv_tools', 'auv_bag')
+LINKED = (*SUITE, 'config')
+PIP = 'pip'              # package.xml: in the `pip:` comment list, not an exec_depend
+# Third-party import name -> (its distribution in pyproject.toml, its package.xml key).
+IMPORTS = {
+    'numpy': ('numpy', 'python3-numpy'),
+    'scipy': ('scipy', 'python3-scipy'),
+    'yaml': ('PyYAML', 'python3-yaml'),
+    'matplotlib': ('matplotlib', 'python3-matplotlib'),
+    'mcap': ('mcap', PIP),
+    'rclpy': ('ros-rclpy', 'rclpy'),
+    'ament_index_python': ('ros-ament-index-python', 'ament_index_python'),
+    'builtin_interfaces': ('ros-builtin-interfaces', 'builtin_interfaces'),
+    'geometry_msgs': ('ros-geometry-msgs', 'geometry_msgs'),
+    'sensor_msgs': ('ros-sensor-msgs', 'sensor_msgs'),
+    'nav_msgs': ('ros-nav-msgs', 'nav_msgs'),
+    'rosgraph_msgs': ('ros-rosgraph-msgs', 'rosgraph_msgs'),
+    'diagnostic_msgs': ('ros-diagnostic-msgs', 'diagnostic_msgs'),
+    'rcl_interfaces': ('ros-rcl-interfaces', 'rcl_interfaces'),
+}
+# Needed at run time though the suite does not import them: distribution -> package.xml key.
+INDIRECT = {
+    'zstandard': PIP,            # mcap (de)compresses the zstd chunks auv_bag writes
+    'lz4': PIP,                  # mcap decompresses the lz4 chunks of other rosbag2 writers
+    'ros-std-msgs': 'std_msgs',  # definitions.py reads std_msgs .msg files (Header) for schemas
+}
 
 
-def _pyproject() -> tuple[str, dict[str, str]]:
-    """(version, [project.scripts]) of pyproject.toml (tomllib; on 3.10 pip's vendored tomli)."""
+def _pyproject_data() -> dict:
+    """pyproject.toml, parsed (tomllib; on 3.10 pip's vendored tomli)."""
     try:
         import tomllib
     except ImportError:                                   # Python 3.10
         from pip._vendor import tomli as tomllib
-    data = tomllib.loads((REPO / 'pyproject.toml').read_text())
+    return tomllib.loads((REPO / 'pyproject.toml').read_text())
+
+
+def _pyproject() -> tuple[str, dict[str, str]]:
+    """(version, [project.scripts]) of pyproject.toml."""
+    data = _pyproject_data()
     return data['project']['version'], dict(data['project'].get('scripts', {}))
 
 
@@ -47,9 +78,49 @@ def _setup_keyword(name: str):
     raise AssertionError(f'setup() in setup.py has no {name}= argument')
 
 
+def _normalized(name: str) -> str:
+    """A distribution name as PEP 503 compares them."""
+    return re.sub(r'[-_.]+', '-', name).lower()
+
+
+def _requirement_name(requirement: str) -> str:
+    return _normalized(re.split(r'[\s<>=!~;\[(]', requirement, maxsplit=1)[0])
+
+
+def _third_party_imports() -> dict[str, set[str]]:
+    """Top-level names of the absolute imports in the suite's packages that are neither the
+    standard library nor the suite itself -> the files importing them."""
+    found: dict[str, set[str]] = {}
+    for package in SUITE:
+        for path in sorted((REPO / package).rglob('*.py')):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Import):
+                    names = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                for top in {name.split('.')[0] for name in names}:
+                    if top not in sys.stdlib_module_names and top not in SUITE:
+                        found.setdefault(top, set()).add(str(path.relative_to(REPO)))
+    return found
+
+
 @pytest.fixture(scope='module')
 def package_xml() -> ET.Element:
-    return ET.parse(PACKAGE / 'package.xml').getroot()
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+    return ET.parse(PACKAGE / 'package.xml', parser).getroot()
+
+
+def _package_xml_keys(package_xml: ET.Element) -> tuple[set[str], set[str]]:
+    """(exec_depend keys, the names of the `pip:` list in a comment)."""
+    exec_depends = {e.text.strip() for e in package_xml.findall('exec_depend')}
+    pip = set()
+    for comment in (c for c in package_xml if c.tag is ET.Comment):
+        for line in comment.text.splitlines():
+            if line.strip().startswith('pip:'):
+                pip |= set(line.split(':', 1)[1].split())
+    return exec_depends, pip
 
 
 def test_package_xml_format_name_and_build_type(package_xml):
@@ -62,9 +133,56 @@ def test_package_xml_format_name_and_build_type(package_xml):
 
 
 def test_package_xml_dependencies(package_xml):
-    exec_depends = {e.text for e in package_xml.findall('exec_depend')}
-    assert EXEC_DEPENDS <= exec_depends, f'missing exec_depend: {EXEC_DEPENDS - exec_depends}'
+    exec_depends, _ = _package_xml_keys(package_xml)
+    wanted = ({key for _, key in IMPORTS.values() if key != PIP}
+              | {key for key in INDIRECT.values() if key != PIP})
+    assert wanted <= exec_depends, f'missing exec_depend: {wanted - exec_depends}'
     assert 'python3-pytest' in {e.text for e in package_xml.findall('test_depend')}
+
+
+def test_import_table_is_complete():
+    """Every third-party import of the suite has a row in IMPORTS, and every row is used."""
+    found = _third_party_imports()
+    missing = {name: sorted(files) for name, files in found.items() if name not in IMPORTS}
+    assert not missing, ('imports without a row in IMPORTS (add the distribution and key, and '
+                         f'declare them in pyproject.toml and package.xml): {missing}')
+    stale = sorted(set(IMPORTS) - set(found))
+    assert not stale, f'rows of IMPORTS for names no longer imported: {stale}'
+
+
+def test_import_table_names_the_installed_distributions():
+    """The distribution of each row is the one that provides that import in this venv."""
+    provided = importlib.metadata.packages_distributions()
+    for name, (distribution, _) in IMPORTS.items():
+        providers = {_normalized(d) for d in provided.get(name, [])}
+        assert _normalized(distribution) in providers, (
+            f'import {name} comes from {sorted(providers)}, not {distribution}')
+    for distribution in INDIRECT:
+        assert importlib.metadata.version(distribution)
+
+
+def test_runtime_dependencies_declared_in_pyproject_and_locked():
+    declared = [_requirement_name(r) for r in _pyproject_data()['project']['dependencies']]
+    assert len(declared) == len(set(declared)), f'duplicate dependencies: {declared}'
+    wanted = {_normalized(d) for d, _ in IMPORTS.values()} | {_normalized(d) for d in INDIRECT}
+    assert set(declared) == wanted, (f'pyproject.toml misses {sorted(wanted - set(declared))}, '
+                                     f'declares unused {sorted(set(declared) - wanted)}')
+    locked = {_requirement_name(line) for line in
+              (REPO / 'requirements.lock').read_text().splitlines()
+              if re.match(r'^[A-Za-z0-9]', line)}
+    assert wanted <= locked, f'not pinned in requirements.lock: {sorted(wanted - locked)}'
+
+
+def test_runtime_dependencies_declared_in_package_xml(package_xml):
+    exec_depends, pip = _package_xml_keys(package_xml)
+    for name, (distribution, key) in IMPORTS.items():
+        if key == PIP:
+            assert distribution in pip, f'{distribution} (import {name}) not in the pip list'
+        else:
+            assert key in exec_depends, f'no <exec_depend>{key}</exec_depend> for import {name}'
+    for distribution, key in INDIRECT.items():
+        assert (distribution in pip) if key == PIP else (key in exec_depends), distribution
+    assert not pip & exec_depends, 'a dependency is both an exec_depend and pip-installed'
 
 
 def test_versions_match_pyproject(package_xml):

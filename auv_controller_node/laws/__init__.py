@@ -18,7 +18,7 @@ from auv_controller_node.laws.pole_placement import PolePlacementLaw
 from auv_controller_node.laws.robust_optimal_tracking import RobustOptimalTrackingLaw
 from auv_controller_node.laws.smc import SmcLaw
 from auv_model.model import DivingPlaneModel
-from auv_model.params import ParamValue
+from auv_model.params import ParamValue, defaults, parameter_values
 
 LAWS: dict[str, type[ControlLaw]] = {
     NeutralLaw.name: NeutralLaw,
@@ -37,16 +37,20 @@ LAWS: dict[str, type[ControlLaw]] = {
 
 
 def default_parameters(name: str) -> dict[str, ParamValue]:
-    return {spec.name: spec.default for spec in LAWS[name].parameters}
+    return defaults(LAWS[name].parameters)
 
 
 def make_law(name: str, model: DivingPlaneModel,
              params: Mapping[str, ParamValue] | None = None) -> ControlLaw:
-    """Build the law `name` with its parameters (defaults where not given)."""
+    """Build the law `name` with its parameters (defaults where not given). Every given value
+    is checked against the law's ParamSpec first (kind, range, length: LawConfigError naming
+    `<law>.<parameter>` and what is valid); the law then checks what depends on the design."""
     if name not in LAWS:
         raise LawConfigError(f'unknown controller {name!r}; valid: {sorted(LAWS)}')
-    values = default_parameters(name)
-    values.update(params or {})
+    try:
+        values = parameter_values(LAWS[name].parameters, params or {}, name)
+    except ValueError as exc:
+        raise LawConfigError(str(exc)) from exc
     return LAWS[name](model, values)
 
 

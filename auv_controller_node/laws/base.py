@@ -17,8 +17,10 @@ class LawConfigError(ValueError):
 
 
 class ControlLaw(ABC):
-    """A stern-plane law d = law(x, reference). Construction designs the gains from the model
-    and raises LawConfigError for parameters it cannot use; `command` is then cheap."""
+    """A stern-plane law d = law(x, reference). make_law checks every value against
+    `parameters` (kind, range, length) before construction; construction designs the gains
+    from the model and raises LawConfigError for values the design cannot use; `command` is
+    then cheap."""
 
     name: ClassVar[str]
     summary: ClassVar[str]

@@ -28,7 +28,7 @@ class FeedbackLinearizationSmcLaw(NormalFormLaw):
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue]) -> None:
         super().__init__(model, params)
         self.gain = hurwitz_gain(self.name, params)
-        self.sliding = SlidingTerm(self.name, params, allow_zero_gain=True)
+        self.sliding = SlidingTerm(self.name, params)
 
     def outer(self, xi: np.ndarray) -> float:
         return -float(self.gain @ xi) + self.sliding(xi)

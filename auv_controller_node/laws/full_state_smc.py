@@ -28,8 +28,7 @@ from typing import Mapping
 import numpy as np
 
 from auv_controller_node.laws.base import ControlLaw, LawConfigError
-from auv_controller_node.laws.normal_form_laws import (array_param, format_gain, real_param,
-                                                       sat)
+from auv_controller_node.laws.normal_form_laws import format_gain, sat
 from auv_model.design import DesignError, sliding_surface
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec, ParamValue
@@ -42,7 +41,7 @@ class FullStateSmcLaw(ControlLaw):
     parameters = (
         ParamSpec('poles', 'double_array', [-1.0, -3.0, -4.0],
                   'the three poles of A - B F besides 0 (1/s; the sliding dynamics): 3 real '
-                  'numbers < 0'),
+                  'numbers < 0', length=3),
         ParamSpec('switching_gain', 'double', 1.0,
                   'gain k of -k sat(sigma/eps) / (S^T B) (thesis 4.45: rho^2), > 0; the '
                   'boundary-layer pole is -k/eps', minimum=1e-6, maximum=1e6),
@@ -52,18 +51,16 @@ class FullStateSmcLaw(ControlLaw):
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue]) -> None:
         super().__init__(model, params)
-        poles = array_param(self.name, params, 'poles', 3)
         a, b = model.linearize()
         try:
-            design = sliding_surface(a, b, poles.tolist())
+            design = sliding_surface(a, b, params['poles'])
         except DesignError as exc:
             raise LawConfigError(f'{self.name}.poles: {exc}') from exc
         self.gain = design.gain[0]
         self.surface = design.surface
         self.surface_input = float(self.surface @ b[:, 0])          # S^T B
-        self.switching_gain = real_param(self.name, params, 'switching_gain', minimum=0.0,
-                                         strict=True)
-        self.eps = real_param(self.name, params, 'eps', minimum=0.0, strict=True)
+        self.switching_gain = float(params['switching_gain'])
+        self.eps = float(params['eps'])
 
     def command(self, x: np.ndarray, reference: Reference) -> float:
         x_eq, d_eq = self.model.equilibrium(reference.depth)

@@ -17,7 +17,7 @@ class LqrLaw(LinearStateFeedback):
     summary = 'LQR, Q = diag(q_diagonal), R = r (scipy solve_continuous_are)'
     parameters = (
         ParamSpec('q_diagonal', 'double_array', [1.0, 1.0, 1.0, 1.0],
-                  'diagonal of the state weight Q (thesis 3.28): 4 numbers >= 0'),
+                  'diagonal of the state weight Q (thesis 3.28): 4 numbers >= 0', length=4),
         ParamSpec('r', 'double', 1.0, 'input weight R > 0 (thesis 3.28)',
                   minimum=1e-9, maximum=1e9),
     )
@@ -26,7 +26,7 @@ class LqrLaw(LinearStateFeedback):
         super().__init__(model, params)
         a, b = model.linearize()
         try:
-            design = lqr(a, b, params['q_diagonal'], float(params['r']))
+            design = lqr(a, b, params['q_diagonal'], params['r'])
         except DesignError as exc:
             raise LawConfigError(f'lqr: {exc}') from exc
         self.gain = design.gain[0]

@@ -39,7 +39,7 @@ from auv_controller_node.laws.base import LawConfigError
 from auv_controller_node.laws.normal_form_laws import (DOUBLE_INTEGRATOR_A, DOUBLE_INTEGRATOR_B,
                                                        NormalFormLaw, double_integrator_lqr,
                                                        format_gain, hurwitz_gain, lqr_params,
-                                                       outer_gain_params, real_param)
+                                                       outer_gain_params)
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec, ParamValue
 
@@ -86,13 +86,10 @@ class LyapunovRedesignLaw(NormalFormLaw):
             self.riccati = scipy.linalg.solve_continuous_lyapunov(closed.T, -q)
         self.riccati = 0.5 * (self.riccati + self.riccati.T)
         self.w_gain = 2.0 * (self.riccati @ DOUBLE_INTEGRATOR_B)[:, 0]      # (4.74)
-        self.kappa0 = real_param(self.name, params, 'kappa0', minimum=0.0)
-        if self.kappa0 >= 1.0:
-            raise LawConfigError(f'{self.name}.kappa0 = {self.kappa0:g}: must be < 1 '
-                                 '(0 <= kappa0 < 1, thesis 4.57)')
-        self.rho1 = real_param(self.name, params, 'rho1', minimum=0.0)
-        self.eta0 = real_param(self.name, params, 'eta0', minimum=0.0, strict=True)
-        self.eps = real_param(self.name, params, 'eps', minimum=0.0, strict=True)
+        self.kappa0 = float(params['kappa0'])
+        self.rho1 = float(params['rho1'])
+        self.eta0 = float(params['eta0'])
+        self.eps = float(params['eps'])
         # (4.75), first term (the one that binds for the thesis values); inf without rho1.
         self.epsilon_bound = (2.0 * (1.0 - self.kappa0) / self.rho1 ** 2 if self.rho1 > 0.0
                               else math.inf)

@@ -23,7 +23,6 @@ These laws cancel the zero dynamics (cancels_zero_dynamics) and divide by cos(pi
 from __future__ import annotations
 
 import math
-import numbers
 from abc import ABC, abstractmethod
 from typing import Mapping, Sequence
 
@@ -46,36 +45,6 @@ def sat(value: float) -> float:
     return max(-1.0, min(1.0, value))
 
 
-def real_param(law: str, params: Mapping[str, ParamValue], name: str, *,
-               minimum: float | None = None, strict: bool = False) -> float:
-    """A finite real parameter, >= minimum (> minimum if strict); LawConfigError naming it."""
-    value = params.get(name)
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) \
-            or not math.isfinite(value):
-        raise LawConfigError(f'{law}.{name} = {value!r}: must be a finite real number')
-    value = float(value)
-    if minimum is not None and (value <= minimum if strict else value < minimum):
-        relation = '>' if strict else '>='
-        raise LawConfigError(f'{law}.{name} = {value:g}: must be {relation} {minimum:g}')
-    return value
-
-
-def array_param(law: str, params: Mapping[str, ParamValue], name: str,
-                length: int) -> np.ndarray:
-    """A list of `length` finite real numbers; LawConfigError naming the parameter."""
-    value = params.get(name)
-    if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__'):
-        raise LawConfigError(f'{law}.{name} = {value!r}: must be a list of {length} numbers')
-    items = list(value)
-    if len(items) != length or any(isinstance(v, bool) or not isinstance(v, numbers.Real)
-                                   for v in items):
-        raise LawConfigError(f'{law}.{name} = {items!r}: must be a list of {length} numbers')
-    result = np.array(items, dtype=float)
-    if not np.all(np.isfinite(result)):
-        raise LawConfigError(f'{law}.{name} = {items!r}: must be finite')
-    return result
-
-
 def outer_gain_params(f1: float = 8.0, f2: float = 6.0,
                       note: str = '') -> tuple[ParamSpec, ...]:
     return (
@@ -89,8 +58,8 @@ def outer_gain_params(f1: float = 8.0, f2: float = 6.0,
 
 
 def hurwitz_gain(law: str, params: Mapping[str, ParamValue]) -> np.ndarray:
-    """[f1, f2] such that v = -f1 xi1 - f2 xi2 makes the double integrator Hurwitz."""
-    gain = np.array([real_param(law, params, 'f1'), real_param(law, params, 'f2')])
+    """[f1, f2] such that v = -f1 xi1 - f2 xi2 makes the double integrator Hurwitz (4.29)."""
+    gain = np.array([params['f1'], params['f2']], dtype=float)
     if not is_hurwitz(DOUBLE_INTEGRATOR_A - DOUBLE_INTEGRATOR_B @ gain[None, :]):
         raise LawConfigError(f'{law}.f1 = {gain[0]:g}, {law}.f2 = {gain[1]:g}: '
                              's^2 + f2 s + f1 is not Hurwitz; both must be > 0')
@@ -102,7 +71,7 @@ def lqr_params(q_diagonal: Sequence[float] = (0.1, 0.1),
     return (
         ParamSpec('q_diagonal', 'double_array', [float(v) for v in q_diagonal],
                   'diagonal of the state weight Q on [xi1, xi2] of the double-integrator LQR '
-                  '(thesis 4.50 / 3.28): 2 numbers, q1 > 0 and q2 >= 0'),
+                  '(thesis 4.50 / 3.28): 2 numbers, q1 > 0 and q2 >= 0', length=2),
         ParamSpec('r', 'double', float(r), 'input weight R of the double-integrator LQR, > 0',
                   minimum=1e-9, maximum=1e9),
     )
@@ -111,8 +80,8 @@ def lqr_params(q_diagonal: Sequence[float] = (0.1, 0.1),
 def double_integrator_lqr(law: str, params: Mapping[str, ParamValue]) -> LqrDesign:
     """LQR of the external part xi'' = v (4.26): P from A^T P + P A - P B R^-1 B^T P + Q = 0
     (scipy's ARE, auv_model.design.lqr), K = R^-1 B^T P."""
-    q = array_param(law, params, 'q_diagonal', 2)
-    r = real_param(law, params, 'r', minimum=0.0, strict=True)
+    q = np.asarray(params['q_diagonal'], dtype=float)
+    r = float(params['r'])
     if q[0] <= 0.0 or q[1] < 0.0:
         raise LawConfigError(f'{law}.q_diagonal = {q.tolist()}: need q1 > 0 (the depth error '
                              'must be weighted, (Q^1/2, A) detectable) and q2 >= 0')
@@ -126,7 +95,7 @@ def sliding_params(switching_gain_minimum: float = 1e-6) -> tuple[ParamSpec, ...
     return (
         ParamSpec('sigma_coefficients', 'double_array', [0.5, 1.5],
                   'sliding surface sigma = c1 xi1 + c2 xi2 (thesis 4.49): [c1, c2], both > 0 '
-                  '(stable sliding motion xi1\' = -(c1/c2) xi1)'),
+                  '(stable sliding motion xi1\' = -(c1/c2) xi1)', length=2),
         ParamSpec('eps', 'double', 0.5, 'boundary-layer width of sat(sigma/eps), in the units '
                   'of sigma (thesis 4.45-4.48), > 0', minimum=1e-6, maximum=1e6),
         ParamSpec('switching_gain', 'double', 1.0,
@@ -136,19 +105,18 @@ def sliding_params(switching_gain_minimum: float = 1e-6) -> tuple[ParamSpec, ...
 
 
 class SlidingTerm:
-    """-k sat(sigma/eps) with sigma = c1 xi1 + c2 xi2 (thesis 4.45/4.48)."""
+    """-k sat(sigma/eps) with sigma = c1 xi1 + c2 xi2 (thesis 4.45/4.48); eps and k have been
+    checked against sliding_params (k = 0 only where the law's spec allows it)."""
 
-    def __init__(self, law: str, params: Mapping[str, ParamValue], *,
-                 allow_zero_gain: bool = False) -> None:
-        coefficients = array_param(law, params, 'sigma_coefficients', 2)
+    def __init__(self, law: str, params: Mapping[str, ParamValue]) -> None:
+        coefficients = np.asarray(params['sigma_coefficients'], dtype=float)
         if np.any(coefficients <= 0.0):
             raise LawConfigError(f'{law}.sigma_coefficients = {coefficients.tolist()}: both '
                                  'c1 and c2 must be > 0 (sliding motion xi1\' = -(c1/c2) xi1 '
                                  'stable, sigma reachable)')
         self.coefficients = coefficients
-        self.eps = real_param(law, params, 'eps', minimum=0.0, strict=True)
-        self.gain = real_param(law, params, 'switching_gain', minimum=0.0,
-                               strict=not allow_zero_gain)
+        self.eps = float(params['eps'])
+        self.gain = float(params['switching_gain'])
 
     def sigma(self, xi: np.ndarray) -> float:
         return float(self.coefficients @ xi)
@@ -182,19 +150,19 @@ def sontag_params() -> tuple[ParamSpec, ...]:
         ParamSpec('q_coefficients', 'double_array', [-1.0, 1.0],
                   'state cost q = q11 xi1^2 + q22 xi2^2 of Sontag\'s formula (thesis 4.81-4.89): '
                   '[q11, q22] with q11 >= -1, q22 > 0; [-1, 1] (q = xi2^2 - xi1^2) gives '
-                  'v = -xi1 - xi2 (4.89)'),
+                  'v = -xi1 - xi2 (4.89)', length=2),
     )
 
 
 def sontag_cost(law: str, params: Mapping[str, ParamValue]) -> tuple[float, float]:
     """[q11, q22] for which a^2 + q b^2 >= 0 everywhere and V' = -|b| sqrt(a^2 + q b^2) < 0
     off the xi1 axis (LaSalle then gives convergence)."""
-    q11, q22 = array_param(law, params, 'q_coefficients', 2)
+    q11, q22 = (float(v) for v in params['q_coefficients'])
     if q11 < -1.0 or q22 <= 0.0:
-        raise LawConfigError(f'{law}.q_coefficients = {[float(q11), float(q22)]}: need '
+        raise LawConfigError(f'{law}.q_coefficients = {[q11, q22]}: need '
                              'q11 >= -1 (a^2 + q b^2 >= 0 for every xi) and q22 > 0 (V\' < 0 '
                              'whenever xi2 != 0)')
-    return float(q11), float(q22)
+    return q11, q22
 
 
 class NormalFormLaw(ControlLaw, ABC):

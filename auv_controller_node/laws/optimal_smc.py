@@ -28,7 +28,7 @@ class OptimalSmcLaw(NormalFormLaw):
         super().__init__(model, params)
         design = double_integrator_lqr(self.name, params)
         self.gain = design.gain[0]
-        self.sliding = SlidingTerm(self.name, params, allow_zero_gain=True)
+        self.sliding = SlidingTerm(self.name, params)
 
     def outer(self, xi: np.ndarray) -> float:
         return -float(self.gain @ xi) + self.sliding(xi)

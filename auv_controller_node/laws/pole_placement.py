@@ -15,7 +15,8 @@ class PolePlacementLaw(LinearStateFeedback):
     summary = 'Ackermann pole placement on the linearisation at the origin'
     parameters = (
         ParamSpec('poles', 'double_array', [-1.0, -2.0, -3.0, -4.0],
-                  'closed-loop poles of A - B F (1/s): 4 real numbers < 0 (thesis 3.14)'),
+                  'closed-loop poles of A - B F (1/s): 4 real numbers < 0 (thesis 3.14)',
+                  length=4),
     )
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue]) -> None:

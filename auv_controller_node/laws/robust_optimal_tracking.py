@@ -35,7 +35,7 @@ class RobustOptimalTrackingLaw(NormalFormLaw):
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue]) -> None:
         super().__init__(model, params)
         self.q11, self.q22 = sontag_cost(self.name, params)
-        self.sliding = SlidingTerm(self.name, params, allow_zero_gain=True)
+        self.sliding = SlidingTerm(self.name, params)
 
     def outer(self, xi: np.ndarray) -> float:
         return sontag_double_integrator(xi, self.q11, self.q22) + self.sliding(xi)

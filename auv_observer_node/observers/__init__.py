@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Mapping
 
 from auv_model.model import DivingPlaneModel
-from auv_model.params import ParamValue
+from auv_model.params import ParamValue, defaults, parameter_values
 from auv_observer_node.observers.base import ObserverConfigError, StateObserver
 from auv_observer_node.observers.hgo_full import FullHighGainObserver
 from auv_observer_node.observers.hgo_reduced import ReducedHighGainObserver
@@ -21,16 +21,22 @@ NO_OBSERVER = 'none'
 
 
 def default_parameters(name: str) -> dict[str, ParamValue]:
-    return {spec.name: spec.default for spec in OBSERVERS[name].parameters}
+    return defaults(OBSERVERS[name].parameters)
 
 
 def make_observer(name: str, model: DivingPlaneModel, sample_period: float,
                   params: Mapping[str, ParamValue] | None = None) -> StateObserver:
+    """Build the observer `name` for the sample period with its parameters (defaults where not
+    given). Every given value is checked against the observer's ParamSpec first (kind, range,
+    length: ObserverConfigError naming `<observer>.<parameter>` and what is valid); the
+    observer then checks what depends on the design (Hurwitz, discrete stability)."""
     if name not in OBSERVERS:
         raise ObserverConfigError(f'unknown observer {name!r}; valid: '
                                   f'{sorted([*OBSERVERS, NO_OBSERVER])}')
-    values = default_parameters(name)
-    values.update(params or {})
+    try:
+        values = parameter_values(OBSERVERS[name].parameters, params or {}, name)
+    except ValueError as exc:
+        raise ObserverConfigError(str(exc)) from exc
     return OBSERVERS[name](model, values, sample_period)
 
 

@@ -16,8 +16,10 @@ class ObserverConfigError(ValueError):
 
 
 class StateObserver(ABC):
-    """Estimates x = [z, theta, w, q]. Construction designs the gains for the node's sample
-    period and raises ObserverConfigError if the result would not be stable at that period."""
+    """Estimates x = [z, theta, w, q]. make_observer checks every value against `parameters`
+    (kind, range, length) before construction; construction designs the gains for the node's
+    sample period and raises ObserverConfigError if the result would not be stable at that
+    period."""
 
     name: ClassVar[str]
     summary: ClassVar[str]

@@ -1,5 +1,6 @@
-"""What the two high-gain observers (thesis 4.94/4.95 and 4.97) share: parameter checks and
-their sampled-data implementation.
+"""What the two high-gain observers (thesis 4.94/4.95 and 4.97) share: the Hurwitz check of
+the coefficients and their sampled-data implementation (make_observer has checked every
+parameter against its ParamSpec).
 
 Sampled-data implementation. A continuous HGO has its error poles at p_i = r_i / eps (r_i the
 roots of its coefficient polynomial): -200 to -1000 1/s for the thesis's eps, at or above the
@@ -34,12 +35,12 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from typing import ClassVar, Mapping, Sequence
+from typing import ClassVar, Mapping
 
 import numpy as np
 
 from auv_model.analysis import observability_matrix
-from auv_model.design import ackermann_polynomial, spectral_radius, zoh_discretize
+from auv_model.design import observer_ackermann, spectral_radius, zoh_discretize
 from auv_model.integrate import rk4_integrate
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamValue
@@ -48,29 +49,6 @@ from auv_observer_node.observers.base import ObserverConfigError, StateObserver
 PREDICTION_STEP = 0.001          # s, largest RK4 step of the model prediction
 _GAIN_KEY = 1e-6                 # s, gains are designed for dt rounded to this
 _MAX_CACHED = 64
-
-
-def check_eps(observer: str, value: ParamValue) -> float:
-    """eps of thesis 4.95/4.97: a finite number > 0."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) \
-            or not math.isfinite(value) or value <= 0.0:
-        raise ObserverConfigError(f'{observer}.eps = {value!r}: must be a finite number > 0 '
-                                  '(the observer poles are p_i / eps)')
-    return float(value)
-
-
-def check_array(observer: str, name: str, value: ParamValue, labels: Sequence[str]) -> np.ndarray:
-    """`len(labels)` finite numbers > 0."""
-    n = len(labels)
-    try:
-        values = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ObserverConfigError(f'{observer}.{name} = {value!r}: must be {n} numbers > 0 '
-                                  f'({", ".join(labels)})') from exc
-    if values.shape != (n,) or not np.all(np.isfinite(values)) or np.any(values <= 0.0):
-        raise ObserverConfigError(f'{observer}.{name} = {np.ravel(values).tolist()}: must be {n} '
-                                  f'finite numbers > 0 ({", ".join(labels)})')
-    return values
 
 
 def hurwitz_roots(observer: str, name: str, coefficients: np.ndarray) -> np.ndarray:
@@ -93,7 +71,7 @@ def matched_gain(phi: np.ndarray, c: np.ndarray, poles: np.ndarray, dt: float) -
     desired = np.real(np.poly(np.exp(np.asarray(poles) * dt)))
     if np.linalg.matrix_rank(observability_matrix(phi, c @ phi)) < phi.shape[0]:
         raise np.linalg.LinAlgError('the sampled linearisation is not observable from depth')
-    return ackermann_polynomial(phi.T, (c @ phi).T, desired)[0]
+    return observer_ackermann(phi, c @ phi, desired)
 
 
 def integrate_model(model: DivingPlaneModel, x: np.ndarray, command: float,

@@ -36,8 +36,7 @@ from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.normal_form import from_normal_form, to_normal_form
 from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import ObserverConfigError
-from auv_observer_node.observers.hgo_common import (SampledHighGainObserver, check_array,
-                                                    check_eps, hurwitz_roots)
+from auv_observer_node.observers.hgo_common import SampledHighGainObserver, hurwitz_roots
 
 
 class FullHighGainObserver(SampledHighGainObserver):
@@ -51,11 +50,11 @@ class FullHighGainObserver(SampledHighGainObserver):
                   'depth noise is amplified ~1/eps^3 into pitch', minimum=1e-4, maximum=1.0),
         ParamSpec('coefficients', 'double_array', [4.0, 6.0, 4.0, 1.0],
                   'a1..a4 of s^4 + a1 s^3 + a2 s^2 + a3 s + a4, must be Hurwitz (the thesis\'s '
-                  '1, 2, 3, 4 are not); default (s + 1)^4'),
+                  '1, 2, 3, 4 are not); default (s + 1)^4', length=4),
         ParamSpec('saturation', 'double_array', [1000.0, 1.0, 2.0, 2.0],
                   'bounds on |depth| (m), |pitch| (rad, < pi/2), |heave velocity| (m/s), '
                   '|pitch rate| (rad/s) of the estimate the controller sees, against peaking '
-                  '(thesis 4.8)'),
+                  '(thesis 4.8)', minimum=1e-6, length=4),
     )
     uses_imu = False
     state_size = 4
@@ -64,14 +63,11 @@ class FullHighGainObserver(SampledHighGainObserver):
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
                  sample_period: float) -> None:
         super().__init__(model, params, sample_period)
-        self.eps = check_eps(self.name, params['eps'])
-        self.coefficients = check_array(self.name, 'coefficients', params['coefficients'],
-                                        ('a1', 'a2', 'a3', 'a4'))
+        self.eps = float(params['eps'])
+        self.coefficients = np.asarray(params['coefficients'], dtype=float)
         self.a_roots = hurwitz_roots(self.name, 'coefficients', self.coefficients)
         self.alpha = self.coefficients / self.eps ** np.arange(1, 5)
-        self.bounds = check_array(self.name, 'saturation', params['saturation'],
-                                  ('depth m', 'pitch rad', 'heave velocity m/s',
-                                   'pitch rate rad/s'))
+        self.bounds = np.asarray(params['saturation'], dtype=float)
         if self.bounds[1] >= math.pi / 2.0:
             raise ObserverConfigError(f'{self.name}.saturation: the pitch bound '
                                       f'{self.bounds[1]:g} rad must be < pi/2 (T^-1, 4.15, '

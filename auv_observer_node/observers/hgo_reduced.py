@@ -22,8 +22,7 @@ import numpy as np
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import ObserverConfigError
-from auv_observer_node.observers.hgo_common import (SampledHighGainObserver, check_array,
-                                                    check_eps)
+from auv_observer_node.observers.hgo_common import SampledHighGainObserver
 
 # |cos(pitch)| used in w = (xi2 + u sin theta) / cos theta is kept >= this (pitch beyond
 # ~84 deg): there the depth rate no longer carries the heave velocity.
@@ -41,7 +40,8 @@ class ReducedHighGainObserver(SampledHighGainObserver):
                   maximum=1.0),
         ParamSpec('saturation', 'double_array', [1000.0, 5.0],
                   'bounds on |depth| (m) and |depth rate| (m/s) of the estimate the controller '
-                  'sees, against peaking (thesis 4.8): 2 numbers > 0'),
+                  'sees, against peaking (thesis 4.8): 2 numbers > 0', minimum=1e-6,
+                  length=2),
     )
     uses_imu = True
     state_size = 2
@@ -50,9 +50,8 @@ class ReducedHighGainObserver(SampledHighGainObserver):
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
                  sample_period: float) -> None:
         super().__init__(model, params, sample_period)
-        self.eps = check_eps(self.name, params['eps'])
-        self.bounds = check_array(self.name, 'saturation', params['saturation'],
-                                  ('depth m', 'depth rate m/s'))
+        self.eps = float(params['eps'])
+        self.bounds = np.asarray(params['saturation'], dtype=float)
         self.h1, self.h2 = 2.0 / self.eps, 1.0 / self.eps ** 2        # (4.95)
         self._poles = np.roots([1.0, self.h1, self.h2])
         # xi = [x1, x3 - u x2] linearised at the origin (4.11).

@@ -22,7 +22,8 @@ class LuenbergerObserver(StateObserver):
     summary = 'Luenberger observer, x_hat\' = A x_hat + B d + L (y - C x_hat)'
     parameters = (
         ParamSpec('poles', 'double_array', [-1.5, -2.5, -3.5, -4.5],
-                  'observer poles, eig(A - L C) (1/s): 4 real numbers < 0 (thesis 3.6.1)'),
+                  'observer poles, eig(A - L C) (1/s): 4 real numbers < 0 (thesis 3.6.1)',
+                  length=4),
     )
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],

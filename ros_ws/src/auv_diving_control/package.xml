@@ -8,7 +8,11 @@
   <maintainer email="maintainers@example.com">AUV diving control maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- Runtime dependencies: every one in /pyproject.toml [project] dependencies is here, as an
+       exec_depend or in the pip list below (tests/test_ros_ws_package.py checks both). -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -19,6 +23,12 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Installed with pip (requirements.lock pins them), not with rosdep: ros/rosdistro's
+       rosdep/python.yaml has no key for them (no python3-mcap, python3-mcap-pip,
+       python3-zstandard or python3-lz4 entry, checked at ros/rosdistro 8468e88, 2026-08-22), and
+       an exec_depend on an unknown key makes `rosdep install` fail for the whole package.
+       pip: mcap zstandard lz4 -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- Optional linters: only used when installed (ament_flake8, ament_pep257). -->

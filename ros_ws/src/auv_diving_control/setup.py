@@ -10,8 +10,8 @@ import os
 from setuptools import find_packages, setup
 
 package_name = 'auv_diving_control'
-python_packages = ['auv_model', 'auv_sim_node', 'auv_observer_node', 'auv_controller_node',
-                   'auv_tools', 'auv_bag']
+python_packages = ['auv_model', 'auv_ros', 'auv_sim_node', 'auv_observer_node',
+                   'auv_controller_node', 'auv_tools', 'auv_bag']
 here = os.path.dirname(os.path.abspath(__file__))
 
 

@@ -1,5 +1,6 @@
 """Declare ROS parameters from ROS-free ParamSpecs, with descriptors (description, range,
-read-only), and accept integers where doubles are expected (`ros2 param set` sends `1`)."""
+read-only) from the same fields that `ParamSpec.validate` checks, and accept integers where
+doubles are expected (`ros2 param set` sends `1`)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from auv_model.params import ParamSpec, ParamValue
+from auv_model.params import ParamGroups, ParamSpec, ParamValue
 
 T = TypeVar('T')
 
@@ -29,41 +30,31 @@ class ConfigurationError(RuntimeError):
 
 
 def descriptor_for(name: str, spec: ParamSpec) -> ParameterDescriptor:
+    """The descriptor of `name`: its type, description, read-only flag and the spec's range
+    (ROS checks it for numbers; an array's length and element range are stated in
+    additional_constraints, checked by `coerce` at declaration and by make_law /
+    make_observer when a node rebuilds a law or an observer)."""
     descriptor = ParameterDescriptor(name=name, type=_ROS_TYPES[spec.kind],
                                      description=spec.description, read_only=spec.read_only)
-    if spec.kind == 'double' and (spec.minimum is not None or spec.maximum is not None):
+    bounded = spec.minimum is not None or spec.maximum is not None
+    if spec.kind == 'double' and bounded:
         descriptor.floating_point_range = [FloatingPointRange(
             from_value=-math.inf if spec.minimum is None else float(spec.minimum),
             to_value=math.inf if spec.maximum is None else float(spec.maximum), step=0.0)]
-    if spec.kind == 'integer' and (spec.minimum is not None or spec.maximum is not None):
+    if spec.kind == 'integer' and bounded:
         descriptor.integer_range = [IntegerRange(
             from_value=-2 ** 63 if spec.minimum is None else int(spec.minimum),
             to_value=2 ** 63 - 1 if spec.maximum is None else int(spec.maximum), step=1)]
+    if spec.kind == 'double_array' and (bounded or spec.length is not None):
+        descriptor.additional_constraints = spec.valid()
     return descriptor
 
 
-def coerce(spec: ParamSpec, value: ParamValue) -> ParamValue:
-    """The value in the spec's kind: integers become doubles, integer arrays double arrays.
-    Raises ValueError naming the expected kind for anything else."""
-    kind = spec.kind
-    if kind == 'double':
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
-    elif kind == 'double_array':
-        if not isinstance(value, (str, bytes)) and hasattr(value, '__iter__'):
-            items = list(value)
-            if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in items):
-                return [float(v) for v in items]
-    elif kind == 'integer':
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-    elif kind == 'bool':
-        if isinstance(value, bool):
-            return value
-    elif kind == 'string':
-        if isinstance(value, str):
-            return value
-    raise ValueError(f'parameter {spec.name!r} must be of type {kind}, got {value!r}')
+def coerce(spec: ParamSpec, value: ParamValue, name: str | None = None) -> ParamValue:
+    """The value in the spec's kind if the spec allows it (`ParamSpec.validate`: integers
+    become doubles, integer arrays double arrays); ValueError naming `name` (default: the
+    spec's name) and what is valid otherwise."""
+    return spec.validate(value, name)
 
 
 class ParameterSet:
@@ -76,7 +67,8 @@ class ParameterSet:
 
     def declare(self, specs: Iterable[ParamSpec], prefix: str = '') -> None:
         """Declare each spec as `prefix + spec.name`; a command-line or params-file override of
-        the wrong numeric kind (1 for 1.0) is converted, anything else is a ConfigurationError."""
+        the wrong numeric kind (1 for 1.0) is converted, one the spec does not allow is a
+        ConfigurationError naming the parameter and what is valid."""
         for spec in specs:
             name = prefix + spec.name
             self.specs[name] = spec
@@ -84,11 +76,16 @@ class ParameterSet:
             given = self._node.declare_parameter(name, spec.default, probe).value
             self._node.undeclare_parameter(name)
             try:
-                value = coerce(spec, given)
+                value = coerce(spec, given, name)
             except ValueError as exc:
-                raise ConfigurationError(str(exc).replace(repr(spec.name), repr(name))) from exc
+                raise ConfigurationError(str(exc)) from exc
             self._node.declare_parameter(name, value, descriptor_for(name, spec),
                                          ignore_override=True)
+
+    def declare_groups(self, groups: ParamGroups) -> None:
+        """Declare every (prefix, specs) group of a node's parameter declaration."""
+        for prefix, specs in groups:
+            self.declare(specs, prefix)
 
     def value(self, name: str) -> ParamValue:
         value = self._node.get_parameter(name).value
@@ -100,13 +97,18 @@ class ParameterSet:
                 if name.startswith(prefix)}
 
     def _coerce_numbers(self, parameters: list[Parameter]) -> list[Parameter]:
+        """Integers for a double (array) become floats; nothing is refused here (the
+        descriptor and the nodes' callbacks refuse with the reason)."""
         converted = []
         for parameter in parameters:
             spec = self.specs.get(parameter.name)
-            if spec is not None and spec.kind in ('double', 'double_array') \
-                    and parameter.type_ in (Parameter.Type.INTEGER,
-                                            Parameter.Type.INTEGER_ARRAY):
-                parameter = Parameter(parameter.name, value=coerce(spec, parameter.value))
+            if spec is not None and spec.kind == 'double' \
+                    and parameter.type_ == Parameter.Type.INTEGER:
+                parameter = Parameter(parameter.name, value=float(parameter.value))
+            elif spec is not None and spec.kind == 'double_array' \
+                    and parameter.type_ == Parameter.Type.INTEGER_ARRAY:
+                parameter = Parameter(parameter.name,
+                                      value=[float(v) for v in parameter.value])
             converted.append(parameter)
         return converted
 

@@ -11,7 +11,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from auv_tools.ros_params import ConfigurationError
+from auv_ros.ros_params import ConfigurationError
 
 
 def init_with_stop_flag(args: list[str]) -> list[int]:

@@ -1,0 +1,86 @@
+"""Every parameter of auv_controller, declared once: the node's own, the envelope's, the
+reference generator's and each law's (from the registry). The node declares these groups, and
+`auv_tools.reference_tables` (the README's tables, config/auv_controller.yaml) and the tests
+read them. ROS-free."""
+
+from __future__ import annotations
+
+import math
+
+from auv_controller_node.laws import LAWS
+from auv_controller_node.supervisor import Envelope
+from auv_model.params import ParamSpec
+from auv_model.reference import REFERENCE_TYPES, ReferenceSpec
+
+DEPTH_LIMIT = 10_000.0   # m; a setpoint outside +-this is rejected as implausible
+
+_ENVELOPE = Envelope()        # the envelope's defaults are the parameters' defaults
+CONTROLLER_NODE_PARAMETERS = (
+    ParamSpec('controller', 'string', 'lqr', f'control law: one of {sorted(LAWS)}'),
+    ParamSpec('vehicle_profile', 'string', 'remus_thesis',
+              'nominal vehicle model the gains are designed on (name or YAML path)',
+              read_only=True),
+    ParamSpec('trigger', 'string', 'input',
+              'input: answer each new state estimate at once (lowest latency; always so with '
+              'use_sim_time); timer: compute from the latest estimate at control_rate',
+              read_only=True),
+    ParamSpec('control_rate', 'double', 100.0,
+              'command rate (Hz) with trigger timer; the period staleness is counted in',
+              minimum=1.0, maximum=2000.0, read_only=True),
+    ParamSpec('stale_periods', 'integer', 5,
+              'go neutral when the state estimate is older than this many control periods',
+              minimum=1, maximum=100000),
+    ParamSpec('depth_setpoint', 'double', 0.0,
+              'commanded depth (m, positive down) until a depth_setpoint message arrives',
+              minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
+    ParamSpec('allow_unstable_zero_dynamics', 'bool', False,
+              'engage a law that cancels the zero dynamics even when they are unstable (for '
+              'study: the pitch diverges)'),
+    ParamSpec('fallback_controller', 'string', 'lqr',
+              'law that takes over when the running law leaves the envelope'),
+    ParamSpec('diagnostics_period', 'double', 1.0,
+              'period (s, node clock) of the /diagnostics status', minimum=0.01,
+              maximum=3600.0, read_only=True),
+)
+ENVELOPE_PARAMETERS = (
+    ParamSpec('max_pitch', 'double', _ENVELOPE.max_pitch,
+              'switch to the fallback law when |pitch| exceeds this (rad; 60 deg)',
+              minimum=0.01, maximum=math.pi),
+    ParamSpec('min_cos_pitch', 'double', _ENVELOPE.min_cos_pitch,
+              'switch to the fallback when |cos(pitch)| drops below this under a law that '
+              'divides by cos(pitch)', minimum=0.0, maximum=1.0),
+)
+_DEFAULT_SPEC = ReferenceSpec()
+REFERENCE_PARAMETERS = (
+    ParamSpec('type', 'string', _DEFAULT_SPEC.kind,
+              f'depth reference: one of {list(REFERENCE_TYPES)}; setpoint = the '
+              'depth_setpoint topic, the others are generated here and published on it'),
+    ParamSpec('depth', 'double', _DEFAULT_SPEC.depth,
+              'constant depth; start depth of step and ramp; mean of the sine (m)',
+              minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
+    ParamSpec('target_depth', 'double', _DEFAULT_SPEC.target_depth,
+              'final depth of step and ramp (m)', minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
+    ParamSpec('start_time', 'double', _DEFAULT_SPEC.start_time,
+              'time of the step, start of the ramp and of the waypoints (s since the first '
+              'state estimate)', minimum=0.0, maximum=1e9),
+    ParamSpec('rate', 'double', _DEFAULT_SPEC.rate, 'ramp rate (m/s)', minimum=1e-6,
+              maximum=100.0),
+    ParamSpec('amplitude', 'double', _DEFAULT_SPEC.amplitude, 'sine amplitude (m)',
+              minimum=0.0, maximum=DEPTH_LIMIT),
+    ParamSpec('period', 'double', _DEFAULT_SPEC.period, 'sine period (s)', minimum=1e-3,
+              maximum=1e9),
+    ParamSpec('waypoints', 'double_array', [0.0],
+              'waypoint depths (m), visited in order'),
+    ParamSpec('dwell', 'double', _DEFAULT_SPEC.dwell, 'hold at each waypoint (s)',
+              minimum=0.0, maximum=1e9),
+    ParamSpec('max_rate', 'double', _DEFAULT_SPEC.max_rate,
+              'rate limit of the waypoint transitions (m/s)', minimum=1e-6, maximum=100.0),
+)
+
+# (prefix, specs): the node declares `prefix + spec.name` for each.
+PARAMETER_GROUPS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
+    ('', CONTROLLER_NODE_PARAMETERS),
+    ('envelope.', ENVELOPE_PARAMETERS),
+    ('reference.', REFERENCE_PARAMETERS),
+    *((f'{name}.', law.parameters) for name, law in LAWS.items()),
+)

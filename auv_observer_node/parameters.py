@@ -1,0 +1,34 @@
+"""Every parameter of auv_observer, declared once: the node's own and each observer's (from
+the registry). The node declares these groups, and `auv_tools.reference_tables` (the README's
+tables, config/auv_observer.yaml), `auv_bag reestimate` and the tests read them. ROS-free."""
+
+from __future__ import annotations
+
+from auv_model.params import ParamSpec
+from auv_observer_node.observers import NO_OBSERVER, OBSERVERS
+
+OBSERVER_NODE_PARAMETERS = (
+    ParamSpec('observer', 'string', 'luenberger',
+              f'state observer: one of {sorted([*OBSERVERS, NO_OBSERVER])} (none publishes '
+              'nothing; remap the controller to ground_truth)'),
+    ParamSpec('vehicle_profile', 'string', 'remus_thesis',
+              'nominal vehicle model the observer uses (name or YAML path)', read_only=True),
+    ParamSpec('trigger', 'string', 'input',
+              'input: estimate each sample as it arrives (the sensor rate; lowest latency; '
+              'always so with use_sim_time); timer: publish the latest estimate at '
+              'publish_rate', read_only=True),
+    ParamSpec('publish_rate', 'double', 100.0,
+              'estimate rate (Hz) with trigger timer; also the rate the discretisation is '
+              'checked at', minimum=1.0, maximum=2000.0, read_only=True),
+    ParamSpec('initialize_from_measurement', 'bool', True,
+              'start from the first depth measurement (other states 0); false: initial_estimate'),
+    ParamSpec('initial_estimate', 'double_array', [0.0, 0.0, 0.0, 0.0],
+              'initial [depth, pitch, heave velocity, pitch rate] when not initialised from '
+              'the measurement', length=4),
+)
+
+# (prefix, specs): the node declares `prefix + spec.name` for each.
+PARAMETER_GROUPS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
+    ('', OBSERVER_NODE_PARAMETERS),
+    *((f'{name}.', observer.parameters) for name, observer in OBSERVERS.items()),
+)

@@ -1,0 +1,81 @@
+"""Every parameter of auv_sim, declared once: the node declares these groups, and
+`auv_tools.reference_tables` (the README's tables, config/auv_sim.yaml) and the tests read
+them. ROS-free."""
+
+from __future__ import annotations
+
+from auv_model.params import ParamSpec
+from auv_model.profiles import HYDRODYNAMIC_COEFFICIENTS
+from auv_sim_node.plant import PlantConfig
+
+# Noise and plant-input parameters may change at run time; the rest is fixed at start-up.
+PLANT_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'input_uncertainty',
+                  'depth_noise_std', 'pitch_noise_std', 'pitch_rate_noise_std')
+
+SCALE_PARAMETERS = tuple(
+    ParamSpec(name, 'double', 1.0, f'factor on {name} of the simulated vehicle only',
+              minimum=-10.0, maximum=10.0, read_only=True)
+    for name in HYDRODYNAMIC_COEFFICIENTS)
+
+_PLANT = PlantConfig()      # the plant's defaults are the parameters' defaults
+SIM_PARAMETERS = (
+    ParamSpec('vehicle_profile', 'string', 'remus_thesis',
+              'vehicle profile name in config/vehicles (remus_thesis, remus_min_phase) or a '
+              'YAML path', read_only=True),
+    ParamSpec('initial_state', 'double_array', [1.0, 0.0, 0.0, 0.0],
+              'initial [depth m, pitch rad, heave velocity m/s, pitch rate rad/s]',
+              read_only=True, length=4),
+    ParamSpec('sensor_rate', 'double', 100.0, 'sample rate of every published topic (Hz)',
+              minimum=1.0, maximum=2000.0, read_only=True),
+    ParamSpec('integration_step', 'double', _PLANT.integration_step,
+              'largest RK4 step (s); each sensor period is split into equal steps',
+              minimum=1e-5, maximum=0.1, read_only=True),
+    ParamSpec('stern_plane_limit', 'double', _PLANT.stern_plane_limit,
+              'stern-plane saturation |d| <= limit (rad); 0 = none as in the thesis; '
+              'Prestero: 0.2374 (13.6 deg)', minimum=0.0, maximum=1.5708),
+    ParamSpec('fin_time_constant', 'double', _PLANT.fin_time_constant,
+              'first-order fin lag (s); 0 = none',
+              minimum=0.0, maximum=10.0),
+    ParamSpec('input_uncertainty', 'double', _PLANT.input_uncertainty,
+              'amplitude (rad) of a uniform random input added to the command, redrawn each '
+              'sensor period (thesis 4.5.2 uses 0.1)', minimum=0.0, maximum=1.0),
+    ParamSpec('depth_noise_std', 'double', _PLANT.depth_noise_std,
+              'depth sensor noise standard deviation (m)',
+              minimum=0.0, maximum=10.0),
+    ParamSpec('pitch_noise_std', 'double', _PLANT.pitch_noise_std,
+              'pitch noise standard deviation (rad)',
+              minimum=0.0, maximum=1.0),
+    ParamSpec('pitch_rate_noise_std', 'double', _PLANT.pitch_rate_noise_std,
+              'pitch-rate noise standard deviation (rad/s)', minimum=0.0, maximum=1.0),
+    ParamSpec('seed', 'integer', _PLANT.seed,
+              'seed of the noise and input-uncertainty generators',
+              minimum=0, maximum=2 ** 31 - 1, read_only=True),
+    ParamSpec('parameter_uncertainty_percent', 'double', 0.0,
+              'draw every hydrodynamic coefficient of the simulated vehicle within +-X % of '
+              'its (scaled) value, from seed; the observer and controller keep the nominal '
+              'model', minimum=0.0, maximum=90.0, read_only=True),
+    ParamSpec('lockstep', 'bool', False,
+              'publish /clock and advance only when the command for the current sample '
+              'arrived (run the other nodes with use_sim_time:=true)', read_only=True),
+    ParamSpec('lockstep_timeout', 'double', 1.0,
+              'wall time (s) to wait for a command in lockstep before holding the last one '
+              'and counting a miss', minimum=0.001, maximum=3600.0),
+    ParamSpec('lockstep_min_subscribers', 'integer', 0,
+              'lockstep: stay at t = 0 until ground_truth has at least this many subscribers '
+              '(so a recorder or monitor sees the whole run)', minimum=0, maximum=100,
+              read_only=True),
+    ParamSpec('lockstep_start_delay', 'double', 0.0,
+              'lockstep: once the loop has closed at t = 0, keep re-sending the first sample '
+              'for this many wall seconds before advancing, so that late DDS matches (a '
+              'recorder\'s subscription to the commands) complete first', minimum=0.0,
+              maximum=60.0, read_only=True),
+    ParamSpec('end_time', 'double', 0.0,
+              'vehicle time (s) at which the simulation stops advancing; 0 = never',
+              minimum=0.0, maximum=1e9, read_only=True),
+)
+
+# (prefix, specs): the node declares `prefix + spec.name` for each.
+PARAMETER_GROUPS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
+    ('', SIM_PARAMETERS),
+    ('parameter_scale.', SCALE_PARAMETERS),
+)
