@@ -225,7 +225,7 @@ class ControllerNode(Node):
 
     def report(self) -> None:
         self.get_logger().info(f'controller {self.supervisor.law.name} stopped; rejected inputs '
-                               f'{dict(self.rejected)}')
+                               f'{dict(self.supervisor.rejected)}')
 
 
 def main(args: list[str] | None = None) -> int:
