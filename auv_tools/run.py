@@ -246,6 +246,11 @@ class LoopSpec:
                            self.controller_params.get('reference.type', 'setpoint')
                            != 'setpoint')
 
+    def answer_topics(self) -> list[str]:
+        """The topics the observer and the controller publish at every step (resolved)."""
+        return [self.resolve(t) for t in self.topics() if t != '/clock'
+                and t not in SAMPLE_TOPICS]
+
     def resolve(self, topic: str) -> str:
         return topic if topic.startswith('/') else f'{self.namespace.rstrip("/")}/{topic}'
 
@@ -418,14 +423,9 @@ class LoopRun:
     def _answer_topics(self) -> list[tuple[Node, str]]:
         """(added node, topic) for each subscription of a node added here to a topic that the
         observer or the controller of this run publishes."""
-        spec = self.spec
-        published = {spec.resolve('stern_plane_cmd')}
-        if not spec.state_feedback:
-            published.add(spec.resolve('state_estimate'))
-        if spec.controller_params.get('reference.type', 'setpoint') != 'setpoint':
-            published.add(spec.resolve('depth_setpoint'))
+        answers = set(self.spec.answer_topics())
         return [(node, s.topic_name) for node in self.added for s in node.subscriptions
-                if s.topic_name in published]
+                if s.topic_name in answers]
 
     def _answers_matched(self) -> bool:
         return all(node.count_publishers(topic) > 0 for node, topic in self._answer_topics())
@@ -491,8 +491,7 @@ class LoopRun:
             return False
         spec = self.spec
         samples = [spec.resolve(t) for t in SAMPLE_TOPICS]
-        answers = [spec.resolve(t) for t in spec.topics() if t != '/clock'
-                   and t not in SAMPLE_TOPICS]
+        answers = spec.answer_topics()
         in_bag = [*samples, '/diagnostics']
         problem = self.session.wait(lambda: not self._missing(samples, in_bag),
                                     FINAL_SAMPLE_TIMEOUT, self._check)
