@@ -15,8 +15,10 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(PY) -m auv_tools.demo
 
+# Two workers (pytest-xdist; each on a ROS domain of its own): the suite's ~200 ROS tests take
+# ~10 min this way on the 2-core VM, ~19 min one at a time.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2
 
 test-core: $(STAMP)
 	$(PY) -m pytest -q -m "not ros"

@@ -272,6 +272,10 @@ def analyze(path: str | Path) -> Analysis:
     result.ise = metrics.ise(t, error)
     result.max_pitch_deg = float(np.degrees(np.nanmax(np.abs(truth.values[:, 1]))))
     result.diverged = diverged(depth, reference)
+    lost = data.diagnostics.get('auv_sim', {}).get('vehicle_lost')
+    if lost:                          # the sim froze the state at the bound it left
+        result.diverged = True
+        result.notes.append(f'vehicle lost: {lost}')
     if len(data.fin):
         d = np.interp(t, data.fin.t, data.fin.values[:, 0])
         result.effort = metrics.control_effort(data.fin.t, data.fin.values[:, 0])

@@ -1,11 +1,14 @@
 """The `auv_bag analyze` subcommand: the table of `auv_bag.analyze` on stdout, and the CSV,
-Markdown and plots the options ask for."""
+Markdown and plots the options ask for. A bag with no loop data (fewer than 2 ground_truth
+samples: nothing to measure) is refused: one line, exit 2 as every input auv_bag cannot use
+(a table of n/a with exit 0 read as a successful analysis), and no file is written."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from auv_bag.analyze import analyze, markdown_report, text_table, write_csv
+from auv_bag.analyze import analyze, markdown_report, status, text_table, write_csv
+from auv_bag.bagfile import BagError
 
 
 def add_parser(verbs) -> None:
@@ -23,6 +26,10 @@ def add_parser(verbs) -> None:
 def run(options) -> int:
     """`auv_bag analyze`: the table on stdout, then the requested files."""
     results = [analyze(bag) for bag in options.bags]
+    empty = [bag for bag, result in zip(options.bags, results) if status(result) == 'NO DATA']
+    if empty:
+        raise BagError(f'no loop data (fewer than 2 ground_truth samples) in {", ".join(empty)}'
+                       '; analyze needs a recorded run of the loop')
     print(text_table(results))
     if options.csv:
         write_csv(results, options.csv)

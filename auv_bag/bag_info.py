@@ -7,10 +7,9 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
-from auv_bag.metadata import (METADATA_FILE, BagMetadata, FileRecord, TopicRecord,
-                              read_metadata)
+from auv_bag.metadata import (METADATA_FILE, METADATA_MAX_DEPTH, BagMetadata, FileRecord,
+                              MetadataError, TopicRecord, read_metadata)
+from auv_model.profiles import parse_yaml_text
 from auv_bag.scan import ScanError, ScanResult, scan
 
 
@@ -40,14 +39,14 @@ def mcap_files(path: Path) -> list[Path]:
 
 
 def load(path: str | Path) -> BagContents:
+    """What `info` shows of a bag: its files scanned (salvaging truncated ones) and its
+    metadata.yaml; a missing metadata.yaml is a note, an unusable one a MetadataError (read
+    with limits by `read_metadata`; `auv_bag reindex` rebuilds it)."""
     path = Path(path)
     contents = BagContents(path)
     if path.is_dir():
-        if (path / METADATA_FILE).is_file():
-            try:
-                contents.metadata = read_metadata(path)
-            except (yaml.YAMLError, KeyError, TypeError) as exc:
-                contents.notes.append(f'{METADATA_FILE} is unreadable ({exc})')
+        if (path / METADATA_FILE).exists():
+            contents.metadata = read_metadata(path)
         else:
             contents.notes.append(f'no {METADATA_FILE} (the writer did not close the bag); '
                                   '`auv_bag reindex` rebuilds it')
@@ -145,8 +144,12 @@ def reindex(path: str | Path) -> BagMetadata:
                 continue
             schema = result.schemas.get(channel.schema_id)
             try:
-                qos = yaml.safe_load(channel.metadata.get('offered_qos_profiles', '')) or []
-            except yaml.YAMLError:
+                qos = parse_yaml_text(channel.metadata.get('offered_qos_profiles', ''),
+                                      f'{result.path.name} channel {channel.topic}',
+                                      'QoS profile list', METADATA_MAX_DEPTH)
+            except ValueError:             # a hostile or damaged channel record: no QoS
+                qos = []
+            if not isinstance(qos, list):
                 qos = []
             topics[channel.topic] = TopicRecord(channel.topic, schema.name if schema else '',
                                                 qos, channel.metadata.get('topic_type_hash', ''))
@@ -158,4 +161,5 @@ def reindex(path: str | Path) -> BagMetadata:
     return metadata
 
 
-__all__ = ['BagContents', 'ScanError', 'info_text', 'load', 'mcap_files', 'reindex']
+__all__ = ['BagContents', 'MetadataError', 'ScanError', 'info_text', 'load', 'mcap_files',
+           'reindex']

@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
+from auv_model.profiles import read_yaml_file
 
 DEFAULT_INITIAL_STATE = [1.0, 0.0, 0.0, 0.0]
 
@@ -62,16 +62,25 @@ def _entry(item, key: str) -> tuple[str, str, dict]:
     return str(item.get('label', item[key])), str(item[key]), dict(item.get('params') or {})
 
 
+CAMPAIGN_MAX_BYTES = 1 << 20      # a campaign spec is a short YAML file
+CAMPAIGN_MAX_DEPTH = 32
+
+
 def load_campaign(path: str | Path) -> tuple[dict, list[RunSpec]]:
     """The campaign's settings and its runs, in order (groups, scenarios, laws, observers)."""
     try:
-        config = yaml.safe_load(Path(path).read_text())
-    except yaml.YAMLError as exc:
-        raise CampaignError(f'{path}: not YAML ({exc})') from exc
-    if not isinstance(config, dict) or not config.get('groups'):
+        config = read_yaml_file(Path(path), 'campaign spec', CAMPAIGN_MAX_BYTES,
+                                CAMPAIGN_MAX_DEPTH)
+    except ValueError as exc:
+        raise CampaignError(str(exc)) from exc
+    if not isinstance(config, dict) or not isinstance(config.get('groups'), list) \
+            or not config['groups']:
         raise CampaignError(f'{path}: needs a `groups` list')
     runs: list[RunSpec] = []
     for group in config['groups']:
+        if not isinstance(group, dict):
+            raise CampaignError(f'{path}: each group is a mapping with controllers and '
+                                f'scenarios, not {group!r:.60}')
         if not group.get('controllers') or not group.get('scenarios'):
             raise CampaignError(f'group {group.get("name")!r}: needs controllers and scenarios')
         for scenario in group['scenarios']:

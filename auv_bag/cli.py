@@ -1,17 +1,29 @@
-"""`auv_bag record|info|reindex|play|reestimate`: the command-line front end."""
+"""`auv_bag record|info|reindex|play|reestimate|analyze|campaign`: the command-line front end.
+
+Exit codes: 0 done; 1 a recording or playback that failed while it ran; EXIT_USAGE (2) an input
+that cannot be used, after one line `auv_bag VERB: error: <reason>` on stderr and no traceback:
+a missing, empty or corrupt bag path, an unusable metadata.yaml (`info`), a bag with no loop
+data (`analyze`) or nothing to play (`play`), option values out of range, ROS arguments rcl
+refuses (`record`, `play`)."""
 
 from __future__ import annotations
 
 import argparse
 import datetime
+import math
 import shutil
 import sys
 from pathlib import Path
 
 from auv_bag.bagfile import COMPRESSIONS, DEFAULT_CHUNK_SIZE, BagError, check_output
+from auv_bag.metadata import MetadataError
 from auv_bag.scan import ScanError
 
 EXIT_USAGE = 2
+# Bounds of the float options (beyond them a duration in ns or a timer period overflows).
+MAX_SECONDS = 1e9                  # --start-offset, --max-bag-duration (s; 31 years)
+MAX_RATE = 1e6                     # --rate
+MAX_CLOCK_HZ = 1e4                 # --clock
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -97,17 +109,42 @@ def _reestimate(options: argparse.Namespace) -> int:
     return 0
 
 
+def _check_range(value: float, name: str, low: float, high: float) -> None:
+    """BagError unless low <= value <= high (finite)."""
+    if not (math.isfinite(value) and low <= value <= high):
+        raise BagError(f'{name} {value:g}: must be a finite number in [{low:g}, {high:g}]')
+
+
+def _init_ros(ros_args: list[str]) -> list[int]:
+    """init_with_stop_flag with the command line's --ros-args, checked first as the node entry
+    points check theirs (auv_ros.ros_main.check_command_line: rcl's init would log an error of
+    its own besides its refusal); a refusal is a BagError with their one-line reason."""
+    from auv_ros.ros_main import (STARTUP_ERRORS, check_command_line, init_with_stop_flag,
+                                  startup_reason)
+    argv = ['auv_bag', *ros_args]
+    try:
+        check_command_line(argv)
+        return init_with_stop_flag(argv)
+    except STARTUP_ERRORS as exc:
+        raise BagError(startup_reason(exc)) from exc
+
+
 def _play(options: argparse.Namespace, ros_args: list[str]) -> int:
     import rclpy
     from auv_bag.player import BagPlayer, parse_remaps
-    from auv_ros.ros_main import init_with_stop_flag
 
+    _check_range(options.rate, '--rate', 1e-9, MAX_RATE)
+    _check_range(options.start_offset, '--start-offset', 0.0, MAX_SECONDS)
+    _check_range(options.clock, '--clock', 0.0, MAX_CLOCK_HZ)
     remaps = parse_remaps(options.remap)
-    stop = init_with_stop_flag(['auv_bag', *ros_args])
+    stop = _init_ros(ros_args)
     node = None
     try:
         node = BagPlayer(options.bag, options.rate, options.loop, options.topics, remaps,
                          options.start_offset, options.clock)
+        if not len(node.messages):
+            raise BagError(f'{options.bag}: no message to play'
+                           + (f' on {options.topics}' if options.topics else ''))
         print(f'playing {len(node.messages)} messages on {len(node.publishers_by_topic)} '
               'topic(s); Ctrl-C stops', flush=True)
         if options.wait_for_subscribers:
@@ -133,7 +170,6 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from auv_bag.recorder import BagRecorder, suite_topic
-    from auv_ros.ros_main import init_with_stop_flag
 
     output = Path(options.output or datetime.datetime.now().strftime(
         'rosbag2_%Y_%m_%d-%H_%M_%S'))
@@ -142,11 +178,12 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
                         (options.max_bag_duration, '--max-bag-duration')):
         if value < 0 or (name == '--chunk-size' and value == 0):
             raise BagError(f'{name} must be positive')
+    _check_range(options.max_bag_duration, '--max-bag-duration', 0.0, MAX_SECONDS)
     for topic in options.topics or []:
         suite_topic(topic)
     check_output(output)
 
-    stop = init_with_stop_flag(['auv_bag', *ros_args])
+    stop = _init_ros(ros_args)
     node = None
     code = 0
     try:
@@ -199,8 +236,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f'wrote {Path(options.bag) / "metadata.yaml"}: {metadata.message_count} messages '
               f'in {len(metadata.files)} file(s), {len(metadata.topics)} topic(s)')
         return 0
-    except (BagError, ScanError, OSError) as exc:
-        print(f'auv_bag {options.verb}: error: {exc}', file=sys.stderr)
+    except (BagError, ScanError, MetadataError, OSError) as exc:
+        print(f'auv_bag {options.verb}: error: {" ".join(str(exc).split())}', file=sys.stderr)
         return EXIT_USAGE
 
 

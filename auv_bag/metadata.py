@@ -1,4 +1,9 @@
-"""rosbag2 metadata.yaml (version 9) and the QoS profile YAML rosbag2 stores per topic."""
+"""rosbag2 metadata.yaml (version 9) and the QoS profile YAML rosbag2 stores per topic.
+
+A metadata.yaml is read with limits (`auv_model.profiles.read_yaml_file`: at most
+METADATA_MAX_BYTES, UTF-8, at most METADATA_MAX_DEPTH levels of nesting, counted on libyaml's
+events before a document is built) and its structure checked; anything else is a
+MetadataError that names the file and says how to rebuild it."""
 
 from __future__ import annotations
 
@@ -7,6 +12,11 @@ from pathlib import Path
 
 import yaml
 
+from auv_model.profiles import read_yaml_file
+
+# metadata.yaml of a 30 s thesis run: 3 kB; a split bag lists each file (~150 bytes each).
+METADATA_MAX_BYTES = 16 << 20
+METADATA_MAX_DEPTH = 32             # rosbag2 writes 6 (topics -> qos profiles -> durations)
 VERSION = 9
 STORAGE = 'mcap'
 ROS_DISTRO = 'jazzy'
@@ -115,7 +125,28 @@ class BagMetadata:
         return path
 
 
+class MetadataError(ValueError):
+    """A bag's metadata.yaml that cannot be read or is not rosbag2 metadata."""
+
+
 def read_metadata(directory: Path) -> dict:
-    """The `rosbag2_bagfile_information` map of a bag directory's metadata.yaml."""
-    data = yaml.safe_load((Path(directory) / METADATA_FILE).read_text())
-    return data['rosbag2_bagfile_information']
+    """The `rosbag2_bagfile_information` map of a bag directory's metadata.yaml;
+    MetadataError (naming the file, saying that `auv_bag reindex` rebuilds it) when the file
+    is unreadable, too large, binary, nested too deep, not YAML, or not a mapping
+    `rosbag2_bagfile_information: {...}` with an integer message_count."""
+    path = Path(directory) / METADATA_FILE
+    rebuild = f'`auv_bag reindex {directory}` rebuilds it from the .mcap files'
+    try:
+        data = read_yaml_file(path, 'bag metadata file', METADATA_MAX_BYTES,
+                              METADATA_MAX_DEPTH)
+    except ValueError as exc:
+        raise MetadataError(f'{exc}; {rebuild}') from exc
+    info = data.get('rosbag2_bagfile_information') if isinstance(data, dict) else None
+    if not isinstance(info, dict):
+        raise MetadataError(f'{path}: not rosbag2 metadata (a mapping '
+                            f'`rosbag2_bagfile_information: {{version: {VERSION}, ...}}`); '
+                            f'{rebuild}')
+    count = info.get('message_count', 0)
+    if isinstance(count, bool) or not isinstance(count, int):
+        raise MetadataError(f'{path}: message_count is not an integer; {rebuild}')
+    return info

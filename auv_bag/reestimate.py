@@ -5,7 +5,11 @@ estimates into a new bag and report the error against the recorded ground_truth.
 Messages are decoded with rclpy.serialization and fed in log_time order to the calls the
 node's callbacks make, EstimatorRunner.on_depth / on_imu / on_command with
 wait_for_command=True (a repeated depth stamp republishes the latest estimate), so the
-re-estimate runs the live observer's input handling itself.
+re-estimate runs the live observer's input handling itself, plausibility checks included. The
+receiver's clock those calls take is what the live node's clock read: in a bag with /clock (a
+lockstep run; the node ran on sim time) the newest /clock recorded before the message, 0
+before the first one, as rclpy's sim time; otherwise the message's log time (when the recorder
+received it), with the future-stamp tolerance of the matching mode.
 Defaults come from the observer node's parameters as the bag's /parameter_events recorded them
 (observer, vehicle_profile, publish_rate, initialize_from_measurement, initial_estimate and
 the observer's own `<observer>.<name>` values), then from the node's declared defaults."""
@@ -21,16 +25,18 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.parameter import parameter_value_to_python
+from rosgraph_msgs.msg import Clock
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu, JointState
 
 from auv_bag.bagfile import BagError, BagWriter, check_output
 from auv_bag.definitions import DefinitionError
 from auv_bag.metadata import qos_to_dict
-from auv_bag.player import BagData, read_bag
+from auv_bag.player import CLOCK_TOPIC, BagData, read_bag
 from auv_model import metrics
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamValue, validate_values
+from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.profiles import ProfileError, load_profile
 from auv_observer_node.parameters import OBSERVER_NODE_PARAMETERS
 from auv_observer_node.observers import OBSERVERS, ObserverConfigError, make_observer
@@ -163,13 +169,16 @@ def reestimate(bag_path: str | Path, observer: str | None = None,
     else:
         profile, source = str(NODE_DEFAULTS['vehicle_profile']), \
             'default: no observer parameters recorded'
+    period = 1.0 / float(node_values['publish_rate'])
     try:
-        model = DivingPlaneModel.from_profile(load_profile(profile))
+        vehicle = load_profile(profile)
         runner = EstimatorRunner(
-            make_observer(name, model, 1.0 / float(node_values['publish_rate']),
+            make_observer(name, DivingPlaneModel.from_profile(vehicle), period,
                           observer_values),
+            plausible_range(vehicle),
             initial_estimate(bool(node_values['initialize_from_measurement']),
-                             list(node_values['initial_estimate'])))
+                             list(node_values['initial_estimate'])),
+            future_tolerance_ns(CLOCK_TOPIC in bag.topics, period))
     except (ProfileError, ObserverConfigError) as exc:
         raise BagError(str(exc)) from exc
     result = Reestimate(out, _topic(namespace, topic), name, observer_values, profile, source)
@@ -203,10 +212,16 @@ def _run(bag: BagData, runner: EstimatorRunner, result: Reestimate, namespace: s
             result.estimates.setdefault(stamp, tuple(float(v) for v in estimate))
             result.written += 1
 
+        sim_time = CLOCK_TOPIC in bag.topics
+        clock_ns = 0                           # rclpy's sim time before the first /clock
         for message in bag.messages:
             if message.topic in copied:
                 writer.write(message.topic, message.data, message.log_time,
                              message.publish_time)
+            if message.topic == CLOCK_TOPIC:
+                clock_ns = stamp_to_ns(deserialize_message(message.data, Clock).clock)
+                continue
+            now = clock_ns if sim_time else message.log_time
             if message.topic == truth:
                 msg = deserialize_message(message.data, Odometry)
                 result.truth.setdefault(stamp_to_ns(msg.header.stamp), odometry_to_state(msg))
@@ -218,17 +233,18 @@ def _run(bag: BagData, runner: EstimatorRunner, result: Reestimate, namespace: s
                 continue
             if message.topic == depth:
                 msg = deserialize_message(message.data, PointStamped)
-                outcome = runner.on_depth(stamp_to_ns(msg.header.stamp), msg.point.z,
+                outcome = runner.on_depth(stamp_to_ns(msg.header.stamp), msg.point.z, now,
                                           wait_for_command)
             elif message.topic == imu:
                 msg = deserialize_message(message.data, Imu)
-                outcome = runner.on_imu(stamp_to_ns(msg.header.stamp),
-                                        quaternion_to_pitch(msg.orientation),
-                                        msg.angular_velocity.y, wait_for_command)
+                q = msg.orientation
+                outcome = runner.on_imu(stamp_to_ns(msg.header.stamp), quaternion_to_pitch(q),
+                                        msg.angular_velocity.y, now, wait_for_command,
+                                        orientation=(q.x, q.y, q.z, q.w))
             elif message.topic == command:
                 msg = deserialize_message(message.data, JointState)
                 outcome = runner.on_command(stamp_to_ns(msg.header.stamp), msg.name,
-                                            msg.position, wait_for_command)
+                                            msg.position, now, wait_for_command)
             else:
                 continue
             for stamp, estimate in outcome.estimates:

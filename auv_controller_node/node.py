@@ -5,14 +5,26 @@ With `trigger: input` (the default, and always with use_sim_time) each new estim
 at once, so commands come at the estimate rate; with `trigger: timer` a timer at
 `control_rate` computes from the latest estimate. Either way the command's stamp is the stamp
 of the estimate it was computed from, and the law goes neutral when the estimate is older
-than `stale_periods` control periods (a neutral command is stamped with the current time).
+than `stale_periods` control periods (a neutral command is stamped with the current time in
+lockstep, with the newest estimate's stamp in real time, so the sim, which refuses commands
+older than the newest it applied, accepts the law's commands that follow), and resumes it
+after `fresh_samples` consecutive fresh estimates.
+
+Input: an estimate that is not plausible for the vehicle profile (auv_model.plausibility), or
+stamped further in the future than the tolerance, is rejected and counted; one more than 1 s
+older than the newest starts a new timeline (its source restarted). With use_sim_time the
+estimates come reliable and in full (lockstep); in real time best effort, newest only
+(`input_qos`). Setpoints and the depth parameters must lie within the profile's `max_depth`.
+Output: every command is finite and within the plausible command bound.
 
 Safety: a law that cancels the zero dynamics is refused on a non-minimum-phase vehicle (unless
 `allow_unstable_zero_dynamics`), and a law that leaves the envelope (|pitch| above
 `envelope.max_pitch`, or cos(pitch) too small for a law that divides by it) is replaced by
 `fallback_controller` until the user selects a law again. `/diagnostics` says which law runs
-and why. With `reference.type` other than `setpoint` the node generates the depth reference
-itself (thesis 4.7) and publishes it on `depth_setpoint`.
+and why, every `diagnostics_period` s and at once on a change, but at most one immediate
+status per `diagnostics_period` (the next periodic one carries later changes). With
+`reference.type` other than `setpoint` the node generates the depth reference itself (thesis
+4.7) and publishes it on `depth_setpoint`.
 
 These decisions are `ControllerSupervisor`'s (supervisor.py, ROS-free, time injected); this
 node translates messages and parameters for it, runs its timers, and logs and publishes what
@@ -21,6 +33,7 @@ it decides.
 
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -28,27 +41,30 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from auv_controller_node.laws import LAWS, ControlLaw, LawConfigError, make_law
-from auv_controller_node.parameters import DEPTH_LIMIT, PARAMETER_GROUPS
+from auv_controller_node.parameters import PARAMETER_GROUPS
 from auv_controller_node.supervisor import (ControllerSupervisor, Decision, Envelope, Event,
-                                            EventKind, Level, Status, guard_refusal)
+                                            EventKind, Level, RateLimit, Status, depth_refusal,
+                                            guard_refusal, reference_refusal)
 from auv_model.model import DivingPlaneModel
+from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.profiles import ProfileError, load_profile
 from auv_model.reference import ReferenceSpec
 from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, WORLD_FRAME, diagnostic_array,
-                              input_events, ns_to_stamp, odometry_to_state, stamp_to_ns,
-                              stern_plane_message)
+                              input_events, input_qos, ns_to_stamp, odometry_to_state,
+                              stamp_to_ns, stern_plane_message)
 from auv_ros.ros_main import run_node
-from auv_ros.ros_params import (ConfigurationError, ParameterSet, short_names,
-                                validate_selection)
+from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
+                                short_names, validate_selection)
 
 _LOG_THROTTLE = 2.0
 _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
            Level.ERROR: DiagnosticStatus.ERROR}
 _REJECTIONS = (EventKind.STATE_REJECTED, EventKind.SETPOINT_REJECTED,
-               EventKind.COMMAND_NOT_FINITE)
+               EventKind.COMMAND_NOT_FINITE, EventKind.COMMAND_CLAMPED)
 
 
 class ControllerNode(Node):
@@ -58,11 +74,15 @@ class ControllerNode(Node):
         super().__init__('auv_controller', **kwargs)
         self.parameters = ParameterSet(self)
         self.parameters.declare_groups(PARAMETER_GROUPS)
+        apply_process_parameters(self, self.parameters)
         p = self.parameters.value
         self.allow_unstable = p('allow_unstable_zero_dynamics')
+        self.callback_errors: Counter[str] = Counter()   # counted by run_node
         try:
             self.profile = load_profile(p('vehicle_profile'))
+            self.plausible = plausible_range(self.profile)
             self.model = DivingPlaneModel.from_profile(self.profile)
+            self._check_depth('depth_setpoint', p('depth_setpoint'))
             for name in LAWS:                 # every law's parameters must be usable
                 self._build(name, {})
             law = self._build(p('controller'), {}, engage=True)
@@ -75,14 +95,20 @@ class ControllerNode(Node):
         trigger = p('trigger')
         if trigger not in ('input', 'timer'):
             raise ConfigurationError(f'trigger {trigger!r}: valid are input, timer')
-        event_driven = bool(self.get_parameter('use_sim_time').value) or trigger == 'input'
+        lockstep = bool(self.get_parameter('use_sim_time').value)
+        event_driven = lockstep or trigger == 'input'
         self.supervisor = ControllerSupervisor(
             law, fallback, envelope, reference_spec, period_ns=period_ns,
-            stale_periods=p('stale_periods'), event_driven=event_driven,
-            depth_reference=p('depth_setpoint'), depth_limit=DEPTH_LIMIT,
-            profile_name=self.profile.name)
+            stale_periods=p('stale_periods'), fresh_samples=p('fresh_samples'),
+            event_driven=event_driven, depth_reference=p('depth_setpoint'),
+            plausible=self.plausible,
+            future_tolerance_ns=future_tolerance_ns(lockstep, period_ns * 1e-9),
+            profile_name=self.profile.name, lockstep=lockstep)
         self.last_command: JointState | None = None
         self._candidate: tuple | None = None
+        # At most one status on a change per diagnostics period (the periodic one goes out
+        # anyway and carries later changes).
+        self._immediate_statuses = RateLimit(round(p('diagnostics_period') * 1e9))
 
         self.command_pub = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS,
                                                  event_callbacks=OUTPUT_EVENTS)
@@ -91,8 +117,10 @@ class ControllerNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                      event_callbacks=OUTPUT_EVENTS)
         self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
-        self.create_subscription(Odometry, 'state_estimate', self._on_state, SUITE_QOS,
-                                 event_callbacks=input_events(self, 'state_estimate'))
+        state_qos = input_qos(lockstep)
+        self.create_subscription(Odometry, 'state_estimate', self._on_state, state_qos,
+                                 event_callbacks=input_events(self, 'state_estimate',
+                                                              state_qos))
         self.create_subscription(PointStamped, 'depth_setpoint', self._on_setpoint, SUITE_QOS,
                                  event_callbacks=input_events(self, 'depth_setpoint'))
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -126,7 +154,17 @@ class ControllerNode(Node):
         values.update(overrides)
         values['kind'] = values.pop('type')
         values['waypoints'] = tuple(values['waypoints'])
-        return ReferenceSpec(**values)
+        spec = ReferenceSpec(**values)
+        refusal = reference_refusal(spec, self.plausible, self.profile.name)
+        if refusal:
+            raise ValueError(refusal)
+        return spec
+
+    def _check_depth(self, name: str, depth: float) -> None:
+        """ValueError with the reason when the depth parameter is beyond the rated depth."""
+        refusal = depth_refusal(name, depth, self.plausible, self.profile.name)
+        if refusal:
+            raise ValueError(refusal)
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         proposed = {p.name: p.value for p in parameters}
@@ -136,6 +174,10 @@ class ControllerNode(Node):
         def build(law_name: str, values: dict) -> ControlLaw:
             return self._build(law_name, values, engage=law_name == name, allow_unstable=allow)
         try:
+            for full_name, value in proposed.items():   # array lengths, elements, strings
+                spec = self.parameters.specs.get(full_name)
+                if spec is not None:
+                    spec.validate(value, full_name)
             changed, law = validate_selection(proposed, 'controller',
                                               self.supervisor.selected.name, LAWS, build)
             if not changed and proposed.keys() & {'controller', 'allow_unstable_zero_dynamics'}:
@@ -146,6 +188,8 @@ class ControllerNode(Node):
             envelope = Envelope(**{**self.parameters.values('envelope.'),
                                    **short_names(proposed, 'envelope')})
             reference = self._reference_spec(short_names(proposed, 'reference'))
+            if 'depth_setpoint' in proposed:
+                self._check_depth('depth_setpoint', proposed['depth_setpoint'])
         except (LawConfigError, ValueError, TypeError) as exc:
             self._candidate = None
             return SetParametersResult(successful=False, reason=str(exc))
@@ -162,25 +206,36 @@ class ControllerNode(Node):
         for parameter in parameters:
             if parameter.name == 'stale_periods':
                 self.supervisor.set_stale_periods(parameter.value)
+            elif parameter.name == 'fresh_samples':
+                self.supervisor.set_fresh_samples(parameter.value)
             elif parameter.name == 'depth_setpoint':
                 self.supervisor.depth_reference = parameter.value
 
     # --- inputs and the control tick ------------------------------------------------------
     def _on_state(self, msg: Odometry) -> None:
         self._carry_out(self.supervisor.on_state(odometry_to_state(msg),
-                                                 stamp_to_ns(msg.header.stamp)))
+                                                 stamp_to_ns(msg.header.stamp),
+                                                 self.get_clock().now().nanoseconds))
 
     def _on_setpoint(self, msg: PointStamped) -> None:
-        self._carry_out(self.supervisor.on_setpoint(msg.point.z))
+        self._carry_out(self.supervisor.on_setpoint(msg.point.z, stamp_to_ns(msg.header.stamp),
+                                                    self.get_clock().now().nanoseconds))
 
     def _on_timer(self) -> None:
         self._carry_out(self.supervisor.on_tick(self.get_clock().now().nanoseconds))
 
     # --- output ---------------------------------------------------------------------------
     def _carry_out(self, decision: Decision) -> None:
-        """Log, publish and send what the supervisor decided, in the order it gives."""
+        """Log, publish and send what the supervisor decided, in the order it gives; the
+        newest change of status goes out at once unless one already did this diagnostics
+        period (the periodic status carries it then)."""
         for event in decision.events:
             self._log(event)
+        changes = [event.status for event in decision.events if event.status is not None]
+        if changes:
+            now = self.get_clock().now()
+            if self._immediate_statuses.allow(now.nanoseconds):
+                self._publish_status(changes[-1], now)
         if decision.reference is not None:
             message = PointStamped()
             message.header.stamp = ns_to_stamp(decision.reference.stamp_ns)
@@ -197,35 +252,37 @@ class ControllerNode(Node):
             self.command_pub.publish(self.last_command)
 
     def _log(self, event: Event) -> None:
-        """One line per event; each throttled kind logs from its own line (rclpy throttles
-        per call site), the rejections together. Then the status, if it changed."""
+        """One line per event (none when the supervisor held it back); each throttled kind
+        logs from its own line (rclpy throttles per call site), the rejections together."""
         logger = self.get_logger()
-        kind = event.kind
-        if kind in _REJECTIONS:
-            logger.warn(event.text, throttle_duration_sec=_LOG_THROTTLE)
-        elif kind is EventKind.STALE:
-            logger.error(event.text, throttle_duration_sec=_LOG_THROTTLE)
+        kind, text = event.kind, event.text
+        if text is None:
+            pass                              # stale / fresh again: rate-limited upstream
+        elif kind in _REJECTIONS:
+            logger.warn(text, throttle_duration_sec=_LOG_THROTTLE)
+        elif kind is EventKind.TIME_JUMPED_BACK:
+            logger.warn(text, throttle_duration_sec=_LOG_THROTTLE)
         elif kind is EventKind.LAW_FAILED:
-            logger.error(event.text, throttle_duration_sec=_LOG_THROTTLE)
-        elif kind is EventKind.FALLBACK:
-            logger.error(event.text)
+            logger.error(text, throttle_duration_sec=_LOG_THROTTLE)
+        elif kind in (EventKind.FALLBACK, EventKind.STALE):
+            logger.error(text)
         else:                                 # fresh again, selected
-            logger.info(event.text)
-        if event.status is not None:
-            self._publish_status(event.status)
+            logger.info(text)
 
     def publish_diagnostics(self) -> None:
         """One status: which law runs and why (OK, WARN on fallback, ERROR when stale)."""
-        self._publish_status(self.supervisor.status())
+        self._publish_status(self.supervisor.status(), self.get_clock().now())
 
-    def _publish_status(self, status: Status) -> None:
+    def _publish_status(self, status: Status, now: Time) -> None:
+        values = {**status.values, 'callback_errors': dict(self.callback_errors)}
         self.diagnostics_pub.publish(diagnostic_array(
-            'auv_controller', _LEVELS[status.level], status.message, status.values,
-            self.get_clock().now().to_msg()))
+            'auv_controller', _LEVELS[status.level], status.message, values, now.to_msg()))
 
     def report(self) -> None:
-        self.get_logger().info(f'controller {self.supervisor.law.name} stopped; rejected inputs '
-                               f'{dict(self.supervisor.rejected)}')
+        supervisor = self.supervisor
+        self.get_logger().info(f'controller {supervisor.law.name} stopped; rejected inputs '
+                               f'{dict(supervisor.rejected)}; {dict(supervisor.counts)}; '
+                               f'callback errors {dict(self.callback_errors)}')
 
 
 def main(args: list[str] | None = None) -> int:

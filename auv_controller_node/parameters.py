@@ -8,11 +8,15 @@ from __future__ import annotations
 import math
 
 from auv_controller_node.laws import LAWS
-from auv_controller_node.supervisor import Envelope
+from auv_controller_node.supervisor import FRESH_SAMPLES, Envelope
 from auv_model.params import ParamSpec
+from auv_model.process import PROCESS_PARAMETERS
 from auv_model.reference import REFERENCE_TYPES, ReferenceSpec
 
-DEPTH_LIMIT = 10_000.0   # m; a setpoint outside +-this is rejected as implausible
+# m; the range of every depth parameter. The vehicle profile's rated depth (max_depth, REMUS
+# 100: 100 m) is the tighter bound the node checks them and every depth setpoint against.
+DEPTH_LIMIT = 10_000.0
+MAX_WAYPOINTS = 1000
 
 _ENVELOPE = Envelope()        # the envelope's defaults are the parameters' defaults
 CONTROLLER_NODE_PARAMETERS = (
@@ -27,12 +31,20 @@ CONTROLLER_NODE_PARAMETERS = (
     ParamSpec('control_rate', 'double', 100.0,
               'command rate (Hz) with trigger timer; the period staleness is counted in',
               minimum=1.0, maximum=2000.0, read_only=True),
-    ParamSpec('stale_periods', 'integer', 5,
+    # 15 periods (150 ms at 100 Hz) stays inside the LQR + Luenberger loop's delay margin of
+    # 181 ms (benchmarks/README.md, "Real time under load"): an estimate younger than that is
+    # still better than neutral on the open-loop-unstable vehicle. 5 (50 ms) went neutral
+    # on a loaded machine while the law would have held the vehicle.
+    ParamSpec('stale_periods', 'integer', 15,
               'go neutral when the state estimate is older than this many control periods',
               minimum=1, maximum=100000),
+    ParamSpec('fresh_samples', 'integer', FRESH_SAMPLES,
+              'after going neutral on a stale estimate, resume the law only after this many '
+              'consecutive fresh estimates (hysteresis: a loaded machine does not flap)',
+              minimum=1, maximum=1000),
     ParamSpec('depth_setpoint', 'double', 0.0,
-              'commanded depth (m, positive down) until a depth_setpoint message arrives',
-              minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
+              'commanded depth (m, positive down) until a depth_setpoint message arrives; '
+              'within the vehicle profile max_depth', minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
     ParamSpec('allow_unstable_zero_dynamics', 'bool', False,
               'engage a law that cancels the zero dynamics even when they are unstable (for '
               'study: the pitch diverges)'),
@@ -56,10 +68,12 @@ REFERENCE_PARAMETERS = (
               f'depth reference: one of {list(REFERENCE_TYPES)}; setpoint = the '
               'depth_setpoint topic, the others are generated here and published on it'),
     ParamSpec('depth', 'double', _DEFAULT_SPEC.depth,
-              'constant depth; start depth of step and ramp; mean of the sine (m)',
+              'constant depth; start depth of step and ramp; mean of the sine (m); with the '
+              'sine amplitude within the vehicle profile max_depth',
               minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
     ParamSpec('target_depth', 'double', _DEFAULT_SPEC.target_depth,
-              'final depth of step and ramp (m)', minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
+              'final depth of step and ramp (m); within the vehicle profile max_depth',
+              minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
     ParamSpec('start_time', 'double', _DEFAULT_SPEC.start_time,
               'time of the step, start of the ramp and of the waypoints (s since the first '
               'state estimate)', minimum=0.0, maximum=1e9),
@@ -70,7 +84,8 @@ REFERENCE_PARAMETERS = (
     ParamSpec('period', 'double', _DEFAULT_SPEC.period, 'sine period (s)', minimum=1e-3,
               maximum=1e9),
     ParamSpec('waypoints', 'double_array', [0.0],
-              'waypoint depths (m), visited in order'),
+              'waypoint depths (m), visited in order; each within the vehicle profile max_depth',
+              minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT, max_length=MAX_WAYPOINTS),
     ParamSpec('dwell', 'double', _DEFAULT_SPEC.dwell, 'hold at each waypoint (s)',
               minimum=0.0, maximum=1e9),
     ParamSpec('max_rate', 'double', _DEFAULT_SPEC.max_rate,
@@ -79,7 +94,7 @@ REFERENCE_PARAMETERS = (
 
 # (prefix, specs): the node declares `prefix + spec.name` for each.
 PARAMETER_GROUPS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
-    ('', CONTROLLER_NODE_PARAMETERS),
+    ('', CONTROLLER_NODE_PARAMETERS + PROCESS_PARAMETERS),
     ('envelope.', ENVELOPE_PARAMETERS),
     ('reference.', REFERENCE_PARAMETERS),
     *((f'{name}.', law.parameters) for name, law in LAWS.items()),

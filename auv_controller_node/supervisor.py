@@ -1,9 +1,11 @@
 """ROS-free supervision of the controller: the minimum-phase guard (a law that cancels the zero
 dynamics is refused on a vehicle whose zero dynamics are unstable), the runtime envelope (pitch
-beyond a limit, or cos(pitch) too small for a law that divides by it) and the supervisor that
-decides, for each state estimate and each control tick, which command to send and why
-(staleness, the latched envelope fallback, rejected inputs, the generated reference of thesis
-4.7). Time is injected: every entry point takes stamps in nanoseconds."""
+beyond a limit, or cos(pitch) too small for a law that divides by it), the depth bounds of the
+vehicle profile on setpoints and references, a rate limit for log lines and statuses, and the
+supervisor that decides, for each state estimate and each control tick, which command to send
+and why (plausibility and stamps of the estimate, staleness with hysteresis, the latched
+envelope fallback, the bounded command, the generated reference of thesis 4.7). Time is
+injected: every entry point takes stamps and clock readings in nanoseconds."""
 
 from __future__ import annotations
 
@@ -18,7 +20,19 @@ import numpy as np
 from auv_controller_node.laws.base import ControlLaw
 from auv_model.analysis import zero_dynamics_eigenvalues
 from auv_model.model import DivingPlaneModel
+from auv_model.plausibility import (STAMP_MAX_AGE, PlausibleRange, stamp_in_future,
+                                    stamp_too_old)
 from auv_model.reference import Reference, ReferenceSpec
+
+# An estimate stamped this far behind the newest one comes from a restarted source (the
+# observer or the sim started again; in lockstep from t = 0): a new timeline, not a reordering.
+TIMELINE_RESTART_NS = 1_000_000_000
+# The 'state input stale' and 'fresh again' lines: at most one of each per this interval.
+TRANSITION_LOG_INTERVAL_NS = 2_000_000_000
+# Consecutive fresh estimates that end a stale spell (the parameter's default): the first one
+# after a stall may be the single sample a keep-last-1 queue kept; two more in a row show the
+# estimates flow again. At 100 Hz that is 30 ms, inside the 50 ms staleness window.
+FRESH_SAMPLES = 3
 
 
 def zero_dynamics(model: DivingPlaneModel) -> np.ndarray:
@@ -59,6 +73,52 @@ class Envelope:
         return None
 
 
+class RateLimit:
+    """At most one event per `interval_ns` of injected time: `allow` counts an event and says
+    whether it may go out now. A clock that went backwards (a restarted sim clock) lets the
+    next event out."""
+
+    def __init__(self, interval_ns: int) -> None:
+        self.interval_ns = interval_ns
+        self.last_ns: int | None = None      # when the last event went out
+        self.held = 0                        # events since then, held back
+
+    def allow(self, now_ns: int) -> int:
+        """The number of events since the last one that went out, this one included, when
+        this one may go out at `now_ns`; 0 when it is held back."""
+        self.held += 1
+        if self.last_ns is not None and 0 <= now_ns - self.last_ns < self.interval_ns:
+            return 0
+        count, self.held, self.last_ns = self.held, 0, now_ns
+        return count
+
+
+def depth_refusal(name: str, depth: float, plausible: PlausibleRange,
+                  profile_name: str) -> str | None:
+    """Why the depth `name` = `depth` (m) cannot be commanded on this vehicle (beyond its
+    rated depth, the profile's max_depth), or None."""
+    if abs(depth) <= plausible.depth:
+        return None
+    return (f'{name} = {depth:g} m is beyond the rated depth of vehicle {profile_name}: must '
+            f'be within +-{plausible.depth:g} m (profile key max_depth)')
+
+
+def reference_refusal(spec: ReferenceSpec, plausible: PlausibleRange,
+                      profile_name: str) -> str | None:
+    """Why the generated reference can leave the vehicle's rated depth (its depths, every
+    waypoint and, for a sine, |depth| + amplitude), or None."""
+    depths = [('reference.depth', spec.depth), ('reference.target_depth', spec.target_depth)]
+    depths += [(f'reference.waypoints[{k}]', v) for k, v in enumerate(spec.waypoints)]
+    if spec.kind == 'sine':
+        depths.append(('|reference.depth| + reference.amplitude',
+                       abs(spec.depth) + spec.amplitude))
+    for name, depth in depths:
+        refusal = depth_refusal(name, depth, plausible, profile_name)
+        if refusal:
+            return refusal
+    return None
+
+
 class Level(IntEnum):
     """Severity of the controller's status (the values of diagnostic_msgs' levels)."""
     OK = 0
@@ -79,24 +139,26 @@ class EventKind(Enum):
     STATE_REJECTED = 'state_rejected'            # warn, throttled with the other rejections
     SETPOINT_REJECTED = 'setpoint_rejected'      # warn, throttled with the other rejections
     COMMAND_NOT_FINITE = 'command_not_finite'    # warn, throttled with the other rejections
-    STALE = 'stale'                              # error, throttled (status on entering it)
+    COMMAND_CLAMPED = 'command_clamped'          # warn, throttled with the other rejections
+    TIME_JUMPED_BACK = 'time_jumped_back'        # warn, throttled
+    STALE = 'stale'                              # error, rate-limited here, with a status
     LAW_FAILED = 'law_failed'                    # error, throttled
     FALLBACK = 'fallback'                        # error, with a status
-    FRESH_AGAIN = 'fresh_again'                  # info, with a status
+    FRESH_AGAIN = 'fresh_again'                  # info, rate-limited here, with a status
     SELECTED = 'selected'                        # info, with a status
 
 
 @dataclass(frozen=True)
 class Event:
     kind: EventKind
-    text: str                       # the log line
+    text: str | None                # the log line; None: held back by the rate limit
     status: Status | None = None    # a change of status to publish after the line, or None
 
 
 @dataclass(frozen=True)
 class Command:
     value: float                    # stern-plane angle (rad)
-    stamp_ns: int                   # the estimate it answers (the tick's time when neutral)
+    stamp_ns: int                   # the estimate it answers (a tick's neutral: see on_tick)
 
 
 @dataclass(frozen=True)
@@ -107,9 +169,10 @@ class ReferenceSample:
 
 @dataclass(frozen=True)
 class Decision:
-    """What the node does, in this order: log each of `events` (and publish its status),
-    publish the generated reference, log each of `command_events` (the law failed, or its
-    command was not finite), then send `command`, or resend the last one (`republish`)."""
+    """What the node does, in this order: log each of `events` (and publish the newest status
+    they carry, rate-limited), publish the generated reference, log each of `command_events`
+    (the law failed, its command was not finite or was clamped), then send `command`, or
+    resend the last one (`republish`)."""
     events: tuple[Event, ...] = ()
     reference: ReferenceSample | None = None
     command_events: tuple[Event, ...] = ()
@@ -125,19 +188,33 @@ class ControllerSupervisor:
     control period, `on_setpoint` for each depth setpoint, `select`/`configure` for parameter
     changes; `status` says which law runs and why.
 
+    An estimate is rejected (and counted) when it is not plausible for the vehicle
+    (`plausible`: finite, within the profile's bounds), when its stamp is more than
+    `future_tolerance_ns` ahead of the receiver's clock, or when it is older than the newest
+    by up to TIMELINE_RESTART_NS (a reordering); one older by more starts a new timeline (the
+    source restarted: accepted, counted 'time_jumped_back'). A rejected estimate never
+    becomes the newest, so it cannot block later ones; a repeated stamp is no new estimate.
+
     Event mode (`event_driven`): each new estimate is answered at once, with the estimate's
     stamp; a repeated stamp resends the last command (a lockstep republish). Timer mode: each
-    tick computes from the latest estimate, stamped with its stamp. Either way an estimate
-    older than `stale_periods` periods at a tick makes the command neutral (0 rad, stamped
-    with the tick's time) until a fresh one arrives; in event mode nothing is sent before the
-    first estimate. A law that leaves the envelope is replaced by the fallback until a law is
-    selected again.
+    tick computes from the latest estimate, stamped with its stamp. An estimate is fresh while
+    its age on the receiver's clock is within [-future tolerance, `stale_periods` periods].
+    When the latest one is not (at a tick, or on arrival) the command is neutral (0 rad) until
+    `fresh_samples` consecutive fresh estimates have arrived (hysteresis); in event mode
+    nothing is sent before the first estimate. A tick's neutral is stamped with the tick's
+    time in `lockstep` (the answer to the sample the sim waits for) and in real time with the
+    newest estimate's stamp (the tick's time before any): the sim refuses a command older
+    than the newest it applied, so a neutral stamped with the clock would make it refuse the
+    law's commands that follow, which answer estimates sampled before that tick. A law that
+    leaves the envelope is replaced by the fallback until a law is selected again. Every
+    command is finite and within `plausible.command` (clamped, counted).
     """
 
     def __init__(self, law: ControlLaw, fallback: ControlLaw, envelope: Envelope,
                  reference_spec: ReferenceSpec, *, period_ns: int, stale_periods: int,
-                 event_driven: bool, depth_reference: float, depth_limit: float,
-                 profile_name: str) -> None:
+                 event_driven: bool, depth_reference: float, plausible: PlausibleRange,
+                 future_tolerance_ns: int, profile_name: str,
+                 fresh_samples: int = FRESH_SAMPLES, lockstep: bool = False) -> None:
         self.law = law                        # what runs
         self.selected = law                   # what the user chose
         self.fallback = fallback
@@ -145,9 +222,12 @@ class ControllerSupervisor:
         self.reference_spec = reference_spec
         self.period_ns = period_ns
         self.stale_ns = stale_periods * period_ns
+        self.fresh_samples = fresh_samples
         self.event_driven = event_driven
+        self.lockstep = lockstep
         self.depth_reference = depth_reference
-        self.depth_limit = depth_limit
+        self.plausible = plausible
+        self.future_tolerance_ns = future_tolerance_ns
         self.profile_name = profile_name
         self.fallback_reason: str | None = None
         self.fallback_stamp_ns: int | None = None      # the estimate that left the envelope
@@ -156,7 +236,12 @@ class ControllerSupervisor:
         self.state_stamp_ns: int | None = None
         self.last_command: Command | None = None
         self.stale = False
+        self.fresh_run = 0                    # consecutive fresh estimates while stale
         self.rejected: Counter[str] = Counter()
+        # Accepted but notable: 'stale_transitions', 'fresh_transitions', 'time_jumped_back'.
+        self.counts: Counter[str] = Counter()
+        self._stale_lines = RateLimit(TRANSITION_LOG_INTERVAL_NS)
+        self._fresh_lines = RateLimit(TRANSITION_LOG_INTERVAL_NS)
 
     # --- configuration --------------------------------------------------------------------
     def configure(self, fallback: ControlLaw, envelope: Envelope,
@@ -175,82 +260,194 @@ class ControllerSupervisor:
     def set_stale_periods(self, stale_periods: int) -> None:
         self.stale_ns = stale_periods * self.period_ns
 
-    # --- inputs ---------------------------------------------------------------------------
-    def on_state(self, state: Sequence[float], stamp_ns: int) -> Decision:
-        """A state estimate [z, theta, w, q] stamped `stamp_ns`: rejected when not finite or
-        older than the last, a republish when its stamp repeats (event mode), else kept and,
-        in event mode, answered."""
-        x = np.array(state)
-        if not np.all(np.isfinite(x)):
-            self.rejected['state_not_finite'] += 1
-            return Decision(events=(self._rejection(
-                EventKind.STATE_REJECTED, f'rejected state_estimate {x.tolist()} (not finite)'),))
-        if self.state_stamp_ns is not None and stamp_ns < self.state_stamp_ns:
-            self.rejected['state_out_of_order'] += 1
-            return _NOTHING
-        if self.event_driven and stamp_ns == self.state_stamp_ns:
-            return Decision(republish=self.last_command is not None)
-        self.state, self.state_stamp_ns = x, stamp_ns
-        if not self.event_driven:
-            return _NOTHING
-        return self._send(self.law, stamp_ns, [])
+    def set_fresh_samples(self, fresh_samples: int) -> None:
+        self.fresh_samples = fresh_samples
 
-    def on_setpoint(self, depth: float) -> Decision:
-        """A depth setpoint (m): used when finite and |depth| <= depth_limit, ignored when the
-        reference is generated here (our own publications come back)."""
+    # --- inputs ---------------------------------------------------------------------------
+    def on_state(self, state: Sequence[float], stamp_ns: int, now_ns: int) -> Decision:
+        """A state estimate [z, theta, w, q] stamped `stamp_ns`, received at `now_ns` (the
+        receiver's clock): rejected when implausible, stamped in the future or reordered, a
+        republish when its stamp repeats (event mode), else kept and, in event mode,
+        answered (neutral while stale)."""
+        x = np.array(state, dtype=float)
+        violation = self.plausible.state_violation(x)
+        if violation:
+            reason = ('not finite' if violation.endswith('not_finite') else
+                      f'implausible for vehicle {self.profile_name}: '
+                      f'{self.plausible.describe()}')
+            return self._reject_state(violation, f'{x.tolist()} ({reason})')
+        if stamp_in_future(stamp_ns, now_ns, self.future_tolerance_ns):
+            return self._reject_state('stamp_in_future', (
+                f'stamped {(stamp_ns - now_ns) * 1e-9:.3f} s ahead of this node\'s clock '
+                f'(tolerance {self.future_tolerance_ns * 1e-9:g} s)'))
+        if stamp_too_old(stamp_ns, now_ns):
+            # Too old to act on, and, being behind this node's own clock, not a restarted
+            # source either (a restart in lockstep moves this clock back with it).
+            return self._reject_state('stamp_too_old', (
+                f'stamped {(now_ns - stamp_ns) * 1e-9:.3f} s behind this node\'s clock '
+                f'(at most {STAMP_MAX_AGE:g} s)'))
+        events: list[Event] = []
+        newest = self.state_stamp_ns
+        if newest is not None and stamp_ns < newest:
+            if newest - stamp_ns <= TIMELINE_RESTART_NS:
+                self.rejected['state_out_of_order'] += 1
+                return _NOTHING
+            self.counts['time_jumped_back'] += 1
+            self.reference_origin_ns = None   # a generated reference starts again
+            events.append(Event(EventKind.TIME_JUMPED_BACK, (
+                f'state_estimate stamped {(newest - stamp_ns) * 1e-9:.3f} s before the newest: '
+                f'its source restarted; following the new timeline (time jumped back '
+                f'{self.counts["time_jumped_back"]} times)')))
+        elif stamp_ns == newest:              # not a new estimate; in event mode answer again
+            return Decision(republish=self.event_driven and self.last_command is not None)
+        self.state, self.state_stamp_ns = x, stamp_ns
+        age_ns = now_ns - stamp_ns
+        if not self._fresh(age_ns):
+            self._enter_stale(now_ns, age_ns, events)
+        elif self.stale:
+            self._count_fresh(now_ns, events)
+        if not self.event_driven:
+            return Decision(events=tuple(events))
+        return self._send(None if self.stale else self.law, stamp_ns, events)
+
+    def on_setpoint(self, depth: float, stamp_ns: int, now_ns: int) -> Decision:
+        """A depth setpoint (m) stamped `stamp_ns`, received at `now_ns`: used when finite,
+        within the vehicle's rated depth and stamped no further ahead of this node's clock
+        than the future tolerance nor more than STAMP_MAX_AGE behind it (a stale or foreign
+        setpoint is not a command); ignored when the reference is generated here (our own
+        publications come back)."""
         if self.reference_spec.kind != 'setpoint':
             return _NOTHING
-        if not math.isfinite(depth) or abs(depth) > self.depth_limit:
-            self.rejected['setpoint_invalid'] += 1
-            return Decision(events=(self._rejection(
-                EventKind.SETPOINT_REJECTED, f'rejected depth_setpoint {depth!r}: must be '
-                f'finite, |z| <= {self.depth_limit:g} m'),))
-        self.depth_reference = depth
-        return _NOTHING
+        if self.plausible.depth_violation(depth):
+            reason = (f'must be finite, |z| <= {self.plausible.depth:g} m (the rated depth of '
+                      f'vehicle {self.profile_name})')
+        elif stamp_in_future(stamp_ns, now_ns, self.future_tolerance_ns) \
+                or stamp_too_old(stamp_ns, now_ns):
+            reason = (f'stamped {(stamp_ns - now_ns) * 1e-9:+.3f} s from this node\'s clock; '
+                      f'must be within -{STAMP_MAX_AGE:g} s and '
+                      f'+{self.future_tolerance_ns * 1e-9:g} s (stamp it with the current time)')
+        else:
+            self.depth_reference = depth
+            return _NOTHING
+        self.rejected['setpoint_invalid'] += 1
+        return Decision(events=(self._rejection(
+            EventKind.SETPOINT_REJECTED, f'rejected depth_setpoint {depth!r}: {reason}'),))
 
     def on_tick(self, now_ns: int) -> Decision:
-        """The control tick at `now_ns`: neutral when the estimate is stale (or, in timer mode,
-        never came); in timer mode the law's command from the latest estimate."""
+        """The control tick at `now_ns`: neutral when the latest estimate is not fresh (or, in
+        timer mode, never came) and until the stale spell ends, stamped with the newest
+        estimate's stamp (real time; in lockstep a stale tick sends nothing and the sim's
+        lockstep timeout holds the fin); in timer mode otherwise the law's command from the
+        latest estimate."""
         stamp = self.state_stamp_ns
-        if stamp is not None and now_ns - stamp <= self.stale_ns:
-            return _NOTHING if self.event_driven else self._send(self.law, stamp, [])
-        if stamp is None and self.event_driven:
-            return _NOTHING                   # no estimate yet: the loop has not started
-        was_stale, self.stale = self.stale, True
-        age = 'never received' if stamp is None else f'{(now_ns - stamp) * 1e-9:.3f} s old'
-        event = Event(EventKind.STALE, f'state input stale ({age}); commanding neutral',
-                      None if was_stale else self.status())
-        return self._send(None, now_ns, [event])
+        if stamp is None:
+            if self.event_driven:
+                return _NOTHING               # no estimate yet: the loop has not started
+        elif self._fresh(now_ns - stamp):
+            if self.event_driven:
+                return _NOTHING               # each estimate has been answered
+            if self.stale:
+                return self._send(None, self._neutral_stamp(now_ns), [])
+            return self._send(self.law, stamp, [])
+        events: list[Event] = []
+        self._enter_stale(now_ns, None if stamp is None else now_ns - stamp, events)
+        if self.lockstep:
+            # No answer: the sim holds its last command and counts a miss after its
+            # lockstep_timeout. A neutral answer would release the sample at once, and the
+            # sim would run the vehicle open loop as fast as the CPU goes while the observer
+            # is away (measured: lost within 3 s of wall time after an observer restart).
+            return Decision(events=tuple(events))
+        return self._send(None, self._neutral_stamp(now_ns), events)
+
+    def _neutral_stamp(self, now_ns: int) -> int:
+        """The stamp of a tick's neutral command (on_tick)."""
+        if self.lockstep or self.state_stamp_ns is None:
+            return now_ns
+        return self.state_stamp_ns
+
+    # --- staleness ------------------------------------------------------------------------
+    def _fresh(self, age_ns: int) -> bool:
+        """An estimate of this age is fresh: not older than the staleness window, and not
+        ahead of the clock by more than the future tolerance (the clock went back)."""
+        return -self.future_tolerance_ns <= age_ns <= self.stale_ns
+
+    def _enter_stale(self, now_ns: int, age_ns: int | None, events: list[Event]) -> None:
+        """The latest estimate is not fresh: stale (a transition, once), and a fresh run
+        starts again."""
+        self.fresh_run = 0
+        if self.stale:
+            return
+        self.stale = True
+        self.counts['stale_transitions'] += 1
+        if age_ns is None:
+            age = 'never received'
+        elif age_ns < 0:
+            age = f'stamped {-age_ns * 1e-9:.3f} s ahead of the clock'
+        else:
+            age = f'{age_ns * 1e-9:.3f} s old'
+        count = self._stale_lines.allow(now_ns)
+        text = (f'state input stale ({age}); commanding neutral{_since_last_line(count)}'
+                if count else None)
+        events.append(Event(EventKind.STALE, text, self.status()))
+
+    def _count_fresh(self, now_ns: int, events: list[Event]) -> None:
+        """A fresh estimate while stale: the spell ends at `fresh_samples` in a row."""
+        self.fresh_run += 1
+        if self.fresh_run < self.fresh_samples:
+            return
+        self.stale, self.fresh_run = False, 0
+        self.counts['fresh_transitions'] += 1
+        count = self._fresh_lines.allow(now_ns)
+        text = (f'state input fresh again; resuming {self.law.name}{_since_last_line(count)}'
+                if count else None)
+        events.append(Event(EventKind.FRESH_AGAIN, text, self.status()))
+
+    def _reject_state(self, key: str, what: str) -> Decision:
+        self.rejected[key] += 1
+        self.fresh_run = 0                    # not a fresh estimate: the run starts again
+        return Decision(events=(self._rejection(EventKind.STATE_REJECTED,
+                                                f'rejected state_estimate {what}'),))
 
     # --- output ---------------------------------------------------------------------------
     def _send(self, law: ControlLaw | None, stamp_ns: int, events: list[Event]) -> Decision:
         """The command of `law` (None: neutral, 0 rad) stamped `stamp_ns`; a law that raises
-        or returns a non-finite value is answered with 0 rad and counted."""
+        or returns a non-finite value is answered with 0 rad, one beyond the command bound is
+        clamped to it; both are counted."""
         reference: ReferenceSample | None = None
         command_events: list[Event] = []
         if law is None:
             value = 0.0
         else:
-            if self.stale:
-                self.stale = False
-                events.append(Event(EventKind.FRESH_AGAIN,
-                                    f'state input fresh again; resuming {law.name}',
-                                    self.status()))
             law = self._check_envelope(law, events)
             try:
                 target, reference = self._reference(stamp_ns)
-                value = law.command(self.state, target)
-            except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+                value = float(law.command(self.state, target))
+            except Exception as exc:          # any failure of a law is a neutral command
                 value = math.nan
-                command_events.append(Event(EventKind.LAW_FAILED, f'{law.name} failed: {exc}'))
-            if not math.isfinite(value):
-                self.rejected['command_not_finite'] += 1
-                command_events.append(self._rejection(
-                    EventKind.COMMAND_NOT_FINITE,
-                    f'{law.name} produced a non-finite command; sending neutral'))
-                value = 0.0
+                command_events.append(Event(EventKind.LAW_FAILED,
+                                            f'{law.name} failed: {type(exc).__name__}: {exc}'))
+            value = self._bounded(law, value, command_events)
         self.last_command = Command(value, stamp_ns)
         return Decision(tuple(events), reference, tuple(command_events), self.last_command)
+
+    def _bounded(self, law: ControlLaw, value: float, command_events: list[Event]) -> float:
+        """`value` when finite and within the command bound; 0 when not finite, the bound
+        when beyond it (counted, with an event)."""
+        violation = self.plausible.command_violation(value)
+        if violation is None:
+            return value
+        if violation == 'command_not_finite':
+            self.rejected['command_not_finite'] += 1
+            command_events.append(self._rejection(
+                EventKind.COMMAND_NOT_FINITE,
+                f'{law.name} produced a non-finite command; sending neutral'))
+            return 0.0
+        bound = math.copysign(self.plausible.command, value)
+        self.rejected['command_clamped'] += 1
+        command_events.append(self._rejection(
+            EventKind.COMMAND_CLAMPED,
+            f'{law.name} commanded {value:g} rad, beyond the bound; sending {bound:g} rad'))
+        return bound
 
     def _reference(self, stamp_ns: int) -> tuple[Reference, ReferenceSample | None]:
         """The reference at `stamp_ns` (thesis 4.7) and, when generated here, the sample to
@@ -282,7 +479,8 @@ class ControllerSupervisor:
         return Event(kind, f'{text}; rejected so far {dict(self.rejected)}')
 
     def status(self) -> Status:
-        """Which law runs and why: OK, WARN on the fallback, ERROR when the input is stale."""
+        """Which law runs and why: OK, WARN on the fallback, ERROR when the input is stale;
+        the counters."""
         if self.stale:
             level, message = Level.ERROR, 'state input stale: commanding neutral'
         elif self.fallback_reason is not None:
@@ -295,4 +493,11 @@ class ControllerSupervisor:
                       {'selected': self.selected.name, 'running': self.law.name,
                        'vehicle_profile': self.profile_name,
                        'reference': self.reference_spec.kind,
-                       'rejected_inputs': dict(self.rejected)})
+                       'rejected_inputs': dict(self.rejected),
+                       'stale_transitions': self.counts['stale_transitions'],
+                       'fresh_transitions': self.counts['fresh_transitions'],
+                       'time_jumped_back': self.counts['time_jumped_back']})
+
+
+def _since_last_line(count: int) -> str:
+    return f' ({count} transitions since the last such line)' if count > 1 else ''

@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
+from auv_model.plausibility import COMMAND_BOUND
+
 STERN_PLANE_JOINT = 'stern_plane'
 
 
@@ -19,10 +21,11 @@ class CommandCheck:
     saturated: bool = False
 
 
-def check_command(names: Sequence[str], positions: Sequence[float],
-                  limit: float) -> CommandCheck:
+def check_command(names: Sequence[str], positions: Sequence[float], limit: float,
+                  bound: float = COMMAND_BOUND) -> CommandCheck:
     """Accept a JointState-like command only if it names `stern_plane` once with a finite
-    position; saturate it to +-limit when a limit is set."""
+    position of at most `bound` rad (auv_model.plausibility: beyond it a command is refused as
+    'implausible', not saturated); saturate it to +-limit when a limit is set."""
     names = list(names)
     if names.count(STERN_PLANE_JOINT) != 1:
         return CommandCheck(None, 'wrong_joint_name')
@@ -32,6 +35,8 @@ def check_command(names: Sequence[str], positions: Sequence[float],
     value = float(positions[index])
     if not math.isfinite(value):
         return CommandCheck(None, 'not_finite')
+    if abs(value) > bound:
+        return CommandCheck(None, 'implausible')
     if limit > 0.0 and abs(value) > limit:
         return CommandCheck(math.copysign(limit, value), None, saturated=True)
     return CommandCheck(value, None)

@@ -1,20 +1,60 @@
 """Gain design from the linearised model: Ackermann pole placement (thesis 3.15-3.18), LQR
-from the algebraic Riccati equation (3.31-3.34) and the Luenberger gain (3.21-3.22)."""
+from the algebraic Riccati equation (3.31-3.34) and the Luenberger gain (3.21-3.22).
+
+Every design checks what it claims before it returns: the gain (and the Riccati solution) is
+finite and the computed closed loop is Hurwitz; DesignError says which values failed and what
+to choose instead. Overflow inside a design is a refusal, never a numpy warning."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Mapping, Sequence, TypeVar
 
 import numpy as np
 import scipy.linalg
 
 from auv_model.analysis import controllability_matrix, observability_matrix
-from auv_model.params import ParamSpec
+from auv_model.params import ParamSpec, describe_values
+
+Design = TypeVar('Design')
+
+
+# The fastest pole (1/s) a pole-placement parameter accepts: 1 ms, beyond the Nyquist rate of
+# every node rate here. Poles this far out already give gains of 1e11..1e13 and the placement
+# is ill-conditioned (measured: [-1000] * 4 comes out unstable on both shipped profiles); the
+# design then refuses them by its Hurwitz check.
+FASTEST_POLE = -1000.0
+# The largest LQR weight (and 1 / the smallest R): Q/R up to 1e18 gives a finite, stabilising
+# solution on both shipped profiles (measured up to Q = 1e12 I, R = 1e-9); Q = 1e15 I with
+# R = 1e-9 has no finite Riccati solution.
+WEIGHT_MAXIMUM = 1e9
 
 
 class DesignError(ValueError):
     """Design parameters that cannot give a valid gain; the message says what is valid."""
+
+
+def refusing_design_failures(error: type[ValueError], owner: str,
+                             values: Mapping[str, object], build: Callable[[], Design]) -> Design:
+    """build() (a law's or an observer's design from its checked `values`) with numpy's
+    overflow, invalid-operation and division-by-zero raised instead of warned about, and every
+    exception it raises other than `error` itself (LinAlgError, ValueError, ArithmeticError,
+    ...: a design is pure computation, so any failure means these values cannot be used)
+    re-raised as `error` naming `owner`, the values and the reason (with any warning the
+    design raised), in one line. Warnings (scipy's ill-conditioning ones) are not printed: an
+    accepted design has passed its own checks, and a refusal says why."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        try:
+            with np.errstate(over='raise', invalid='raise', divide='raise'):
+                return build()
+        except error:
+            raise
+        except Exception as exc:
+            notes = ''.join(f' ({w.category.__name__}: {w.message})' for w in caught)
+            raise error(' '.join(f'{owner}: no usable design for {describe_values(values)}: '
+                                 f'{type(exc).__name__}: {exc}{notes}'.split())) from exc
 
 
 def _checked(spec: ParamSpec, value: object) -> object:
@@ -75,13 +115,57 @@ def observer_ackermann(a: np.ndarray, c: np.ndarray, coefficients: Sequence[floa
 
 
 def ackermann(a: np.ndarray, b: np.ndarray, poles: Sequence[float]) -> np.ndarray:
-    """F = [0 ... 0 1] Ctrb^-1 Phi_d(A) (thesis 3.15), so that eig(A - B F) = poles."""
+    """F = [0 ... 0 1] Ctrb^-1 Phi_d(A) (thesis 3.15), so that eig(A - B F) = poles; DesignError
+    unless F is finite and the computed A - B F is Hurwitz (the design's claim: far from the
+    open-loop eigenvalues Ackermann's formula is ill-conditioned and rounding can move the
+    placed poles anywhere, into the right half plane included)."""
+    values = check_poles(poles, a.shape[0])
+    gain = placed_gain(a, b, values)
+    unstable = hurwitz_violation(a - b @ gain)
+    if unstable:
+        raise DesignError(f'poles {values.tolist()} come out as eigenvalues {unstable} of the '
+                          'closed loop, not all < 0: the placement is numerically '
+                          'ill-conditioned for these poles; choose poles of moderate '
+                          'magnitude (neither this fast nor this close to 0)')
+    return gain
+
+
+def placed_gain(a: np.ndarray, b: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Ackermann's F for the (checked) poles `values`, refused unless finite. Overflow is
+    expected for poles far out (the coefficients of the desired polynomial grow like the
+    product of the poles) and is reported as a refusal, not as a numpy warning."""
     n = a.shape[0]
-    values = check_poles(poles, n)
     if np.linalg.matrix_rank(controllability_matrix(a, b)) < n:
         raise DesignError('the pair (A, B) is not controllable: no pole placement exists')
-    # s^n + c1 s^(n-1) + ... + cn (thesis 3.17)
-    return ackermann_polynomial(a, b, np.real(np.poly(values)))
+    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+        # s^n + c1 s^(n-1) + ... + cn (thesis 3.17)
+        gain = ackermann_polynomial(a, b, np.real(np.poly(values)))
+    if not all_finite(gain):
+        raise DesignError(f'poles {values.tolist()} give a gain that is not finite (it grows '
+                          'with the product of the poles); choose poles nearer the origin')
+    return gain
+
+
+def all_finite(*arrays: np.ndarray | float) -> bool:
+    """True when every element of every array is a finite number."""
+    return all(bool(np.all(np.isfinite(np.asarray(v)))) for v in arrays)
+
+
+def format_eigenvalues(values: Sequence[complex]) -> str:
+    """Eigenvalues sorted by real part, '-1.5, -2+0.5j, ...' (4 significant digits)."""
+    shown = []
+    for v in sorted(np.asarray(values, dtype=complex), key=lambda v: (v.real, v.imag)):
+        shown.append(f'{v.real:.4g}' if v.imag == 0.0 else f'{v.real:.4g}{v.imag:+.4g}j')
+    return '[' + ', '.join(shown) + ']'
+
+
+def hurwitz_violation(matrix: np.ndarray) -> str | None:
+    """None when `matrix` is finite and every eigenvalue has real part < 0 (Hurwitz), else
+    its eigenvalues in words (or 'not finite')."""
+    if not all_finite(matrix):
+        return 'not finite'
+    eigenvalues = np.linalg.eigvals(matrix)
+    return None if np.all(np.real(eigenvalues) < 0.0) else format_eigenvalues(eigenvalues)
 
 
 @dataclass(frozen=True)
@@ -106,11 +190,14 @@ def lqr(a: np.ndarray, b: np.ndarray, q_diagonal: Sequence[float], r: float) -> 
     q, r_matrix = check_weights(q_diagonal, r, a.shape[0])
     try:
         p = scipy.linalg.solve_continuous_are(a, b, q, r_matrix)
-    except (np.linalg.LinAlgError, ValueError) as exc:
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
         raise DesignError(f'no stabilising Riccati solution for Q = diag({q_diagonal}), '
                           f'R = {r}: {exc}; (Q^1/2, A) must be detectable') from exc
     gain = np.linalg.solve(r_matrix, b.T @ p)
-    if not is_hurwitz(a - b @ gain):
+    if not all_finite(p, gain):
+        raise DesignError(f'Q = diag({list(q_diagonal)}), R = {r} give a Riccati solution or '
+                          'a gain that is not finite; choose weights nearer 1')
+    if hurwitz_violation(a - b @ gain):
         raise DesignError(f'Q = diag({list(q_diagonal)}) leaves unstable modes unweighted '
                           '((Q^1/2, A) not detectable): weight depth and pitch')
     return LqrDesign(gain=gain, riccati=p)
@@ -122,7 +209,7 @@ def luenberger_gain(a: np.ndarray, c: np.ndarray, poles: Sequence[float]) -> np.
 
 
 def is_hurwitz(matrix: np.ndarray) -> bool:
-    return bool(np.all(np.real(np.linalg.eigvals(matrix)) < 0.0))
+    return hurwitz_violation(matrix) is None
 
 
 def zoh_discretize(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -136,6 +223,9 @@ def zoh_discretize(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray,
 
 
 def spectral_radius(matrix: np.ndarray) -> float:
+    """max |eigenvalue|; inf for a matrix that is not finite."""
+    if not all_finite(matrix):
+        return float('inf')
     return float(np.max(np.abs(np.linalg.eigvals(matrix))))
 
 
@@ -148,13 +238,23 @@ class SlidingSurfaceDesign:
 def sliding_surface(a: np.ndarray, b: np.ndarray, poles: Sequence[float]) -> SlidingSurfaceDesign:
     """Full-state sliding surface of thesis 4.43-4.44 (Healey-Lienard): F places one pole at 0
     and n - 1 poles at `poles`; S is the eigenvector of (A - B F)^T for the null eigenvalue,
-    so that sigma = S^T x obeys sigma' = S^T B (d + F x) on the linear model."""
+    so that sigma = S^T x obeys sigma' = S^T B (d + F x) on the linear model. DesignError
+    unless F and S are finite and the computed A - B F has one null eigenvalue and n - 1
+    stable ones (the sliding motion)."""
     n = a.shape[0]
     others = check_poles(poles, n - 1)
-    # Ackermann on a shifted spectrum: eig(A - B F) = P  <=>  eig((A - I) - B F) = P - 1, and
-    # P - 1 is strictly stable, so `ackermann`'s checks apply unchanged.
-    gain = ackermann(a - np.eye(n), b, np.concatenate(([0.0], others)) - 1.0)
+    # Ackermann on a shifted spectrum: eig(A - B F) = P  <=>  eig((A - I) - B F) = P - 1 (the
+    # null pole is no valid argument of `ackermann`); the stability of the result is checked
+    # on A - B F itself below.
+    gain = placed_gain(a - np.eye(n), b, np.concatenate(([0.0], others)) - 1.0)
     closed = a - b @ gain
+    eigenvalues = np.linalg.eigvals(closed)
+    sliding_motion = np.delete(eigenvalues, np.argmin(np.abs(eigenvalues)))
+    if np.any(np.real(sliding_motion) >= 0.0):
+        raise DesignError(f'poles {others.tolist()} come out as eigenvalues '
+                          f'{format_eigenvalues(eigenvalues)} of A - B F: the sliding motion '
+                          'is not stable (the placement is numerically ill-conditioned for '
+                          'these poles); choose poles of moderate magnitude')
     _, singular, vh = np.linalg.svd(closed.T)
     if singular[-1] > 1e-8 * max(1.0, singular[0]):
         raise DesignError('A - B F has no null eigenvalue: the pole placement failed')
@@ -162,7 +262,8 @@ def sliding_surface(a: np.ndarray, b: np.ndarray, poles: Sequence[float]) -> Sli
     scale = surface[0] if abs(surface[0]) > 1e-6 else np.linalg.norm(surface)
     surface = surface / scale
     s_b = float(surface @ b[:, 0])
-    if abs(s_b) < 1e-9 * np.linalg.norm(surface) * np.linalg.norm(b):
-        raise DesignError(f'poles {others.tolist()} give S^T B = 0: the input cannot move '
-                          'the sliding variable; choose other poles')
+    if not all_finite(surface, s_b) \
+            or abs(s_b) < 1e-9 * np.linalg.norm(surface) * np.linalg.norm(b):
+        raise DesignError(f'poles {others.tolist()} give S^T B = {s_b:.4g}: the input cannot '
+                          'move the sliding variable; choose other poles')
     return SlidingSurfaceDesign(gain=gain, surface=surface)

@@ -13,6 +13,8 @@ from typing import Iterable, Mapping, Union
 ParamValue = Union[bool, int, float, str, list]
 
 KINDS = ('double', 'double_array', 'integer', 'bool', 'string')
+MAX_ARRAY_LENGTH = 64          # elements of a double array without a stated length
+MAX_STRING_LENGTH = 256        # characters of a string parameter
 
 
 @dataclass(frozen=True)
@@ -20,8 +22,10 @@ class ParamSpec:
     """One parameter: its kind ('double', 'double_array', 'integer', 'bool', 'string'), default,
     a description (units and what is valid), the inclusive range [minimum, maximum] of a number
     or of every element of a double array (None: unbounded on that side), the length of a
-    double array (None: any) and whether it can only be given at start-up. The default must be
-    valid and of the spec's kind."""
+    double array (None: 1 to `max_length` elements) and whether it can only be given at
+    start-up. A string is at most MAX_STRING_LENGTH printable characters (no control
+    characters: DDS would cut a string at an embedded NUL). The default must be valid and of
+    the spec's kind."""
 
     name: str
     kind: str
@@ -31,6 +35,7 @@ class ParamSpec:
     maximum: float | None = None
     read_only: bool = False
     length: int | None = None
+    max_length: int = MAX_ARRAY_LENGTH
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -54,8 +59,8 @@ class ParamSpec:
         if self.kind == 'bool':
             return 'true or false'
         if self.kind == 'string':
-            return 'a string'
-        count = '' if self.length is None else f'{self.length} '
+            return f'a string of at most {MAX_STRING_LENGTH} printable characters'
+        count = f'1 to {self.max_length} ' if self.length is None else f'{self.length} '
         return f'a list of {count}finite numbers' + (f', each{bounds}' if bounds else '')
 
     def validate(self, value: object, label: str | None = None) -> ParamValue:
@@ -65,7 +70,7 @@ class ParamSpec:
         e.g. 'lqr.r' for a law's parameter)."""
         label = self.name if label is None else label
         if self.kind == 'double':
-            if _is_real(value) and math.isfinite(value) and self._within(value):
+            if _is_finite_real(value) and self._within(value):
                 return float(value)
         elif self.kind == 'integer':
             if isinstance(value, numbers.Integral) and not isinstance(value, bool) \
@@ -75,7 +80,8 @@ class ParamSpec:
             if isinstance(value, bool):
                 return value
         elif self.kind == 'string':
-            if isinstance(value, str):
+            if isinstance(value, str) and len(value) <= MAX_STRING_LENGTH \
+                    and value.isprintable():
                 return value
         else:
             items = _items(value)
@@ -84,7 +90,9 @@ class ParamSpec:
                 if self.length is not None and len(items) != self.length:
                     raise ValueError(f'{label} = {_show(items)}: expected {self.length} '
                                      f'{self.name}, got {len(items)}; must be {self.valid()}')
-                if all(_is_real(v) and math.isfinite(v) and self._within(v) for v in items):
+                if self.length is None and not 1 <= len(items) <= self.max_length:
+                    raise ValueError(f'{label}: {len(items)} elements; must be {self.valid()}')
+                if all(_is_finite_real(v) and self._within(v) for v in items):
                     return [float(v) for v in items]
         raise ValueError(f'{label} = {_show(value)}: must be {self.valid()}')
 
@@ -129,8 +137,24 @@ def declared_parameters(groups: ParamGroups) -> dict[str, ParamSpec]:
     return {prefix + spec.name: spec for prefix, specs in groups for spec in specs}
 
 
+def describe_values(values: Mapping[str, object]) -> str:
+    """'name = value, ...' of a parameter dict, each value as given (cut like a refusal's)."""
+    return ', '.join(f'{name} = {_show(value)}' for name, value in values.items())
+
+
 def _is_real(value: object) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _is_finite_real(value: object) -> bool:
+    """A real number (not a bool) that is finite as a float (an integer beyond the float
+    range, e.g. 10**400, is not)."""
+    if not _is_real(value):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _items(value: object) -> list | None:
@@ -157,15 +181,27 @@ def _bounds(minimum: float | None, maximum: float | None) -> str:
     return ''
 
 
-def _show(value: object) -> str:
-    """A given value as the user wrote it (numpy scalars as plain numbers)."""
+def _show(value: object, limit: int = 120) -> str:
+    """A given value as the user wrote it (numpy scalars as plain numbers), cut to `limit`
+    characters."""
+    text = _shown(value)
+    return text if len(text) <= limit else text[:limit - 5] + ' ...' + text[-1]
+
+
+def _shown(value: object) -> str:
     if isinstance(value, (bool, str, bytes)):
         return repr(value)
     if isinstance(value, numbers.Integral):
-        return str(int(value))
+        try:
+            return str(int(value))
+        except ValueError:          # beyond Python's digit limit for int -> str (4300)
+            return f'<an integer of {int(value).bit_length()} bits>'
     if isinstance(value, numbers.Real):
-        return repr(float(value))
+        try:
+            return repr(float(value))
+        except OverflowError:       # e.g. a Fraction beyond the float range
+            return f'<{type(value).__name__} beyond the float range>'
     items = _items(value)
     if items is None:
         return repr(value)
-    return '[' + ', '.join(_show(v) for v in items) + ']'
+    return '[' + ', '.join(_shown(v) for v in items[:MAX_ARRAY_LENGTH + 1]) + ']'

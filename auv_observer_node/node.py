@@ -6,30 +6,46 @@ complete, so the estimate rate is the sensor rate; with use_sim_time (lockstep) 
 waits for the command that answered the previous one, which makes lockstep deterministic.
 With `trigger: timer` a wall-clock timer at `publish_rate` publishes the newest estimate. The
 estimate's stamp is always the stamp of the newest measurement it incorporates.
+
+Every input is checked by EstimatorRunner (stamp ahead of this node's clock, plausibility
+against the vehicle profile, orientation a pure pitch); a rejected one is counted and logged
+(one warning per kind every 2 s) and reported on /diagnostics (1 Hz, steady clock). In real
+time the inputs are best effort keep-last 1 (auv_ros.messages.input_qos): after a stall the
+newest sample counts, and the gap rule re-initialises the observer from it. `observer: none`
+is refused at run time while a node subscribes to state_estimate.
 """
 
 from __future__ import annotations
+
+import math
+import time
+from collections import Counter
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from auv_model.model import DivingPlaneModel
+from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.profiles import ProfileError, load_profile
 from auv_observer_node.observers import (NO_OBSERVER, OBSERVERS, ObserverConfigError,
                                          StateObserver, make_observer)
 from auv_observer_node.parameters import PARAMETER_GROUPS
-from auv_observer_node.runner import EstimatorRunner, initial_estimate
+from auv_observer_node.runner import (NOTICES, EstimatorRunner, InputOutcome,
+                                      initial_estimate, observer_none_refusal)
 from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, diagnostic_array, input_events,
-                              quaternion_to_pitch, stamp_to_ns, state_to_odometry)
+                              input_qos, quaternion_to_pitch, stamp_to_ns, state_to_odometry)
 from auv_ros.ros_main import run_node
-from auv_ros.ros_params import ConfigurationError, ParameterSet, validate_selection
+from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
+                                validate_selection)
 
 _LOG_THROTTLE = 2.0
+_LOGGED_VALUE = 200            # characters of a rejected input's value in its warning
 
 
 class ObserverNode(Node):
@@ -37,11 +53,15 @@ class ObserverNode(Node):
         super().__init__('auv_observer', **kwargs)
         self.parameters = ParameterSet(self)
         self.parameters.declare_groups(PARAMETER_GROUPS)
+        apply_process_parameters(self, self.parameters)
         p = self.parameters.value
         try:
-            self.model = DivingPlaneModel.from_profile(load_profile(p('vehicle_profile')))
+            profile = load_profile(p('vehicle_profile'))
         except ProfileError as exc:
             raise ConfigurationError(str(exc)) from exc
+        self.model = DivingPlaneModel.from_profile(profile)
+        self.callback_errors: Counter[str] = Counter()   # run_node counts callback exceptions
+        self._logged: dict[str, float] = {}               # counter key -> last warning (s)
         self.period = 1.0 / p('publish_rate')
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
         trigger = p('trigger')
@@ -56,24 +76,27 @@ class ObserverNode(Node):
             start = initial_estimate(p('initialize_from_measurement'), p('initial_estimate'))
         except ObserverConfigError as exc:
             raise ConfigurationError(str(exc)) from exc
-        self.runner = EstimatorRunner(observer, start)
+        self.runner = EstimatorRunner(observer, plausible_range(profile), start,
+                                      future_tolerance_ns(self.lockstep, self.period))
         self.rejected = self.runner.counters
         self._candidate: tuple[str, StateObserver | None] | None = None
         self.estimate_pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS,
                                                   event_callbacks=OUTPUT_EVENTS)
-        self.create_subscription(PointStamped, 'depth', self._on_depth, SUITE_QOS,
-                                 event_callbacks=input_events(self, 'depth'))
-        self.create_subscription(Imu, 'imu', self._on_imu, SUITE_QOS,
-                                 event_callbacks=input_events(self, 'imu'))
-        self.create_subscription(JointState, 'stern_plane_cmd', self._on_command, SUITE_QOS,
-                                 event_callbacks=input_events(self, 'stern_plane_cmd'))
+        qos = input_qos(self.lockstep)
+        for message_type, topic, callback in ((PointStamped, 'depth', self._on_depth),
+                                              (Imu, 'imu', self._on_imu),
+                                              (JointState, 'stern_plane_cmd', self._on_command)):
+            self.create_subscription(message_type, topic, callback, qos,
+                                     event_callbacks=input_events(self, topic, qos))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         if not self.event_driven:
             self.create_timer(self.period, self._on_timer)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                      event_callbacks=OUTPUT_EVENTS)
-        self.create_timer(1.0, self._publish_diagnostics)
+        # Steady clock: 1 Hz of wall time whatever the sim clock does (stopped, or faster).
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._log_observer(observer)
 
     # --- configuration --------------------------------------------------------------------
@@ -87,6 +110,11 @@ class ObserverNode(Node):
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         proposed = {p.name: p.value for p in parameters}
+        if proposed.get('observer', self.observer_name) == NO_OBSERVER != self.observer_name:
+            reason = observer_none_refusal(self._estimate_subscribers())
+            if reason is not None:
+                self._candidate = None
+                return SetParametersResult(successful=False, reason=reason)
         try:
             changed, observer = validate_selection(proposed, 'observer', self.observer_name,
                                                    OBSERVERS, self._build)
@@ -112,6 +140,13 @@ class ObserverNode(Node):
             self.runner.initial_estimate = initial_estimate(
                 p('initialize_from_measurement'), p('initial_estimate'))
 
+    def _estimate_subscribers(self) -> list[str]:
+        """The nodes subscribed to state_estimate, from the graph."""
+        return sorted({info.node_name if info.node_namespace == '/'
+                       else f'{info.node_namespace}/{info.node_name}'
+                       for info in self.get_subscriptions_info_by_topic(
+                           self.estimate_pub.topic_name)})
+
     def _log_observer(self, observer: StateObserver | None) -> None:
         if observer is None:
             self.get_logger().info('observer none: no state_estimate is published')
@@ -119,31 +154,55 @@ class ObserverNode(Node):
             self.get_logger().info(f'observer {observer.describe()} at {1 / self.period:g} Hz')
 
     # --- inputs (the handling itself is EstimatorRunner.on_depth/on_imu/on_command) ---------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
     def _on_depth(self, msg: PointStamped) -> None:
-        outcome = self.runner.on_depth(stamp_to_ns(msg.header.stamp), msg.point.z,
-                                       self.lockstep, self._estimating())
-        if outcome.rejected is not None:
-            self._warn_rejected('depth', msg.point.z)
-        self._publish(outcome.estimates)
+        stamp = stamp_to_ns(msg.header.stamp)
+        outcome = self.runner.on_depth(stamp, msg.point.z, self._now_ns(), self.lockstep,
+                                       self._estimating())
+        self._handle(outcome, 'depth', stamp, msg.point.z)
 
     def _on_imu(self, msg: Imu) -> None:
-        pitch = quaternion_to_pitch(msg.orientation)
-        outcome = self.runner.on_imu(stamp_to_ns(msg.header.stamp), pitch,
-                                     msg.angular_velocity.y, self.lockstep, self._estimating())
-        if outcome.rejected is not None:
-            self._warn_rejected('imu', (pitch, msg.angular_velocity.y))
-        self._publish(outcome.estimates)
+        q = msg.orientation
+        stamp = stamp_to_ns(msg.header.stamp)
+        outcome = self.runner.on_imu(stamp, quaternion_to_pitch(q), msg.angular_velocity.y,
+                                     self._now_ns(), self.lockstep, self._estimating(),
+                                     orientation=(q.x, q.y, q.z, q.w))
+        self._handle(outcome, 'imu', stamp, ((q.x, q.y, q.z, q.w), msg.angular_velocity.y))
 
     def _on_command(self, msg: JointState) -> None:
-        outcome = self.runner.on_command(stamp_to_ns(msg.header.stamp), msg.name,
-                                         msg.position, self.lockstep, self._estimating())
-        if outcome.rejected is not None:
-            self._warn_rejected('stern_plane_cmd', (list(msg.name), list(msg.position)))
+        stamp = stamp_to_ns(msg.header.stamp)
+        outcome = self.runner.on_command(stamp, msg.name, msg.position, self._now_ns(),
+                                         self.lockstep, self._estimating())
+        self._handle(outcome, 'stern_plane_cmd', stamp, (list(msg.name), list(msg.position)))
+
+    def _handle(self, outcome: InputOutcome, topic: str, stamp_ns: int, value) -> None:
+        """Log what the input caused (throttled per counter key), publish the estimates."""
+        if outcome.rejected is not None and self._due(outcome.rejected):
+            shown = repr(value)
+            if len(shown) > _LOGGED_VALUE:
+                shown = shown[:_LOGGED_VALUE] + f'... ({len(shown)} characters)'
+            self.get_logger().warn(f'rejected {topic} input ({outcome.rejected}): {shown} '
+                                   f'stamped {stamp_ns * 1e-9:.9g} s; rejected so far: '
+                                   f'{self.runner.rejections()}')
+        self._log_notices(outcome)
         self._publish(outcome.estimates)
 
-    def _warn_rejected(self, topic: str, value) -> None:
-        self.get_logger().warn(f'rejected {topic} input {value!r}; rejected so far: '
-                               f'{dict(self.rejected)}', throttle_duration_sec=_LOG_THROTTLE)
+    def _log_notices(self, outcome: InputOutcome) -> None:
+        for key in outcome.notices:
+            if self._due(key):
+                self.get_logger().warn(f'{self.observer_name}: {NOTICES[key]} '
+                                       f'({self.rejected[key]} so far)')
+
+    def _due(self, key: str) -> bool:
+        """True at most once per _LOG_THROTTLE s per counter key: one warning per kind
+        (rclpy's throttle is per call site, which would let one kind hide the others)."""
+        now = time.monotonic()
+        if now - self._logged.get(key, -math.inf) < _LOG_THROTTLE:
+            return False
+        self._logged[key] = now
+        return True
 
     # --- output ---------------------------------------------------------------------------
     def _estimating(self) -> bool:
@@ -158,26 +217,35 @@ class ObserverNode(Node):
     def _on_timer(self) -> None:
         if self.observer_name == NO_OBSERVER:
             return
-        self.runner.process_latest()
+        self._log_notices(self.runner.process_latest())
         latest = self.runner.latest()
         self._publish([] if latest is None else [latest])
 
     def _publish_diagnostics(self) -> None:
-        """Once a second (node clock): which observer runs, what it rejected."""
+        """Once a second (steady clock): which observer runs, what it rejected, what happened
+        to the estimate (re-initialisations, implausible estimates), callback exceptions."""
         if self.observer_name == NO_OBSERVER:
             level, message = DiagnosticStatus.OK, 'observer none: no estimate published'
-        elif self.runner.latest() is None:
+        elif self.runner.last_stamp_ns is None:
             level, message = DiagnosticStatus.WARN, f'{self.observer_name}: no measurement yet'
+        elif self.runner.latest() is None:
+            level, message = DiagnosticStatus.WARN, (
+                f'{self.observer_name}: last estimate implausible, re-initialising from the '
+                'next measurement')
         else:
             level, message = DiagnosticStatus.OK, f'running {self.observer_name}'
         self.diagnostics_pub.publish(diagnostic_array(
             'auv_observer', level, message,
-            {'observer': self.observer_name, 'rejected_inputs': dict(self.rejected)},
+            {'observer': self.observer_name, 'rejected_inputs': self.runner.rejections(),
+             'estimate_events': self.runner.events(),
+             'callback_errors': dict(self.callback_errors)},
             self.get_clock().now().to_msg()))
 
     def report(self) -> None:
         self.get_logger().info(f'observer {self.observer_name} stopped; rejected inputs '
-                               f'{dict(self.rejected)}')
+                               f'{self.runner.rejections()}, estimate events '
+                               f'{self.runner.events()}, callback errors '
+                               f'{dict(self.callback_errors)}')
 
 
 def main(args: list[str] | None = None) -> int:

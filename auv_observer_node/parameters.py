@@ -5,12 +5,14 @@ tables, config/auv_observer.yaml), `auv_bag reestimate` and the tests read them.
 from __future__ import annotations
 
 from auv_model.params import ParamSpec
+from auv_model.process import PROCESS_PARAMETERS
 from auv_observer_node.observers import NO_OBSERVER, OBSERVERS
 
 OBSERVER_NODE_PARAMETERS = (
     ParamSpec('observer', 'string', 'luenberger',
               f'state observer: one of {sorted([*OBSERVERS, NO_OBSERVER])} (none publishes '
-              'nothing; remap the controller to ground_truth)'),
+              'nothing; remap the controller to ground_truth: at run time none is refused '
+              'while a node subscribes to state_estimate)'),
     ParamSpec('vehicle_profile', 'string', 'remus_thesis',
               'nominal vehicle model the observer uses (name or YAML path)', read_only=True),
     ParamSpec('trigger', 'string', 'input',
@@ -29,6 +31,6 @@ OBSERVER_NODE_PARAMETERS = (
 
 # (prefix, specs): the node declares `prefix + spec.name` for each.
 PARAMETER_GROUPS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
-    ('', OBSERVER_NODE_PARAMETERS),
+    ('', OBSERVER_NODE_PARAMETERS + PROCESS_PARAMETERS),
     *((f'{name}.', observer.parameters) for name, observer in OBSERVERS.items()),
 )

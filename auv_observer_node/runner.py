@@ -5,11 +5,29 @@ command held over that interval and incorporates the depth (and imu, if it uses 
 In event mode (lockstep) a sample waits until the command answering sample k-1 has arrived,
 so that a lockstep run is deterministic whatever order DDS delivers the topics in.
 
-`on_depth`, `on_imu` and `on_command` are the whole handling of one input message (duplicate
-stamps, rejection and its counter, then processing): the observer node's callbacks and
-`auv_bag reestimate` both call them, so a re-estimate runs exactly what the live node ran. An
-observer that does not use the imu is handed NaN pitch and pitch rate whether or not the imu
-of that sample arrived first, so what it computes never depends on the arrival order.
+`on_depth`, `on_imu` and `on_command` are the whole handling of one input message (stamp
+checks, plausibility, duplicates, rejection and its counter, then processing): the observer
+node's callbacks and `auv_bag reestimate` both call them, so a re-estimate runs exactly what
+the live node ran. An observer that does not use the imu is handed NaN pitch and pitch rate
+whether or not the imu of that sample arrived first, so what it computes never depends on the
+arrival order.
+
+What is never processed (each counted under its key, auv_model.plausibility):
+- a value beyond the vehicle's PlausibleRange or not finite ('depth_implausible',
+  'imu_implausible', 'command_implausible', '..._not_finite'), an imu orientation that is not
+  a unit quaternion of a pure pitch ('imu_orientation_invalid', ORIENTATION_TOLERANCE);
+- a stamp more than `future_tolerance_ns` ahead of the receiver's clock ('stamp_in_future'):
+  it never becomes the newest stamp or a pending sample, so it blocks nothing; a stamp more
+  than STAMP_MAX_AGE behind that clock ('stamp_too_old': a stale or foreign sample).
+Time: a stamp more than MAX_GAP_NS behind the newest processed sample, yet current by the
+receiver's clock (the clock went back with it: a restarted lockstep sim, a bag replayed from
+its start), starts a new timeline: the observer re-initialises from that measurement
+('time_jumped_back'); a smaller step back is a reordering and is dropped. A gap of
+more than MAX_GAP_NS between samples re-initialises it too ('reinitialised_after_gap').
+An estimate that leaves the PlausibleRange (a diverged observer), or an observer step that
+raises ('observer_failed'), is never returned: it is counted ('estimate_implausible',
+'estimate_not_finite') and the observer re-initialises from the next measurement, which then
+needs no command to be processed. NOTICES says what each such event means; the node logs it.
 """
 
 from __future__ import annotations
@@ -23,10 +41,40 @@ import numpy as np
 
 from auv_model.command import check_command
 from auv_model.model import Measurement
+from auv_model.plausibility import (PlausibleRange, future_tolerance_ns, stamp_in_future,
+                                    stamp_too_old)
 from auv_observer_node.observers.base import ObserverConfigError, StateObserver
 
-_MAX_GAP_NS = 1_000_000_000      # a gap above 1 s between samples re-initialises the observer
+MAX_GAP_NS = 1_000_000_000   # a gap above 1 s between samples re-initialises the observer
 _MAX_PENDING = 100
+# |quaternion norm - 1|, |x| and |z| of an imu orientation above this are not a pure pitch
+# (the sim's quaternions are exact to 1e-16; 1e-3 admits a single-precision or renormalised
+# one, and a roll or yaw of ~0.1 degree).
+ORIENTATION_TOLERANCE = 1e-3
+# The exceptions an observer step can raise on numbers it was not designed for, counted,
+# never propagated: e.g. hgo_full's sampled design for two samples 1 ns apart (not observable:
+# ObserverConfigError, found by tests/test_fuzz_runner.py), an overflow in math.*.
+_OBSERVER_FAILURES = (ArithmeticError, ValueError)
+
+# Counter keys that are not a rejected input but a change of the estimate the user must hear
+# about (the node logs each one, throttled), with what happened.
+NOTICES = {
+    'reinitialised_after_gap': 'more than 1 s between samples: re-initialised from the '
+                               'measurement',
+    'time_jumped_back': 'the stamps jumped back more than 1 s (a restarted sim, a replayed '
+                        'bag): new timeline, re-initialised from the measurement',
+    'command_time_jumped_back': 'the command stamps jumped back more than 1 s: new timeline '
+                                'of commands',
+    'estimate_implausible': 'the estimate left the plausible range (a diverged observer): '
+                            'not published, re-initialising from the next measurement',
+    'estimate_not_finite': 'the estimate is not finite: not published, re-initialising from '
+                           'the next measurement',
+    'observer_failed': 'the observer step failed: not published, re-initialising from the '
+                       'next measurement',
+}
+
+# Every counter key that is not a rejected input.
+EVENT_KEYS = frozenset({*NOTICES, 'processed_without_command', 'dropped_samples'})
 
 Estimates = list[tuple[int, np.ndarray]]
 
@@ -46,14 +94,38 @@ def initial_estimate(from_measurement: bool, values: Sequence[float]) -> np.ndar
     return np.array(values, dtype=float)
 
 
+def orientation_violation(x: float, y: float, z: float, w: float,
+                          tolerance: float = ORIENTATION_TOLERANCE) -> str | None:
+    """None if (x, y, z, w) is a unit quaternion of a rotation about body y alone (the only
+    rotation the diving-plane model has), else the counter key."""
+    if not all(math.isfinite(v) for v in (x, y, z, w)):
+        return 'imu_not_finite'
+    if abs(math.hypot(x, y, z, w) - 1.0) > tolerance or abs(x) > tolerance \
+            or abs(z) > tolerance:
+        return 'imu_orientation_invalid'
+    return None
+
+
+def observer_none_refusal(subscribers: Sequence[str]) -> str | None:
+    """Why `observer: none` must not be set at run time while the nodes `subscribers` listen to
+    state_estimate (None if nobody does): the estimate would stop under them."""
+    if not subscribers:
+        return None
+    names = ', '.join(sorted(subscribers))
+    verb = 'subscribes' if len(subscribers) == 1 else 'subscribe'
+    return (f'observer none would stop state_estimate while {names} {verb} to it; remap the '
+            'controller to ground_truth first')
+
+
 @dataclass(frozen=True)
 class InputOutcome:
     """What one input message produced: the (stamp, estimate) pairs to publish, in order (for
-    a repeated depth stamp, the latest estimate again), and the counter key it was rejected
-    under (None if accepted)."""
+    a repeated depth stamp, the latest estimate again), the counter key it was rejected under
+    (None if accepted) and the NOTICES keys it caused, in order."""
 
     estimates: Estimates = field(default_factory=list)
     rejected: str | None = None
+    notices: tuple[str, ...] = ()
 
 
 @dataclass
@@ -66,7 +138,9 @@ class _Sample:
 @dataclass
 class EstimatorRunner:
     observer: StateObserver
+    bounds: PlausibleRange                       # the vehicle's (plausible_range(profile))
     initial_estimate: np.ndarray | None = None   # None: initialise from the first measurement
+    future_tolerance_ns: int = future_tolerance_ns(False, 0.0)   # the node sets lockstep's
     last_stamp_ns: int | None = None
     command: float = 0.0
     command_stamp_ns: int | None = None
@@ -75,75 +149,113 @@ class EstimatorRunner:
     _estimate: np.ndarray | None = None
     _last_measurement: Measurement | None = None   # what the observer was handed last
     _last_sample: _Sample | None = None            # the newest sample processed, imu included
-    _restart: bool = False                         # reset at the next sample (observer switch)
+    _restart: bool = False       # reset from the next sample (observer switch, bad estimate)
+    _started: bool = False       # the first sample (initial_estimate) has been processed
+    _notices: list[str] = field(default_factory=list)
 
     # --- one input message (the node's callbacks, auv_bag reestimate) ------------------
-    def on_depth(self, stamp_ns: int, depth: float, wait_for_command: bool,
+    def on_depth(self, stamp_ns: int, depth: float, now_ns: int, wait_for_command: bool,
                  process: bool = True) -> InputOutcome:
-        """A depth reading. A repeat of the newest processed stamp (a lockstep republish)
-        returns the latest estimate to publish again; otherwise the reading is stored and,
-        with `process`, every ready sample is processed (process_ready)."""
+        """A depth reading received at `now_ns` (the receiver's clock). A repeat of the newest
+        processed stamp (a lockstep republish) returns the latest estimate to publish again;
+        otherwise the reading is stored and, with `process`, every ready sample is processed
+        (process_ready)."""
+        self._notices = []
+        rejected = self._stamp_rejection(stamp_ns, now_ns) or self.bounds.depth_violation(depth)
+        if rejected is not None:
+            return self._rejected(rejected)
         if self.is_duplicate(stamp_ns):
             latest = self.latest()
             return InputOutcome([] if latest is None else [latest])
-        if not self.add_depth(stamp_ns, depth):
-            return InputOutcome(rejected='depth_not_finite')
-        return InputOutcome(self._ready(wait_for_command, process))
-
-    def on_imu(self, stamp_ns: int, pitch: float, pitch_rate: float, wait_for_command: bool,
-               process: bool = True) -> InputOutcome:
-        """An imu reading (pitch from the orientation, pitch rate). A repeat of the newest
-        processed stamp only completes that sample's record (see replace_observer)."""
-        if self.is_duplicate(stamp_ns):
-            if math.isfinite(pitch) and math.isfinite(pitch_rate):
-                self._complete_last_sample(pitch, pitch_rate)
-            return InputOutcome()
-        if not self.add_imu(stamp_ns, pitch, pitch_rate):
-            return InputOutcome(rejected='imu_not_finite')
-        return InputOutcome(self._ready(wait_for_command, process))
-
-    def on_command(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
-                   wait_for_command: bool, process: bool = True) -> InputOutcome:
-        """A stern_plane_cmd (JointState names and positions), checked as the sim checks it
-        but without a limit (auv_model.command.check_command); rejections are counted as
-        `command_<reason>`."""
-        check = check_command(names, positions, limit=0.0)
-        if check.rejected is not None:
-            key = f'command_{check.rejected}'
-            self.counters[key] += 1
-            return InputOutcome(rejected=key)
-        self.add_command(stamp_ns, check.value)
-        return InputOutcome(self._ready(wait_for_command, process))
-
-    def _ready(self, wait_for_command: bool, process: bool) -> Estimates:
-        return self.process_ready(wait_for_command) if process else []
-
-    # --- inputs (return False when the value was rejected) ------------------------------
-    def add_depth(self, stamp_ns: int, depth: float) -> bool:
-        if not math.isfinite(depth):
-            self.counters['depth_not_finite'] += 1
-            return False
+        self._follow_timeline(stamp_ns)
         self._slot(stamp_ns).depth = depth
-        return True
+        return self._outcome(wait_for_command, process)
 
-    def add_imu(self, stamp_ns: int, pitch: float, pitch_rate: float) -> bool:
-        if not (math.isfinite(pitch) and math.isfinite(pitch_rate)):
-            self.counters['imu_not_finite'] += 1
-            return False
+    def on_imu(self, stamp_ns: int, pitch: float, pitch_rate: float, now_ns: int,
+               wait_for_command: bool, process: bool = True,
+               orientation: Sequence[float] | None = None) -> InputOutcome:
+        """An imu reading: pitch (from the orientation), pitch rate and, when the message had
+        one, the orientation quaternion (x, y, z, w) it came from. A repeat of the newest
+        processed stamp only completes that sample's record (see replace_observer)."""
+        self._notices = []
+        rejected = self._stamp_rejection(stamp_ns, now_ns) \
+            or (None if orientation is None else orientation_violation(*orientation)) \
+            or self.bounds.imu_violation(pitch, pitch_rate)
+        if rejected is not None:
+            return self._rejected(rejected)
+        if self.is_duplicate(stamp_ns):
+            self._complete_last_sample(pitch, pitch_rate)
+            return InputOutcome()
+        self._follow_timeline(stamp_ns)
         slot = self._slot(stamp_ns)
         slot.pitch, slot.pitch_rate = pitch, pitch_rate
-        return True
+        return self._outcome(wait_for_command, process)
 
+    def on_command(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
+                   now_ns: int, wait_for_command: bool, process: bool = True) -> InputOutcome:
+        """A stern_plane_cmd (JointState names and positions), checked as the sim checks it
+        but without a fin limit (auv_model.command.check_command, the default plausibility
+        bound); rejections are counted as `command_<reason>`."""
+        self._notices = []
+        rejected = self._stamp_rejection(stamp_ns, now_ns)
+        if rejected is not None:
+            return self._rejected(rejected)
+        check = check_command(names, positions, limit=0.0)
+        if check.rejected is not None:
+            return self._rejected(f'command_{check.rejected}')
+        self.add_command(stamp_ns, check.value)
+        return self._outcome(wait_for_command, process)
+
+    def _stamp_rejection(self, stamp_ns: int, now_ns: int) -> str | None:
+        if stamp_in_future(stamp_ns, now_ns, self.future_tolerance_ns):
+            return 'stamp_in_future'
+        if stamp_too_old(stamp_ns, now_ns):
+            return 'stamp_too_old'
+        return None
+
+    def _rejected(self, key: str) -> InputOutcome:
+        self.counters[key] += 1
+        return InputOutcome(rejected=key)
+
+    def _outcome(self, wait_for_command: bool, process: bool) -> InputOutcome:
+        estimates = self.process_ready(wait_for_command) if process else []
+        return InputOutcome(estimates, notices=tuple(self._notices))
+
+    def _notice(self, key: str) -> None:
+        self.counters[key] += 1
+        self._notices.append(key)
+
+    # --- inputs ---------------------------------------------------------------------------
     def add_command(self, stamp_ns: int, value: float) -> bool:
+        """Hold `value` from `stamp_ns` on unless a newer command is held (a command more than
+        MAX_GAP_NS older than the held one starts a new timeline of commands); False if the
+        value is not finite."""
         if not math.isfinite(value):
             self.counters['command_not_finite'] += 1
             return False
-        if self.command_stamp_ns is None or stamp_ns >= self.command_stamp_ns:
+        held = self.command_stamp_ns
+        if held is not None and stamp_ns < held - MAX_GAP_NS:
+            self._notice('command_time_jumped_back')
+            held = None
+        if held is None or stamp_ns >= held:
             self.command, self.command_stamp_ns = value, stamp_ns
         return True
 
+    def _follow_timeline(self, stamp_ns: int) -> None:
+        """A sample more than MAX_GAP_NS behind the newest processed one starts a new timeline:
+        nothing of the old one is kept but the held command's value, and the sample
+        re-initialises the observer (from the measurement, not initial_estimate)."""
+        if self.last_stamp_ns is None or stamp_ns >= self.last_stamp_ns - MAX_GAP_NS:
+            return
+        self._notice('time_jumped_back')
+        self._pending.clear()
+        self.last_stamp_ns = None
+        self._estimate = None
+        if self.command_stamp_ns is not None and self.command_stamp_ns > stamp_ns:
+            self.command_stamp_ns = None          # the old timeline's: wait for a new one
+
     def _slot(self, stamp_ns: int) -> _Sample:
-        if len(self._pending) >= _MAX_PENDING:
+        if len(self._pending) >= _MAX_PENDING and stamp_ns not in self._pending:
             self._pending.pop(min(self._pending))
             self.counters['dropped_samples'] += 1
         return self._pending.setdefault(stamp_ns, _Sample())
@@ -158,10 +270,16 @@ class EstimatorRunner:
         """A repeat of the sample already processed (a lockstep republish)."""
         return self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns
 
+    def _resets_at(self, stamp_ns: int) -> bool:
+        """Sample `stamp_ns` re-initialises the observer (so it needs no command)."""
+        return self.last_stamp_ns is None or self._restart \
+            or stamp_ns - self.last_stamp_ns > MAX_GAP_NS
+
     def process_ready(self, wait_for_command: bool) -> Estimates:
         """Process every complete pending sample in stamp order; with `wait_for_command`, a
-        sample waits for the command answering the previous one unless a newer sample is
-        already complete. Returns the (stamp, estimate) pairs produced."""
+        sample that is not a re-initialisation waits for the command answering the previous
+        one unless a newer sample is already complete. Returns the (stamp, estimate) pairs
+        produced (an implausible estimate is not among them)."""
         produced = []
         for stamp in sorted(self._pending):
             if self.last_stamp_ns is not None and stamp <= self.last_stamp_ns:
@@ -170,7 +288,7 @@ class EstimatorRunner:
             sample = self._pending[stamp]
             if not self._complete(sample):
                 continue
-            if wait_for_command and self.last_stamp_ns is not None and (
+            if wait_for_command and not self._resets_at(stamp) and (
                     self.command_stamp_ns is None
                     or self.command_stamp_ns < self.last_stamp_ns):
                 newer = any(s > stamp and self._complete(v) for s, v in self._pending.items())
@@ -178,20 +296,25 @@ class EstimatorRunner:
                     break
                 self.counters['processed_without_command'] += 1
             del self._pending[stamp]
-            produced.append((stamp, self._incorporate(stamp, sample)))
+            estimate = self._incorporate(stamp, sample)
+            if estimate is not None:
+                produced.append((stamp, estimate))
         return produced
 
-    def process_latest(self) -> Estimates:
-        """Real-time mode: process only the newest complete sample, with the latest command."""
+    def process_latest(self) -> InputOutcome:
+        """Trigger timer: process only the newest complete sample, with the latest command."""
+        self._notices = []
         complete = [s for s, v in self._pending.items() if self._complete(v)
                     and (self.last_stamp_ns is None or s > self.last_stamp_ns)]
         if not complete:
-            return []
+            return InputOutcome()
         stamp = max(complete)
         sample = self._pending[stamp]
         for s in [s for s in self._pending if s <= stamp]:
             del self._pending[s]
-        return [(stamp, self._incorporate(stamp, sample))]
+        estimate = self._incorporate(stamp, sample)
+        return InputOutcome([] if estimate is None else [(stamp, estimate)],
+                            notices=tuple(self._notices))
 
     def _measurement(self, observer: StateObserver, sample: _Sample) -> Measurement:
         """What `observer` is handed: the imu values only if it uses the imu."""
@@ -199,21 +322,43 @@ class EstimatorRunner:
             return Measurement(sample.depth, sample.pitch, sample.pitch_rate)
         return Measurement(sample.depth, math.nan, math.nan)
 
-    def _incorporate(self, stamp_ns: int, sample: _Sample) -> np.ndarray:
+    def _incorporate(self, stamp_ns: int, sample: _Sample) -> np.ndarray | None:
+        """Reset or update the observer with the sample; the estimate, or None (counted) if
+        it left the plausible range, in which case the next sample re-initialises."""
         measurement = self._measurement(self.observer, sample)
         gap = None if self.last_stamp_ns is None else stamp_ns - self.last_stamp_ns
-        if gap is None or gap > _MAX_GAP_NS or self._restart:
-            if gap is not None and gap > _MAX_GAP_NS:
-                self.counters['reinitialised_after_gap'] += 1
-            self.observer.reset(measurement, self.initial_estimate if gap is None else None)
-            self._restart = False
-        else:
-            self.observer.update(measurement, self.command, gap * 1e-9)
+        try:
+            # Over- and underflow are caught by the range check of the result.
+            with np.errstate(over='ignore', invalid='ignore', under='ignore'):
+                if self._resets_at(stamp_ns):
+                    if gap is not None and gap > MAX_GAP_NS:
+                        self._notice('reinitialised_after_gap')
+                    start = None if self._started else self.initial_estimate
+                    self._started, self._restart = True, False
+                    self.observer.reset(measurement, start)
+                else:
+                    self.observer.update(measurement, self.command, gap * 1e-9)
+                estimate = self.observer.estimate()
+            violation = self.bounds.state_violation(estimate, 'estimate')
+        except _OBSERVER_FAILURES:
+            violation = 'observer_failed'
         self.last_stamp_ns = stamp_ns
         self._last_measurement = measurement
         self._last_sample = sample
-        self._estimate = self.observer.estimate()
-        return self._estimate
+        if violation is not None:
+            self._notice(violation)
+            self._estimate, self._restart = None, True
+            return None
+        self._estimate = estimate
+        return estimate
+
+    def rejections(self) -> dict[str, int]:
+        """The counters of rejected inputs (every key but EVENT_KEYS)."""
+        return {k: v for k, v in self.counters.items() if k not in EVENT_KEYS}
+
+    def events(self) -> dict[str, int]:
+        """The counters of what happened to the estimate (EVENT_KEYS)."""
+        return {k: v for k, v in self.counters.items() if k in EVENT_KEYS}
 
     def latest(self) -> tuple[int, np.ndarray] | None:
         if self._estimate is None or self.last_stamp_ns is None:
@@ -240,7 +385,7 @@ class EstimatorRunner:
         if sample is None or math.isfinite(sample.pitch):
             return
         sample.pitch, sample.pitch_rate = pitch, pitch_rate
-        if self._restart:
+        if self._restart and self._estimate is not None:
             self._restart = False
             self._reset_from_last_sample()
 

@@ -23,6 +23,20 @@ BODY_FRAME = 'base_link_fsd'
 # every one; with 100, a 150 ms stall of a loaded 2-core machine lost messages at 1 kHz).
 SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE)
+# The real-time control path's subscriptions (the observer's depth, imu and stern_plane_cmd,
+# the controller's state_estimate, the sim's stern_plane_cmd): only the newest sample counts,
+# so after a stall the node acts on the present instead of replaying a backlog. Best effort
+# keep-last 1 matches the suite's reliable publishers, whose deep queues still serve lockstep
+# and the recorder.
+REALTIME_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def input_qos(lockstep: bool) -> QoSProfile:
+    """QoS of a control-path subscription: every sample in lockstep, the newest in real time."""
+    return SUITE_QOS if lockstep else REALTIME_INPUT_QOS
+
+
 # QoS events. rclpy's defaults give every publisher and subscription two event handlers
 # (incompatible QoS, incompatible type), which every executor wait adds to its wait set again;
 # on the suite's topics that cost a fifth of a lockstep run's CPU (benchmarks/README.md).

@@ -1,20 +1,41 @@
 """Declare ROS parameters from ROS-free ParamSpecs, with descriptors (description, range,
 read-only) from the same fields that `ParamSpec.validate` checks, and accept integers where
-doubles are expected (`ros2 param set` sends `1`)."""
+doubles are expected (`ros2 param set` sends `1`). At start-up, refuse what ROS would ignore
+silently: a params file with no section for the node, and a parameter the node does not
+declare (`check_overrides`)."""
 
 from __future__ import annotations
 
+import difflib
 import math
-from typing import Callable, Iterable, Mapping, TypeVar
+import re
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, TypeVar
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.utilities import get_default_context
 
 from auv_model.params import ParamGroups, ParamSpec, ParamValue
+from auv_model.process import ProcessPolicy, apply_process_policy
+from auv_model.profiles import read_yaml_file
 
 T = TypeVar('T')
+# A params file is read (besides rcl's own parse) to see which nodes it is for: at most 1 MiB
+# (the suite's largest, config/auv_controller.yaml, is 12 KB) and 32 levels of nesting
+# (namespaces, the node, ros__parameters, nested parameter names).
+PARAMS_FILE_MAX_BYTES = 1 << 20
+PARAMS_FILE_MAX_DEPTH = 32
+# The params files of this process's command line ({file: document}), set by run_node before
+# it builds its node (on the default context); None: not started by run_node (an in-process
+# node), whose overrides are not checked.
+_command_line_files: dict[str, Any] | None = None
+# rcl's command-line flags that take a value (rcl/arguments.h).
+_FLAGS_WITH_VALUE = frozenset({'-p', '--param', '-r', '--remap', '--params-file', '-e',
+                               '--enclave', '--log-level', '--log-config-file',
+                               '--log-file-name'})
 
 _ROS_TYPES = {
     'double': ParameterType.PARAMETER_DOUBLE,
@@ -83,9 +104,13 @@ class ParameterSet:
                                          ignore_override=True)
 
     def declare_groups(self, groups: ParamGroups) -> None:
-        """Declare every (prefix, specs) group of a node's parameter declaration."""
+        """Declare every (prefix, specs) group of a node's parameter declaration (its whole
+        declaration). For a node run_node starts, then refuse what ROS would ignore silently
+        (`check_overrides`), before the node has logged or created anything."""
         for prefix, specs in groups:
             self.declare(specs, prefix)
+        if _command_line_files is not None and self._node.context is get_default_context():
+            check_overrides(self._node, _command_line_files)
 
     def value(self, name: str) -> ParamValue:
         value = self._node.get_parameter(name).value
@@ -134,3 +159,133 @@ def validate_selection(proposed: Mapping[str, ParamValue], selector: str, active
     if name != active or name in touched:
         return True, build(name, short_names(proposed, name))
     return False, None
+
+
+def ros_flag_values(argv: Iterable[str], flags: Iterable[str]) -> list[tuple[str, str]]:
+    """(flag, value) of every flag of `flags` that takes a value, in the --ros-args sections
+    of a command line (a section ends at `--`), in order."""
+    wanted = set(flags)
+    found: list[tuple[str, str]] = []
+    in_ros_args = False
+    tokens = iter(argv)
+    for token in tokens:
+        if token == '--ros-args':
+            in_ros_args = True
+        elif token == '--':
+            in_ros_args = False
+        elif in_ros_args and token in _FLAGS_WITH_VALUE:
+            value = next(tokens, None)
+            if token in wanted and value is not None:
+                found.append((token, value))
+    return found
+
+
+def params_file_arguments(argv: Iterable[str]) -> list[str]:
+    """The FILE of every `--params-file FILE` in the --ros-args sections of a command line."""
+    return [value for _, value in ros_flag_values(argv, ('--params-file',))]
+
+
+def expect_command_line(documents: Mapping[str, Any]) -> None:
+    """Record the params files of this process's command line (read_params_files) for the
+    node run_node builds: its ParameterSet.declare_groups checks its overrides against them."""
+    global _command_line_files
+    _command_line_files = dict(documents)
+
+
+def read_params_files(files: Iterable[str]) -> dict[str, Any]:
+    """{file: parsed document} of the params files, each a readable regular file within
+    PARAMS_FILE_MAX_BYTES and PARAMS_FILE_MAX_DEPTH; ConfigurationError naming the file and
+    what is valid otherwise (before rcl parses them: rcl reports a missing file as 'Error
+    opening YAML file' and reads any size)."""
+    documents = {}
+    for name in files:
+        path = Path(name)
+        try:
+            regular = path.is_file()
+        except (OSError, ValueError):
+            regular = False
+        if not regular:
+            raise ConfigurationError(f'params file {name!r} does not exist or is not a regular '
+                                     'file; valid: --params-file FILE, a YAML file '
+                                     '`<node>: {ros__parameters: {<name>: <value>}}`')
+        try:
+            documents[name] = read_yaml_file(path, 'params file', PARAMS_FILE_MAX_BYTES,
+                                             PARAMS_FILE_MAX_DEPTH)
+        except ValueError as exc:
+            raise ConfigurationError(str(exc)) from exc
+    return documents
+
+
+def params_file_sections(document: Any) -> list[str]:
+    """The node names a params file document has `ros__parameters` for, as rcl reads them: a
+    key path through nested mappings (namespaces) joined with '/', with a leading '/'."""
+    sections: list[str] = []
+
+    def walk(mapping: Mapping, prefix: str) -> None:
+        for key, value in mapping.items():
+            if key == 'ros__parameters':
+                sections.append(prefix or '/')
+            elif isinstance(value, Mapping):
+                walk(value, f'{prefix.rstrip("/")}/{str(key).strip("/")}')
+    if isinstance(document, Mapping):
+        walk(document, '')
+    return sections
+
+
+def section_applies(section: str, fully_qualified_name: str) -> bool:
+    """Whether a params file section is for the node: rcl's rule (rclpy `_rclpy.Node`), '/*'
+    one token and '/**' any number of tokens of a name matched in full."""
+    name = section if section.startswith('/') else '/' + section
+    pattern = ''.join(r'(/\w+)' if token == '/*' else '*' if token == '*' else re.escape(token)
+                      for token in re.split(r'(/\*|\*)', name))
+    try:
+        return re.fullmatch(pattern, fully_qualified_name) is not None
+    except re.error:
+        return False
+
+
+def unknown_parameter_reason(unknown: str, declared: Iterable[str], node: str) -> str:
+    """The refusal of an override of `unknown`, which `node` does not declare: close matches
+    and what is valid (the declared names, one `prefix.*` per group)."""
+    declared = sorted(declared)
+    close = difflib.get_close_matches(unknown, declared, n=3)
+    hint = f' (did you mean {", ".join(close)}?)' if close else ''
+    shown = sorted({name if '.' not in name else name.split('.', 1)[0] + '.*'
+                    for name in declared})
+    return (f'unknown parameter {unknown!r} for {node}{hint}; valid: {", ".join(shown)} '
+            '(an override of a parameter the node does not declare would be ignored)')
+
+
+def check_overrides(node: Node, documents: Mapping[str, Any]) -> None:
+    """Refuse (ConfigurationError) a params file with no section for the node (a file for
+    another node: ROS would ignore it) and an override (-p or file) of a parameter the node
+    has not declared (a typo: ROS would ignore it). Call it once the node has declared its
+    parameters."""
+    fully_qualified_name = node.get_fully_qualified_name()
+    for name, document in documents.items():
+        sections = params_file_sections(document)
+        if not any(section_applies(s, fully_qualified_name) for s in sections):
+            raise ConfigurationError(
+                f'params file {name!r} has no parameters for {fully_qualified_name} '
+                f'(its sections: {sections or "none"}); valid: a section '
+                f'`{node.get_name()}:` (or `/**:`) with `ros__parameters:`')
+    declared = set(node.list_parameters([], 0).names)
+    overrides = getattr(node, '_parameter_overrides', {})   # rclpy keeps them only there
+    for name in sorted(set(overrides) - declared):
+        raise ConfigurationError(unknown_parameter_reason(name, declared, node.get_name()))
+
+
+def apply_process_parameters(node: Node, parameters: ParameterSet) -> None:
+    """Apply the node's `cpu_affinity` and `realtime_priority` (auv_model.process) to its
+    process and log the outcome (debug when both are at their defaults); ConfigurationError
+    for a value that cannot be used."""
+    try:
+        policy = ProcessPolicy.from_parameters(parameters.value('cpu_affinity'),
+                                               parameters.value('realtime_priority'))
+    except ValueError as exc:
+        raise ConfigurationError(str(exc)) from exc
+    outcome = apply_process_policy(policy)
+    if policy == ProcessPolicy():
+        node.get_logger().debug(outcome)
+    else:
+        node.get_logger().info(outcome)

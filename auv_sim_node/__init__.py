@@ -1,7 +1,8 @@
 """auv_sim: the nonlinear diving-plane plant as a ROS 2 node.
 
 ROS-free core (layer 1): `plant` (the plant of thesis eq. 3.2 with fin limit, lag, noise),
-`lockstep` (the lockstep and real-time scheduling), `parameters` (every parameter, declared
+`lockstep` (the lockstep and real-time scheduling, the command stamp checks), `watchdog`
+(the command watchdog and the command-source rule), `parameters` (every parameter, declared
 once). ROS shell (layer 3): `node`. May import `auv_model` and, in `node` only, rclpy and
 `auv_ros`; never another node package, `auv_tools`, `auv_bag` or benchmarks."""
 

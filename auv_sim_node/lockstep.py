@@ -1,6 +1,6 @@
 """ROS-free core of auv_sim's timing: the sample schedule t_k = k T (the zero-order hold of the
-plant of thesis eq. 3.2 is sampled there) up to `end_time`, the lockstep protocol and the
-real-time command bookkeeping.
+plant of thesis eq. 3.2 is sampled there) up to `end_time`, the lockstep protocol, the real-time
+schedule, the stamp checks of the commands and the real-time command bookkeeping.
 
 Lockstep: sample k is published and the plant advances one period only when the command stamped
 t_k has arrived. At t = 0 the sim waits without a time-out until the loop closes and its
@@ -8,6 +8,11 @@ audience is ready (`lockstep_min_subscribers` ground_truth subscribers, then
 `lockstep_start_delay` wall seconds); later, after `lockstep_timeout` wall seconds without the
 answer it holds the last command, counts a miss and advances. An unanswered sample is sent again
 every REPUBLISH_AFTER s (late joiners). Wall times are seconds of a monotonic clock, passed in.
+
+Real time: the vehicle time follows the wall clock. Each tick integrates the time that actually
+passed since the previous sample (a late tick integrates more), at most MAX_INTEGRATION_NS (the
+rest is counted as lost time, so vehicle time then falls behind); a tick more than
+OVERRUN_PERIODS periods after the previous sample counts an overrun.
 """
 
 from __future__ import annotations
@@ -19,7 +24,14 @@ from typing import Callable
 
 import numpy as np
 
+from auv_model.plausibility import stamp_in_future
+
 REPUBLISH_AFTER = 0.2          # s wall without an answer: send the sample again (late joiners)
+# Real time: the most vehicle time one tick integrates (1 s: 100 periods at 100 Hz; a process
+# stopped longer than that, e.g. by SIGSTOP, resumes without integrating its whole pause in one
+# zero-order-hold step of the last command), and how late a tick is an overrun.
+MAX_INTEGRATION_NS = 1_000_000_000
+OVERRUN_PERIODS = 1.5
 
 
 def end_step_for(end_time: float, period_ns: int) -> int | None:
@@ -36,6 +48,8 @@ class SampleSchedule:
         self.step = 0
         self.finished = False
         self.misses = 0                 # lockstep time-outs; always 0 in real time
+        self.overruns = 0               # late real-time ticks; always 0 in lockstep
+        self.lost_time_ns = 0           # real time not integrated; always 0 in lockstep
 
     def sample_time_ns(self) -> int:
         """t_k = k T in ns."""
@@ -50,6 +64,71 @@ class SampleSchedule:
         if self.end_step is not None and self.step >= self.end_step:
             self.finished = True
         return self.finished
+
+
+class RealTimeSchedule(SampleSchedule):
+    """Real time (module docstring): `on_tick` with the monotonic time of each timer tick gives
+    the vehicle time to integrate before its sample; `step` counts the integrated ticks. The
+    run ends at the first sample within half a period of end_time."""
+
+    def __init__(self, period_ns: int, end_step: int | None,
+                 max_integration_ns: int = MAX_INTEGRATION_NS) -> None:
+        super().__init__(period_ns, end_step)
+        self.max_integration_ns = max_integration_ns
+        self.vehicle_time_ns = 0
+        self._previous_tick_ns: int | None = None
+
+    def sample_time_ns(self) -> int:
+        """The vehicle time: the time integrated since the first sample (ns)."""
+        return self.vehicle_time_ns
+
+    def on_tick(self, now_ns: int) -> int:
+        """A tick at monotonic `now_ns` (ns): the vehicle time (ns) to integrate before its
+        sample is published, 0 for the first sample."""
+        previous, self._previous_tick_ns = self._previous_tick_ns, now_ns
+        if previous is None:
+            return 0
+        elapsed = max(0, now_ns - previous)
+        if elapsed > OVERRUN_PERIODS * self.period_ns:
+            self.overruns += 1
+        integrated = min(elapsed, self.max_integration_ns)
+        self.lost_time_ns += elapsed - integrated
+        self.vehicle_time_ns += integrated
+        self.step += 1
+        return integrated
+
+    def on_sample_published(self, now: float) -> bool:
+        if self.end_step is not None and \
+                self.vehicle_time_ns >= self.end_step * self.period_ns - self.period_ns // 2:
+            self.finished = True
+        return self.finished
+
+
+class CommandStamps:
+    """The stamp checks of stern_plane_cmd: a stamp more than `future_tolerance_ns` ahead of the
+    sim's clock is refused ('stamp_in_future'); with `ordered` (real time) so is one older than
+    the newest applied command ('out_of_order'). A refused command changes nothing here, so it
+    never blocks later valid ones."""
+
+    def __init__(self, future_tolerance_ns: int, ordered: bool) -> None:
+        self.future_tolerance_ns = future_tolerance_ns
+        self.ordered = ordered
+        self.newest_applied_ns: int | None = None
+
+    def refusal(self, stamp_ns: int, now_ns: int) -> str | None:
+        """Why a command stamped `stamp_ns`, received at the sim's time `now_ns`, is refused (a
+        counter key); None if its stamp is acceptable."""
+        if stamp_in_future(stamp_ns, now_ns, self.future_tolerance_ns):
+            return 'stamp_in_future'
+        if self.ordered and self.newest_applied_ns is not None \
+                and stamp_ns < self.newest_applied_ns:
+            return 'out_of_order'
+        return None
+
+    def on_applied(self, stamp_ns: int) -> None:
+        """A command stamped `stamp_ns` has been applied."""
+        if self.newest_applied_ns is None or stamp_ns > self.newest_applied_ns:
+            self.newest_applied_ns = stamp_ns
 
 
 class Answer(enum.Enum):

@@ -1,11 +1,21 @@
 """auv_sim: publishes depth, imu, ground_truth and the applied stern plane of the simulated
 vehicle at a fixed sensor rate and applies `stern_plane_cmd` (zero-order hold).
 
-Real time (default): a wall-clock timer steps the plant. Lockstep (`lockstep: true`): the node
-publishes /clock and advances one sensor period only when the command stamped with the current
-sample time has arrived; after `lockstep_timeout` s of wall time it holds the last command and
-counts a miss. The first sample waits without a timeout until the loop closes. The protocol
-itself is the ROS-free auv_sim_node.lockstep; this node translates messages, timers and logs.
+Real time (default): a wall-clock timer steps the plant by the time that actually passed since
+the previous sample (auv_sim_node.lockstep.RealTimeSchedule: overruns and lost time counted),
+and a command watchdog takes the fin neutral (or holds) after `command_timeout` s without a
+valid command (auv_sim_node.watchdog). Lockstep (`lockstep: true`): the node publishes /clock
+and advances one period only when the command stamped with the current sample time has
+arrived; after `lockstep_timeout` s of wall time it holds the last command and counts a miss.
+The first sample waits without a timeout until the loop closes. The protocols are the ROS-free
+auv_sim_node.lockstep and auv_sim_node.watchdog; this node translates messages, timers and
+logs.
+
+A command is applied only if it comes from `command_source` (when set), its stamp is not in
+the future nor, in real time, older than the newest applied one, and it passes
+auv_model.command.check_command (finite, within the plausible command bound). A vehicle that
+leaves its plausible range (auv_model.plausibility) is lost: the plant freezes at its last
+plausible state and /diagnostics says ERROR 'vehicle lost: ...'.
 """
 
 from __future__ import annotations
@@ -14,6 +24,7 @@ import dataclasses
 import time
 from collections import Counter
 
+import rclpy.logging
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -25,17 +36,22 @@ from sensor_msgs.msg import Imu, JointState
 
 from auv_model.command import check_command
 from auv_model.model import DivingPlaneModel
-from auv_model.profiles import ProfileError, load_profile, perturbation_factors
-from auv_sim_node.lockstep import (Action, Answer, CommandTiming, LockstepScheduler,
-                                   SampleSchedule, end_step_for)
+from auv_model.plausibility import future_tolerance_ns, plausible_range
+from auv_model.profiles import (ProfileError, VehicleProfile, load_profile,
+                                perturbation_factors)
+from auv_sim_node.lockstep import (OVERRUN_PERIODS, Action, Answer, CommandStamps,
+                                   CommandTiming, LockstepScheduler, RealTimeSchedule,
+                                   end_step_for)
 from auv_sim_node.parameters import PARAMETER_GROUPS, PLANT_TUNABLES
 from auv_sim_node.plant import PlantConfig, PlantSimulator
+from auv_sim_node.watchdog import (CommandSource, CommandWatchdog, command_source_refusal,
+                                   commanders_problem, fully_qualified, timeout_action_refusal)
 from auv_ros.messages import (BODY_FRAME, OUTPUT_EVENTS, SUITE_QOS, WORLD_FRAME,
-                              diagnostic_array, input_events, ns_to_stamp,
+                              diagnostic_array, input_events, input_qos, ns_to_stamp,
                               pitch_to_quaternion, stamp_to_ns, state_to_odometry,
                               stern_plane_message)
 from auv_ros.ros_main import run_node
-from auv_ros.ros_params import ConfigurationError, ParameterSet
+from auv_ros.ros_params import ConfigurationError, ParameterSet, apply_process_parameters
 
 _WATCHDOG_PERIOD = 0.02        # s wall, lockstep timeout and republish checks
 _LOG_THROTTLE = 2.0            # s
@@ -46,20 +62,12 @@ class SimNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('auv_sim', **kwargs)
-        self.parameters = ParameterSet(self)
-        self.parameters.declare_groups(PARAMETER_GROUPS)
-        p = self.parameters.value
         try:
-            nominal = load_profile(p('vehicle_profile'))
-            self.factors = perturbation_factors(self.parameters.values('parameter_scale.'),
-                                                p('parameter_uncertainty_percent'), p('seed'))
-            profile = nominal.scaled(self.factors)
-            self.model = DivingPlaneModel.from_profile(profile)
-            self.plant = PlantSimulator(self.model, p('initial_state'), PlantConfig(
-                integration_step=p('integration_step'), seed=p('seed'),
-                **{name: p(name) for name in PLANT_TUNABLES}))
-        except (ProfileError, ValueError) as exc:
-            raise ConfigurationError(str(exc)) from exc
+            profile = self._configure()
+        except ConfigurationError:
+            self.destroy_node()     # in-process: no half-made node left answering services
+            raise
+        p = self.parameters.value
         self.period_ns = round(1e9 / p('sensor_rate'))
         self.period = self.period_ns * 1e-9
         end_step = end_step_for(p('end_time'), self.period_ns)
@@ -67,8 +75,20 @@ class SimNode(Node):
         self.command = 0.0                 # last valid command, held (zero-order hold)
         self.rejected: Counter[str] = Counter()
         self.saturated = 0
+        self.callback_errors: Counter[str] = Counter()   # run_node counts callback exceptions
         # Real time: command latency (receipt - stamp) and periods without a new command.
         self.command_timing = CommandTiming()
+        self.command_stamps = CommandStamps(future_tolerance_ns(self.lockstep, self.period),
+                                            ordered=not self.lockstep)
+        # The watchdog is real time only (lockstep waits for each command, lockstep_timeout).
+        self.watchdog = CommandWatchdog(0.0 if self.lockstep else p('command_timeout'),
+                                        p('command_timeout_action'),
+                                        round(OVERRUN_PERIODS * self.period_ns))
+        source = p('command_source')
+        self.source = CommandSource(fully_qualified(source, self.get_namespace())
+                                    if source else '')
+        self.command_publishers: list[str] = []     # the graph's, at the last diagnostics
+        self._rejection_loggers: dict[str, rclpy.logging.RcutilsLogger] = {}
 
         self.depth_pub = self.create_publisher(PointStamped, 'depth', SUITE_QOS,
                                                event_callbacks=OUTPUT_EVENTS)
@@ -78,13 +98,15 @@ class SimNode(Node):
                                                event_callbacks=OUTPUT_EVENTS)
         self.fin_pub = self.create_publisher(JointState, 'stern_plane', SUITE_QOS,
                                              event_callbacks=OUTPUT_EVENTS)
-        self.schedule: SampleSchedule | LockstepScheduler = (
+        self.schedule: RealTimeSchedule | LockstepScheduler = (
             LockstepScheduler(self.period_ns, end_step, p('lockstep_timeout'),
                               p('lockstep_start_delay'), p('lockstep_min_subscribers'),
                               self.truth_pub.get_subscription_count)
-            if self.lockstep else SampleSchedule(self.period_ns, end_step))
-        self.create_subscription(JointState, 'stern_plane_cmd', self._on_command, SUITE_QOS,
-                                 event_callbacks=input_events(self, 'stern_plane_cmd'))
+            if self.lockstep else RealTimeSchedule(self.period_ns, end_step))
+        command_qos = input_qos(self.lockstep)
+        self.command_sub = self.create_subscription(
+            JointState, 'stern_plane_cmd', self._on_command, command_qos,
+            event_callbacks=input_events(self, 'stern_plane_cmd', command_qos))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                      event_callbacks=OUTPUT_EVENTS)
@@ -94,10 +116,12 @@ class SimNode(Node):
         self.get_logger().info(
             f'vehicle {profile.name}: {profile.description}; sensor rate '
             f'{1.0 / self.period:g} Hz, {"lockstep" if self.lockstep else "real time"}, '
-            f'initial state {p("initial_state")}')
+            f'initial state {p("initial_state")}; plausible range {self.bounds.describe()}')
         if any(f != 1.0 for f in self.factors.values()):
             self.get_logger().info('simulated vehicle differs from the nominal one by factors '
                                    + ', '.join(f'{k} x{v:.4f}' for k, v in self.factors.items()))
+        if self.source.restricted:
+            self.get_logger().info(f'applying stern_plane_cmd only from {self.source.node}')
         if self.lockstep:
             self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS,
                                                    event_callbacks=OUTPUT_EVENTS)
@@ -107,21 +131,76 @@ class SimNode(Node):
         else:
             self.create_timer(self.period, self._realtime_tick)
 
+    def _configure(self) -> VehicleProfile:
+        """Declare the parameters, build the vehicle and the plant; ConfigurationError with
+        the reason for a parameter or profile the sim cannot run with. Returns the profile."""
+        self.parameters = ParameterSet(self)
+        self.parameters.declare_groups(PARAMETER_GROUPS)
+        apply_process_parameters(self, self.parameters)
+        p = self.parameters.value
+        for refusal in (timeout_action_refusal(p('command_timeout_action')),
+                        command_source_refusal(p('command_source'))):
+            if refusal is not None:
+                raise ConfigurationError(refusal)
+        try:
+            nominal = load_profile(p('vehicle_profile'))
+            self.factors = perturbation_factors(self.parameters.values('parameter_scale.'),
+                                                p('parameter_uncertainty_percent'), p('seed'))
+            profile = nominal.scaled(self.factors)
+            self.model = DivingPlaneModel.from_profile(profile)
+            self.bounds = plausible_range(profile)
+            self.plant = PlantSimulator(self.model, p('initial_state'), PlantConfig(
+                integration_step=p('integration_step'), seed=p('seed'),
+                **{name: p(name) for name in PLANT_TUNABLES}), self.bounds)
+        except (ProfileError, ValueError) as exc:
+            raise ConfigurationError(str(exc)) from exc
+        return profile
+
     # --- time -------------------------------------------------------------------------
     def sample_time_ns(self) -> int:
         return self.schedule.sample_time_ns()
 
     def _realtime_tick(self) -> None:
-        if self.schedule.finished:
+        schedule = self.schedule
+        if schedule.finished:
             return
-        if self._sample:
+        if self.watchdog.last_command_ns is None:
+            # The loop has not closed: the vehicle waits at its initial state, as in lockstep
+            # (an open-loop-unstable plant integrated while the other nodes start up is lost
+            # before the first command on a loaded machine). Vehicle time starts with it.
+            self._publish_sample(self.get_clock().now().nanoseconds)
+            return
+        overruns, lost_ns = schedule.overruns, schedule.lost_time_ns
+        duration_ns = schedule.on_tick(time.monotonic_ns())
+        elapsed_ns = duration_ns + schedule.lost_time_ns - lost_ns
+        if self.watchdog.on_tick(elapsed_ns):
+            self.get_logger().error(
+                f'no valid stern_plane_cmd for {self.watchdog.timeout:g} s: '
+                f'{self._timeout_effect()} until commands return',
+                throttle_duration_sec=_LOG_THROTTLE)
+        if schedule.overruns > overruns:
+            self.get_logger().warn(
+                f'real time: a tick {elapsed_ns * 1e-6:.1f} ms after the previous sample '
+                f'(period {self.period * 1e3:g} ms): {schedule.overruns} overruns, '
+                f'{schedule.lost_time_ns * 1e-9:.3f} s not integrated so far',
+                throttle_duration_sec=_LOG_THROTTLE)
+        if schedule.step:                  # not the first sample
             self.command_timing.on_period_end()
-            self.plant.advance(self.period, self.command)
-            self.schedule.advance()
+            self._advance_plant(duration_ns * 1e-9)
         self._publish_sample(self.get_clock().now().nanoseconds)
 
+    def _advance_plant(self, duration: float) -> None:
+        """Integrate the plant over `duration` s with the command the watchdog lets through;
+        one error when the vehicle is lost."""
+        lost = self.plant.lost
+        self.plant.advance(duration, self.watchdog.applied(self.command))
+        if self.plant.lost is not None and lost is None:
+            self.get_logger().error(
+                f'vehicle lost at t = {self.sample_time_ns() * 1e-9:.3f} s: {self.plant.lost}; '
+                f'the plant keeps its last plausible state and integrates no more')
+
     def _lockstep_advance(self) -> None:
-        self.plant.advance(self.period, self.command)
+        self._advance_plant(self.period)
         self.schedule.advance()
         self._publish_sample()
 
@@ -182,22 +261,25 @@ class SimNode(Node):
 
     # --- input ----------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
+        stamp_ns = stamp_to_ns(msg.header.stamp)
+        if self.source.restricted and not self._from_source():
+            self._reject('foreign_publisher', msg)
+            return
+        now_ns = self.sample_time_ns() if self.lockstep else self.get_clock().now().nanoseconds
+        refusal = self.command_stamps.refusal(stamp_ns, now_ns)
+        if refusal is not None:
+            self._reject(refusal, msg)
+            return
         answer = Answer.APPLY
         if self.lockstep:
             # Only the answer to the current sample counts; repeats of older ones are ignored.
-            answer = self.schedule.on_command(stamp_to_ns(msg.header.stamp), time.monotonic())
+            answer = self.schedule.on_command(stamp_ns, time.monotonic())
             if answer is Answer.IGNORE:
                 return
-        else:
-            self.command_timing.on_command(stamp_to_ns(msg.header.stamp),
-                                           self.get_clock().now().nanoseconds)
-        check = check_command(msg.name, msg.position, self.plant.config.stern_plane_limit)
+        check = check_command(msg.name, msg.position, self.plant.config.stern_plane_limit,
+                              self.bounds.command)
         if check.rejected is not None:
-            self.rejected[check.rejected] += 1
-            self.get_logger().warn(
-                f'rejected stern_plane_cmd ({check.rejected}: name={list(msg.name)}, '
-                f'position={list(msg.position)}); holding {self.command:.4f} rad; rejected so '
-                f'far: {dict(self.rejected)}', throttle_duration_sec=_LOG_THROTTLE)
+            self._reject(check.rejected, msg)
         else:
             if check.saturated:
                 self.saturated += 1
@@ -206,37 +288,133 @@ class SimNode(Node):
                     f'saturated to {check.value:.4f} ({self.saturated} so far)',
                     throttle_duration_sec=_LOG_THROTTLE)
             self.command = check.value
+            self.command_stamps.on_applied(stamp_ns)
+            if not self.lockstep:
+                self.command_timing.on_command(stamp_ns, now_ns)
+            self._on_valid_command()
         if answer is Answer.APPLY_AND_ADVANCE:
             # The answer for this sample (a rejected one too: the last valid command is held).
             self._lockstep_advance()
 
+    def _on_valid_command(self) -> None:
+        now = time.monotonic_ns()
+        silent = self.watchdog.seconds_since_command(now)
+        if self.watchdog.on_command(now):
+            self.get_logger().info(
+                f'stern_plane_cmd back after {silent:.2f} s: applying {self.command:.4f} rad '
+                f'again (command timeouts so far: {self.watchdog.firings})',
+                throttle_duration_sec=_LOG_THROTTLE)
+
+    def _from_source(self) -> bool:
+        """The graph shows only the command source's publishers on the command topic (asked
+        again when the matched publishers change and every SOURCE_REFRESH_NS)."""
+        matched = self.command_sub.get_publisher_count()
+        now = time.monotonic_ns()
+        if self.source.stale(matched, now):
+            self.source.update(self._command_publisher_nodes(), matched, now)
+        return self.source.accepts()
+
+    def _command_publisher_nodes(self) -> list[str]:
+        """The fully qualified node of every publisher on the command topic, from the graph."""
+        return [fully_qualified(info.node_name, info.node_namespace)
+                for info in self.get_publishers_info_by_topic(self.command_sub.topic_name)]
+
+    def _reject(self, key: str, msg: JointState) -> None:
+        """Count a refused command; one warning per kind every _LOG_THROTTLE s."""
+        self.rejected[key] += 1
+        logger = self._rejection_loggers.get(key)
+        if logger is None:       # rclpy throttles per logger and call site: a logger per kind
+            logger = rclpy.logging.get_logger(self.get_logger().name)
+            self._rejection_loggers[key] = logger
+        logger.warn(
+            f'rejected stern_plane_cmd ({key}: stamp {stamp_to_ns(msg.header.stamp)} ns, '
+            f'name={list(msg.name)[:4]}, position={list(msg.position)[:4]}); holding '
+            f'{self.command:.4f} rad; rejected so far: {dict(self.rejected)}',
+            throttle_duration_sec=_LOG_THROTTLE)
+
     def _on_set_parameters(self, parameters) -> SetParametersResult:
-        changes = {p.name: p.value for p in parameters if p.name in PLANT_TUNABLES}
+        for parameter in parameters:
+            spec = self.parameters.specs.get(parameter.name)
+            if spec is None:
+                continue
+            try:
+                spec.validate(parameter.value, parameter.name)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        proposed = {p.name: p.value for p in parameters}
+        action = proposed.get('command_timeout_action', self.watchdog.action)
+        refusal = timeout_action_refusal(action)
+        if refusal is not None:
+            return SetParametersResult(successful=False, reason=refusal)
+        changes = {name: value for name, value in proposed.items() if name in PLANT_TUNABLES}
         if changes:
             self.plant.config = dataclasses.replace(self.plant.config, **changes)
-        if any(p.name == 'lockstep_timeout' for p in parameters) \
-                and isinstance(self.schedule, LockstepScheduler):
-            self.schedule.timeout = next(p.value for p in parameters
-                                         if p.name == 'lockstep_timeout')
+        if 'lockstep_timeout' in proposed and isinstance(self.schedule, LockstepScheduler):
+            self.schedule.timeout = proposed['lockstep_timeout']
+        if not self.lockstep:
+            self.watchdog.configure(proposed.get('command_timeout', self.watchdog.timeout),
+                                    action)
         return SetParametersResult(successful=True)
 
+    def _timeout_effect(self) -> str:
+        return 'fin neutral' if self.watchdog.action == 'neutral' else \
+            f'fin held at {self.command:.4f} rad'
+
+    def _problems(self) -> list[tuple[bytes, str]]:
+        """(level, text) of everything /diagnostics must report, worst first."""
+        problems = []
+        if self.plant.lost is not None:
+            problems.append((DiagnosticStatus.ERROR, f'vehicle lost: {self.plant.lost}'))
+        commanders = commanders_problem(self.command_publishers)
+        if commanders is not None:
+            problems.append((DiagnosticStatus.ERROR, commanders))
+        if self.watchdog.fired:
+            silent = self.watchdog.seconds_since_command(time.monotonic_ns())
+            problems.append((DiagnosticStatus.ERROR,
+                             f'no valid stern_plane_cmd for {silent:.2f} s: '
+                             f'{self._timeout_effect()}'))
+        if self.schedule.misses or self.rejected:
+            problems.append((DiagnosticStatus.WARN,
+                             f'{self.schedule.misses} lockstep misses, rejected commands '
+                             f'{dict(self.rejected)}'))
+        lost_time = self.schedule.lost_time_ns
+        if lost_time:
+            problems.append((DiagnosticStatus.WARN,
+                             f'vehicle time {lost_time * 1e-9:.3f} s behind the wall clock'))
+        if self.callback_errors:
+            problems.append((DiagnosticStatus.WARN,
+                             f'callback errors {dict(self.callback_errors)}'))
+        return problems
+
     def _publish_diagnostics(self) -> None:
-        """Once a second (wall time): where the simulation is and what it refused."""
+        """Once a second (wall time) and at end_time: where the simulation is, what it
+        refused, who commands the fin."""
+        self.command_publishers = self._command_publisher_nodes()
+        problems = self._problems()
+        level = max((lvl for lvl, _ in problems), default=DiagnosticStatus.OK)
         if self.schedule.finished:
-            level, message = DiagnosticStatus.OK, 'end_time reached'
-        elif self.schedule.misses or self.rejected:
-            level = DiagnosticStatus.WARN
-            message = (f'{self.schedule.misses} lockstep misses, rejected commands '
-                       f'{dict(self.rejected)}')
+            message = 'end_time reached'        # auv_tools.run waits for this message
         else:
-            level, message = DiagnosticStatus.OK, 'running'
+            message = '; '.join(text for _, text in problems) or 'running'
+        since = self.watchdog.seconds_since_command(time.monotonic_ns())
+        schedule = self.schedule
         self.diagnostics_pub.publish(diagnostic_array(
             'auv_sim', level, message,
-            {'time': f'{self.sample_time_ns() * 1e-9:.3f}', 'steps': self.schedule.step,
-             'lockstep': self.lockstep, 'misses': self.schedule.misses,
+            {'time': f'{self.sample_time_ns() * 1e-9:.3f}', 'steps': schedule.step,
+             'lockstep': self.lockstep, 'misses': schedule.misses,
              'saturated': self.saturated,
              'stern_plane_limit': self.plant.config.stern_plane_limit,
              'rejected_commands': dict(self.rejected),
+             'vehicle_lost': self.plant.lost or '',
+             'overruns': schedule.overruns,
+             'lost_time': f'{schedule.lost_time_ns * 1e-9:.3f}',
+             'command_watchdog': ('off' if self.watchdog.timeout <= 0.0 else
+                                  'fired' if self.watchdog.fired else 'ok'),
+             'since_command': 'none yet' if since is None else f'{since:.3f}',
+             'command_timeouts': self.watchdog.firings,
+             'command_publishers': self.command_publishers,
+             'command_source': self.source.node or 'any',
+             'callback_errors': dict(self.callback_errors),
              'vehicle_factors': {k: round(v, 4) for k, v in self.factors.items()}},
             ns_to_stamp(self.sample_time_ns()) if self.lockstep
             else self.get_clock().now().to_msg()))
@@ -250,11 +428,16 @@ class SimNode(Node):
                 f'command latency (receipt - stamp) p50 {p50:.2f} ms, p99 {p99:.2f} ms over '
                 f'{len(self.command_timing.latencies_ns)} commands; periods without a new '
                 f'command: {self.command_timing.periods_without_command}')
+        realtime = '' if self.lockstep else (
+            f'real-time overruns {self.schedule.overruns}, '
+            f'{self.schedule.lost_time_ns * 1e-9:.3f} s not integrated, '
+            f'command timeouts {self.watchdog.firings}, ')
         self.get_logger().info(
             f'stopped at t = {self.sample_time_ns() * 1e-9:.3f} s after {self.schedule.step} '
-            f'steps; '
-            f'lockstep misses {self.schedule.misses}, rejected commands {dict(self.rejected)}, '
-            f'saturated {self.saturated}')
+            f'steps; lockstep misses {self.schedule.misses}, {realtime}rejected commands '
+            f'{dict(self.rejected)}, saturated {self.saturated}, callback errors '
+            f'{dict(self.callback_errors)}'
+            + (f'; vehicle lost: {self.plant.lost}' if self.plant.lost else ''))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -5,8 +5,10 @@ them. ROS-free."""
 from __future__ import annotations
 
 from auv_model.params import ParamSpec
+from auv_model.process import PROCESS_PARAMETERS
 from auv_model.profiles import HYDRODYNAMIC_COEFFICIENTS
 from auv_sim_node.plant import PlantConfig
+from auv_sim_node.watchdog import WATCHDOG_ACTIONS
 
 # Noise and plant-input parameters may change at run time; the rest is fixed at start-up.
 PLANT_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'input_uncertainty',
@@ -72,10 +74,21 @@ SIM_PARAMETERS = (
     ParamSpec('end_time', 'double', 0.0,
               'vehicle time (s) at which the simulation stops advancing; 0 = never',
               minimum=0.0, maximum=1e9, read_only=True),
+    ParamSpec('command_timeout', 'double', 0.2,
+              'real time: after this many seconds without a valid stern_plane_cmd the fin takes '
+              'command_timeout_action until commands return; 0 = off (armed by the first '
+              'command; lockstep has lockstep_timeout instead)', minimum=0.0, maximum=3600.0),
+    ParamSpec('command_timeout_action', 'string', 'neutral',
+              f'what the fin does on a command timeout: {" or ".join(WATCHDOG_ACTIONS)} '
+              '(neutral = 0 rad, hold = the last valid command)'),
+    ParamSpec('command_source', 'string', '',
+              'apply stern_plane_cmd only from this node (name relative to the sim\'s '
+              'namespace, or absolute); \'\' = any. Judged from the graph: while another '
+              'node publishes on the topic no command is applied', read_only=True),
 )
 
 # (prefix, specs): the node declares `prefix + spec.name` for each.
 PARAMETER_GROUPS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
-    ('', SIM_PARAMETERS),
+    ('', SIM_PARAMETERS + PROCESS_PARAMETERS),
     ('parameter_scale.', SCALE_PARAMETERS),
 )

@@ -1,6 +1,11 @@
 """ROS-free core of auv_sim: the plant of thesis eq. 3.2 integrated with RK4 under a
 zero-order-hold stern-plane command, with fin limit, first-order fin lag, bounded random input
-uncertainty (thesis 4.5.2) and seeded sensor noise."""
+uncertainty (thesis 4.5.2) and seeded sensor noise.
+
+The plant integrates only plausible input and stays within the plausible range of its vehicle
+(auv_model.plausibility): `advance` refuses a non-finite command or one beyond the command
+bound (ValueError), and a state that would leave the range (or not be finite) makes the vehicle
+*lost*: the plant keeps its last plausible state and fin angle and integrates no more."""
 
 from __future__ import annotations
 
@@ -12,6 +17,13 @@ import numpy as np
 
 from auv_model.integrate import rk4_step, substeps
 from auv_model.model import DivingPlaneModel, Measurement
+from auv_model.plausibility import PlausibleRange
+from auv_model.profiles import DEFAULT_MAX_DEPTH
+
+# (words, unit, PlausibleRange field) of each state component [z, theta, w, q].
+_STATE_BOUNDS = (('depth', 'm', 'depth'), ('pitch', 'rad', 'pitch'),
+                 ('heave velocity', 'm/s', 'heave_velocity'),
+                 ('pitch rate', 'rad/s', 'pitch_rate'))
 
 
 @dataclass(frozen=True)
@@ -26,42 +38,78 @@ class PlantConfig:
     seed: int = 0
 
 
+def state_outside(bounds: PlausibleRange, state: Sequence[float]) -> str | None:
+    """Which bound of `bounds` the state [z, theta, w, q] leaves, in words ('pitch rate 25.1
+    rad/s beyond +-20 rad/s'); None when it is within every bound."""
+    if bounds.state_violation(state) is None:
+        return None
+    for (words, unit, field), value in zip(_STATE_BOUNDS, state):
+        bound = getattr(bounds, field)
+        if not abs(value) <= bound:              # a NaN too
+            return f'{words} {value:.4g} {unit} beyond +-{bound:g} {unit}'
+    return None
+
+
 class PlantSimulator:
-    """The vehicle: advance(period, command) integrates one sample period."""
+    """The vehicle: advance(period, command) integrates one sample period. `bounds`: the
+    plausible range of the vehicle (default: the model's surge speed and the default rated
+    depth); `lost` says which bound the vehicle left, None while it has not."""
 
     def __init__(self, model: DivingPlaneModel, initial_state: Sequence[float],
-                 config: PlantConfig) -> None:
+                 config: PlantConfig, bounds: PlausibleRange | None = None) -> None:
         if len(initial_state) != 4 or not all(math.isfinite(v) for v in initial_state):
             raise ValueError('initial_state must be 4 finite numbers [z, theta, w, q]')
+        self.bounds = bounds or PlausibleRange.for_vehicle(model.u, DEFAULT_MAX_DEPTH)
+        outside = state_outside(self.bounds, initial_state)
+        if outside is not None:
+            raise ValueError(f'initial_state {list(initial_state)} is not plausible: '
+                             f'{outside} ({self.bounds.describe()})')
         self.model = model
         self.config = config
         self.state: tuple[float, float, float, float] = tuple(float(v) for v in initial_state)
         self.fin_angle = 0.0           # the angle actually applied (after limit and lag)
         self.disturbance = 0.0         # the input uncertainty drawn for the current period
+        self.lost: str | None = None   # the bound the vehicle left (then the state is frozen)
         noise_seq, uncertainty_seq = np.random.SeedSequence(config.seed).spawn(2)
         self._noise_rng = np.random.default_rng(noise_seq)
         self._uncertainty_rng = np.random.default_rng(uncertainty_seq)
 
     def advance(self, period: float, command: float) -> None:
-        """Integrate over one period with `command` held (zero-order hold)."""
+        """Integrate over `period` s with `command` held (zero-order hold). ValueError for a
+        non-finite command or one beyond the command bound, or a period that is not a finite
+        number >= 0; nothing happens once lost."""
+        if not 0.0 <= period < math.inf:
+            raise ValueError(f'period {period!r} s: must be a finite number >= 0')
+        violation = self.bounds.command_violation(command)
+        if violation is not None:
+            raise ValueError(f'stern-plane command {command!r} refused ({violation}): the plant '
+                             f'integrates only finite |d| <= {self.bounds.command:g} rad')
+        if self.lost is not None:
+            return
         cfg = self.config
         if cfg.input_uncertainty > 0.0:
             self.disturbance = float(self._uncertainty_rng.uniform(
                 -cfg.input_uncertainty, cfg.input_uncertainty))
         target = command + self.disturbance
-        if cfg.stern_plane_limit > 0.0:
-            target = max(-cfg.stern_plane_limit, min(cfg.stern_plane_limit, target))
+        bound = cfg.stern_plane_limit if cfg.stern_plane_limit > 0.0 else self.bounds.command
+        target = max(-bound, min(bound, target))
         steps, h = substeps(period, cfg.integration_step)
         decay = math.exp(-h / cfg.fin_time_constant) if cfg.fin_time_constant > 0.0 else 0.0
         rhs = self.model.derivatives
         x = self.state
         fin = self.fin_angle
-        for _ in range(steps):
-            # First-order lag, exact over the step for a held target, applied at step start.
-            fin = target + (fin - target) * decay
-            x = rk4_step(rhs, x, fin, h)
-        self.state = x
-        self.fin_angle = fin
+        try:
+            for _ in range(steps):
+                # First-order lag, exact over the step for a held target, applied at step start.
+                fin = target + (fin - target) * decay
+                x = rk4_step(rhs, x, fin, h)
+        except (ValueError, OverflowError) as exc:      # math.cos(inf), float overflow
+            self.lost = f'integration failed ({exc})'
+            return
+        self.lost = state_outside(self.bounds, x)
+        if self.lost is None:
+            self.state = x
+            self.fin_angle = fin
 
     def measure(self) -> Measurement:
         """Sensor readings of the current state with the configured Gaussian noise."""

@@ -100,6 +100,8 @@ def format_parameter(value) -> str:
         return 'true' if value else 'false'
     if isinstance(value, (list, tuple)):
         return '[' + ', '.join(format_parameter(v) for v in value) + ']'
+    if isinstance(value, str) and (value == '' or value != value.strip()):
+        return "'" + value.replace("'", "''") + "'"      # YAML would read these otherwise
     return str(value)
 
 

@@ -1,4 +1,5 @@
-"""Shared helpers of the benchmarks: machine information, a timed loop monitor, tables."""
+"""Shared helpers of the benchmarks: machine information, a timed loop monitor, tables, and a
+background load (CPU workers from stress-ng, other real-time loops on other ROS domains)."""
 
 from __future__ import annotations
 
@@ -6,13 +7,15 @@ import datetime
 import importlib.metadata
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from auv_tools.launching import NodeProcess, spawn
+from auv_tools.launching import (NodeProcess, allocate_domain_id, node_environment, spawn,
+                                 start_node)
 from auv_ros.messages import stamp_to_ns
 from auv_tools.monitor import LoopMonitor
 
@@ -44,6 +47,45 @@ def start_relay(role: str, log_dir: Path, steps: int = 0, bare: bool = False,
     args += (extra_args or []) + ['--executor', executor]
     args += ['--ros-args', '-r', '__ns:=/relay']
     return start_process(f'relay_{role}', args, log_dir)
+
+
+def stress_ng_path() -> str | None:
+    """The stress-ng executable (Debian package `stress-ng`), None if it is not installed."""
+    return shutil.which('stress-ng')
+
+
+def start_cpu_stress(workers: int, log_dir: Path) -> NodeProcess | None:
+    """`stress-ng --cpu workers` (each worker a busy loop on one CPU) until stopped; None for
+    0 workers. FileNotFoundError when stress-ng is not installed."""
+    if workers <= 0:
+        return None
+    executable = stress_ng_path()
+    if executable is None:
+        raise FileNotFoundError('stress-ng not found (apt-get install -y stress-ng)')
+    log_dir.mkdir(parents=True, exist_ok=True)
+    return spawn('stress-ng', [executable, '--cpu', str(workers), '--quiet'],
+                 log_dir / 'stress-ng.log')
+
+
+def start_background_loop(log_dir: Path, parameters: dict[str, dict[str, object]],
+                          remaps: dict[str, dict[str, str]] | None = None
+                          ) -> tuple[int, list[NodeProcess]]:
+    """One more loop as load: a node process per role of `parameters` ({entry point: -p
+    values}) on a ROS domain of its own (held by this process), so it never talks to the
+    measured loop. Returns (domain, processes)."""
+    domain = allocate_domain_id()
+    env = node_environment(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    processes = [start_node(executable, values, (remaps or {}).get(executable),
+                            log_dir / f'domain{domain}', env=env)
+                 for executable, values in parameters.items()]
+    return domain, processes
+
+
+def stop_processes(processes: list[NodeProcess]) -> dict[str, int]:
+    """SIGINT to all of them at once, then wait for each (SIGKILL after its timeout)."""
+    for process in processes:
+        process.interrupt()
+    return {f'{p.name}[{p.process.pid}]': p.stop() for p in processes}
 
 
 def _version(distribution: str) -> str:

@@ -103,6 +103,8 @@ def observer_costs(t: Timing, context: rclpy.Context, lockstep: bool) -> None:
     mode = 'lockstep' if lockstep else 'real time'
     node = ObserverNode(context=context, parameter_overrides=params(
         {'use_sim_time': lockstep, 'observer': 'luenberger'}))
+    # No /clock and no wall-clock stamps here: the stamps are synthetic, so the node's clock is
+    # pinned just past each one (else the stamp checks would refuse them as future or old).
     depth, imu, command = PointStamped(), Imu(), stern_plane_message(0.0, 0)
     depth.point.z = 1.0
     imu.orientation.w = 1.0
@@ -114,7 +116,11 @@ def observer_costs(t: Timing, context: rclpy.Context, lockstep: bool) -> None:
     def stamp(k: int) -> int:
         return 1_000_000_000 + k * PERIOD_NS + int(jitter[k % len(jitter)])
 
+    clock = [0]
+    node._now_ns = lambda: clock[0]
+
     def step(k: int) -> None:
+        clock[0] = stamp(k)
         command.header.stamp = ns_to_stamp(stamp(k - 1))
         node._on_command(command)
         depth.header.stamp = imu.header.stamp = ns_to_stamp(stamp(k))
@@ -124,6 +130,7 @@ def observer_costs(t: Timing, context: rclpy.Context, lockstep: bool) -> None:
     base = 10_000_000
 
     def depth_only(k: int) -> None:
+        clock[0] = stamp(base + k)
         command.header.stamp = ns_to_stamp(stamp(base + k - 1))
         node.runner.add_command(stamp(base + k - 1), 0.0)
         depth.header.stamp = ns_to_stamp(stamp(base + k))
@@ -140,11 +147,14 @@ def observer_costs(t: Timing, context: rclpy.Context, lockstep: bool) -> None:
 
 
 def controller_costs(t: Timing, context: rclpy.Context) -> None:
+    # Real time, each estimate stamped with the node's clock (no /clock here: on sim time the
+    # stamps would be refused as ahead of a clock at 0).
     node = ControllerNode(context=context, parameter_overrides=params(
-        {'use_sim_time': True, 'controller': 'lqr'}))
+        {'use_sim_time': False, 'controller': 'lqr'}))
+    clock = node.get_clock()
 
     def on_state(k: int) -> None:
-        node._on_state(state_to_odometry([0.5, 0.01, 0.0, 0.0], 1_000_000_000 + k * PERIOD_NS))
+        node._on_state(state_to_odometry([0.5, 0.01, 0.0, 0.0], clock.now().nanoseconds))
     t.measure('controller _on_state incl. building the Odometry (law, publish)', on_state)
     t.measure('  state_to_odometry (the part of the line above that is not the node)',
               lambda k: state_to_odometry([0.5, 0.01, 0.0, 0.0], k))

@@ -19,11 +19,15 @@ only their stamps are set per step. Each node exits on its own after the last st
 publishing step N, as the sim at end_time, b and c after relaying it, then 0.5 s of
 draining) or on SIGINT.
 
---realtime (the baseline of realtime_latency.py): a publishes its sample (no /clock) on a
-100 Hz wall-clock timer stamped with the current time, as auv_sim in real time, and records
-receipt - stamp of each new answer and the periods without one, in the attributes auv_sim
-uses (command_latencies_ns, periods_without_command); b and c do not use sim time and run
-until SIGINT (--steps is ignored).
+--realtime (the baseline of realtime_latency.py and realtime_under_load.py): a publishes its
+sample (no /clock) on a 100 Hz wall-clock timer stamped with the current time, as auv_sim in
+real time, and records receipt - stamp of each new answer, the periods without one and the
+overruns (a tick more than auv_sim_node.lockstep.OVERRUN_PERIODS periods after the previous,
+as auv_sim counts them) in the attributes auv_sim uses (command_timing.latencies_ns,
+command_timing.periods_without_command, schedule.overruns, schedule.step); b and c do not use
+sim time and run until SIGINT (--steps is ignored). --realtime-input-qos: b and c subscribe
+with the suite's real-time input QoS (auv_ros.messages.input_qos(False): best effort,
+keep-last 1) as the suite's observer and controller do, and so does a.
 """
 
 from __future__ import annotations
@@ -31,9 +35,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections import deque
+from dataclasses import dataclass
 
-import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PointStamped
@@ -46,7 +49,8 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 
-from auv_ros.messages import BODY_FRAME, SUITE_QOS, WORLD_FRAME, stamp_to_ns
+from auv_ros.messages import BODY_FRAME, SUITE_QOS, WORLD_FRAME, input_qos, stamp_to_ns
+from auv_sim_node.lockstep import OVERRUN_PERIODS, CommandTiming
 
 PERIOD_NS = 10_000_000            # 100 Hz, as the suite's sensor rate
 _WATCHDOG_PERIOD = 0.02           # s, as auv_sim
@@ -149,81 +153,98 @@ class HopA(RelayNode):
             self._send()
 
 
-class RealtimeHopA(Node):
-    """Real time: the sim's four messages on a wall-clock timer, latency of the answers."""
+@dataclass
+class RelayTicks:
+    """Hop a's count of its ticks and overruns, under the names of auv_sim's schedule."""
 
-    def __init__(self, **kwargs) -> None:
+    step: int = 0
+    overruns: int = 0
+
+
+class RealtimeHopA(Node):
+    """Real time: the sim's four messages on a wall-clock timer, latency of the answers (the
+    sim's CommandTiming) and overruns (as the sim counts them)."""
+
+    def __init__(self, realtime_input_qos: bool = False, **kwargs) -> None:
         super().__init__('relay_a', **kwargs)
         self.period = PERIOD_NS * 1e-9
-        self.step = 0
-        self.command_latencies_ns: deque[int] = deque(maxlen=1_000_000)
-        self.periods_without_command = 0
-        self._newest_command_stamp_ns = -1
-        self._command_stamp_at_tick = -1
-        self._published = False
+        self.schedule = RelayTicks()
+        self.command_timing = CommandTiming()
+        self._previous_tick_ns: int | None = None
         self.depth, self.imu, self.truth, self.fin = sim_messages()
         self._messages = [
             (self.create_publisher(PointStamped, 'depth', SUITE_QOS), self.depth),
             (self.create_publisher(Imu, 'imu', SUITE_QOS), self.imu),
             (self.create_publisher(Odometry, 'ground_truth', SUITE_QOS), self.truth),
             (self.create_publisher(JointState, 'stern_plane', SUITE_QOS), self.fin)]
-        self.create_subscription(JointState, 'stern_plane_cmd', self._on_reply, SUITE_QOS)
+        self.create_subscription(JointState, 'stern_plane_cmd', self._on_reply,
+                                 _input_qos(realtime_input_qos))
         self.create_timer(self.period, self._tick)
 
     def _tick(self) -> None:
-        if self._published:
-            if 0 <= self._newest_command_stamp_ns <= self._command_stamp_at_tick:
-                self.periods_without_command += 1
-            self._command_stamp_at_tick = self._newest_command_stamp_ns
-            self.step += 1
+        now_ns = time.monotonic_ns()
+        if self._previous_tick_ns is not None:
+            if now_ns - self._previous_tick_ns > OVERRUN_PERIODS * PERIOD_NS:
+                self.schedule.overruns += 1
+            self.command_timing.on_period_end()
+            self.schedule.step += 1
+        self._previous_tick_ns = now_ns
         stamp_ns = self.get_clock().now().nanoseconds
         for publisher, message in self._messages:
             _set_stamp(message.header.stamp, stamp_ns)
             publisher.publish(message)
-        self._published = True
 
     def _on_reply(self, msg: JointState) -> None:
-        stamp_ns = stamp_to_ns(msg.header.stamp)
-        if stamp_ns > self._newest_command_stamp_ns:
-            self.command_latencies_ns.append(self.get_clock().now().nanoseconds - stamp_ns)
-            self._newest_command_stamp_ns = stamp_ns
+        self.command_timing.on_command(stamp_to_ns(msg.header.stamp),
+                                       self.get_clock().now().nanoseconds)
 
     def report(self) -> None:
-        if self.command_latencies_ns:
-            p50, p99 = np.percentile(np.array(self.command_latencies_ns) * 1e-6, [50, 99])
-            self.get_logger().info(f'reply latency p50 {p50:.2f} ms, p99 {p99:.2f} ms; '
-                                   f'periods without a reply {self.periods_without_command}')
+        percentiles = self.command_timing.latency_percentiles_ms()
+        if percentiles is not None:
+            self.get_logger().info(
+                f'reply latency p50 {percentiles[0]:.2f} ms, p99 {percentiles[1]:.2f} ms; '
+                f'periods without a reply {self.command_timing.periods_without_command}, '
+                f'overruns {self.schedule.overruns}')
 
 
 class HopB(RelayNode):
     """depth (PointStamped) -> state_estimate (Odometry), same stamp."""
 
-    def __init__(self, steps: int, bare: bool, **kwargs) -> None:
+    def __init__(self, steps: int, bare: bool, realtime_input_qos: bool = False,
+                 **kwargs) -> None:
         super().__init__('relay_b', steps, **kwargs)
+        qos = _input_qos(realtime_input_qos)
         self.out = Odometry()
         self.out.header.frame_id = WORLD_FRAME
         self.out.child_frame_id = BODY_FRAME
         self.out.pose.pose.orientation.w = 1.0
         self.pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS)
-        self.create_subscription(PointStamped, 'depth', self._relay, SUITE_QOS)
+        self.create_subscription(PointStamped, 'depth', self._relay, qos)
         if not bare:
-            self.create_subscription(Imu, 'imu', _ignore, SUITE_QOS)
-            self.create_subscription(JointState, 'stern_plane_cmd', _ignore, SUITE_QOS)
+            self.create_subscription(Imu, 'imu', _ignore, qos)
+            self.create_subscription(JointState, 'stern_plane_cmd', _ignore, qos)
 
 
 class HopC(RelayNode):
     """state_estimate (Odometry) -> stern_plane_cmd (JointState), same stamp."""
 
-    def __init__(self, steps: int, bare: bool, **kwargs) -> None:
+    def __init__(self, steps: int, bare: bool, realtime_input_qos: bool = False,
+                 **kwargs) -> None:
         super().__init__('relay_c', steps, **kwargs)
         self.out = JointState()
         self.out.header.frame_id = BODY_FRAME
         self.out.name = ['stern_plane']
         self.out.position = [0.0]
         self.pub = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS)
-        self.create_subscription(Odometry, 'state_estimate', self._relay, SUITE_QOS)
+        self.create_subscription(Odometry, 'state_estimate', self._relay,
+                                 _input_qos(realtime_input_qos))
         if not bare:
             self.create_subscription(PointStamped, 'depth_setpoint', _ignore, SUITE_QOS)
+
+
+def _input_qos(realtime_input_qos: bool):
+    """The QoS of a relayed subscription: the suite's real-time input QoS, or SUITE_QOS."""
+    return input_qos(False) if realtime_input_qos else SUITE_QOS
 
 
 def _ignore(msg) -> None:
@@ -231,17 +252,18 @@ def _ignore(msg) -> None:
 
 
 def make_node(role: str, steps: int, bare: bool, realtime: bool = False,
-              min_subscribers: int = 1, **kwargs) -> Node:
+              min_subscribers: int = 1, realtime_input_qos: bool = False, **kwargs) -> Node:
     """The node of `role`; kwargs (context, namespace) go to rclpy's Node."""
     if role == 'a':
-        return RealtimeHopA(**kwargs) if realtime else HopA(steps, min_subscribers, **kwargs)
+        return RealtimeHopA(realtime_input_qos, **kwargs) if realtime \
+            else HopA(steps, min_subscribers, **kwargs)
     if realtime:
         steps = 2 ** 62 // PERIOD_NS                  # stamps are wall-clock times: no end
     # In lockstep the suite's observer and controller run on sim time: rclpy then subscribes
     # /clock.
     overrides = [] if bare or realtime else [Parameter('use_sim_time', value=True)]
     factory = HopB if role == 'b' else HopC
-    return factory(steps, bare, parameter_overrides=overrides, **kwargs)
+    return factory(steps, bare, realtime_input_qos, parameter_overrides=overrides, **kwargs)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -260,11 +282,15 @@ def main(argv: list[str] | None = None) -> int:
                              'rclpy.experimental.EventsExecutor')
     parser.add_argument('--realtime', action='store_true',
                         help='a: 100 Hz wall-clock timer, latency recorded; b, c: no sim time')
+    parser.add_argument('--realtime-input-qos', action='store_true',
+                        help='with --realtime: b and c subscribe best effort, keep-last 1, as '
+                             "the suite's real-time observer and controller")
     args = parser.parse_args(own)
     rclpy.init(args=argv)        # default signal handlers: SIGINT wakes the wait set
     node = None
     try:
-        node = make_node(args.role, args.steps, args.bare, args.realtime, args.min_subscribers)
+        node = make_node(args.role, args.steps, args.bare, args.realtime, args.min_subscribers,
+                         args.realtime_input_qos and args.realtime)
         executor = SingleThreadedExecutor() if args.executor == 'single' else EventsExecutor()
         executor.add_node(node)
         # spin_once() as spin() does; EventsExecutor (rclpy 7.1) needs a timeout to run timers.

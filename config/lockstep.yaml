@@ -3,12 +3,13 @@
 #   auv_sim_node        --ros-args --params-file config/lockstep.yaml
 #   auv_observer_node   --ros-args --params-file config/lockstep.yaml
 #   auv_controller_node --ros-args --params-file config/lockstep.yaml
-auv_sim:
+# Sections are `/**/<node>`: they apply under any namespace (`-r __ns:=/auv1`).
+/**/auv_sim:
   ros__parameters:
     lockstep: true
-auv_observer:
+/**/auv_observer:
   ros__parameters:
     use_sim_time: true
-auv_controller:
+/**/auv_controller:
   ros__parameters:
     use_sim_time: true

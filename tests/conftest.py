@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, settings
 
 from auv_model import DivingPlaneModel, load_profile
 from auv_tools.launching import isolate_this_process
@@ -21,6 +22,11 @@ if TYPE_CHECKING:                   # rclpy is imported only by the tests that u
     from auv_tools.monitor import LoopMonitor
 
 DOMAIN_ID = isolate_this_process()
+# Property-based tests are seeded (derandomize: the same examples on every run, so a red run
+# reproduces) and untimed (timings belong in benchmarks/; this machine is shared).
+settings.register_profile('suite', derandomize=True, deadline=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile('suite')
 PROFILES = ('remus_thesis', 'remus_min_phase')
 
 

@@ -254,3 +254,139 @@ def test_read_bag_streams_chunk_by_chunk(written_bag, monkeypatch):
     assert first.log_time == 5 and len(decoded) == 1
     assert 1 + sum(1 for _ in messages) == 2000
     assert len(decoded) == scan(written_bag / 'bag_0.mcap').chunks and sum(decoded) == 2000
+
+
+# --- inputs auv_bag cannot use: exit 2, one line on stderr, no traceback -------------------
+
+def _refused(capfd, *argv: str) -> str:
+    """Run `auv_bag ARGV` in process; assert exit 2 with nothing on stdout and one line on
+    stderr (no traceback); return that line."""
+    from auv_bag import cli
+    code = cli.main(list(argv))
+    out, err = capfd.readouterr()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and not out.strip() and len(lines) == 1, (code, out, err)
+    assert lines[0].startswith(f'auv_bag {argv[0]}: error: ') and 'Traceback' not in err
+    return lines[0]
+
+
+HOSTILE_METADATA = {
+    'binary': (bytes(range(256)) * 4, 'not UTF-8 text'),
+    'not_yaml': (b'rosbag2_bagfile_information: [\n', 'not valid YAML'),
+    'a_list': (b'- rosbag2_bagfile_information\n', 'not rosbag2 metadata'),
+    'wrong_key': (b'rosbag1_info: {message_count: 1}\n', 'not rosbag2 metadata'),
+    'wrong_structure': (b'rosbag2_bagfile_information: [1, 2]\n', 'not rosbag2 metadata'),
+    'count_not_a_number': (b'rosbag2_bagfile_information: {message_count: {a: 1}}\n',
+                           'message_count is not an integer'),
+    'nested_1e5_levels': (b'[' * 100_000 + b']' * 100_000, 'nesting depth'),
+    'nested_block': (b''.join(b' ' * i + b'a:\n' for i in range(40)) + b' ' * 40 + b'1\n',
+                     'nested deeper than 32 levels'),
+    'a_directory': (None, 'cannot read the bag metadata file'),
+}
+
+
+@pytest.mark.parametrize('kind', sorted(HOSTILE_METADATA))
+def test_info_refuses_a_hostile_metadata_file_in_one_line(written_bag, tmp_path, capfd, kind):
+    content, reason = HOSTILE_METADATA[kind]
+    bag = tmp_path / kind
+    shutil.copytree(written_bag, bag)
+    (bag / 'metadata.yaml').unlink()
+    if content is None:
+        (bag / 'metadata.yaml').mkdir()
+    else:
+        (bag / 'metadata.yaml').write_bytes(content)
+    line = _refused(capfd, 'info', str(bag))
+    assert f'{bag / "metadata.yaml"}: ' in line and reason in line, line
+    assert f'`auv_bag reindex {bag}` rebuilds it' in line
+    from auv_bag import cli                      # which it does
+    if content is not None:
+        assert cli.main(['reindex', str(bag)]) == 0
+        assert cli.main(['info', str(bag)]) == 0
+        assert 'Count: 2000' in capfd.readouterr().out
+
+
+def test_analyze_refuses_a_bag_without_loop_data(written_bag, tmp_path, capfd):
+    """The bag holds /stern_plane only: no ground_truth, nothing to measure. Refused (exit 2,
+    no table, no file), where it printed a row of n/a and exited 0."""
+    csv = tmp_path / 'rows.csv'
+    line = _refused(capfd, 'analyze', str(written_bag), '--csv', str(csv))
+    assert f'no loop data (fewer than 2 ground_truth samples) in {written_bag}' in line
+    assert not csv.exists()
+
+
+BAD_PATHS = {
+    'missing': (lambda d: d / 'absent', 'does not exist'),
+    'empty_directory': (lambda d: d / 'empty', 'holds no .mcap file'),
+    'empty_file': (lambda d: d / 'empty.mcap', 'is not an MCAP file'),
+    'not_mcap': (lambda d: d / 'junk.mcap', 'is not an MCAP file'),
+    'directory_of_junk': (lambda d: d / 'junk', 'is not an MCAP file'),
+}
+
+
+@pytest.fixture()
+def bad_paths(tmp_path) -> Path:
+    (tmp_path / 'empty').mkdir()
+    (tmp_path / 'empty.mcap').write_bytes(b'')
+    (tmp_path / 'junk.mcap').write_bytes(b'not an mcap file at all')
+    (tmp_path / 'junk').mkdir()
+    (tmp_path / 'junk' / 'junk_0.mcap').write_bytes(bytes(range(256)) * 20)
+    return tmp_path
+
+
+@pytest.mark.parametrize('verb', ['info', 'reindex', 'analyze', 'reestimate'])
+@pytest.mark.parametrize('kind', sorted(BAD_PATHS))
+def test_every_subcommand_refuses_a_missing_empty_or_corrupt_bag(bad_paths, capfd, verb, kind):
+    path, reason = BAD_PATHS[kind]
+    bag = path(bad_paths)
+    extra = ['-o', str(bad_paths / 'out')] if verb == 'reestimate' else []
+    line = _refused(capfd, verb, str(bag), *extra)
+    if verb == 'reindex' and kind in ('missing', 'empty_file', 'not_mcap'):
+        reason = 'is not a bag directory'          # reindex rebuilds a directory's metadata
+    assert f'{bag}' in line and reason in line, line
+
+
+def test_out_of_range_options_and_bad_ros_arguments_are_refused(written_bag, tmp_path, capfd):
+    """Checked before ROS starts (a start offset of 1e300 s overflowed the ns arithmetic with a
+    traceback; a NaN split duration too)."""
+    assert '--start-offset 1e+300: must be a finite number in [0, 1e+09]' in _refused(
+        capfd, 'play', str(written_bag), '--start-offset', '1e300')
+    assert '--rate nan: must be a finite number' in _refused(
+        capfd, 'play', str(written_bag), '--rate', 'nan')
+    assert '--max-bag-duration nan' in _refused(
+        capfd, 'record', '-o', str(tmp_path / 'new'), '--max-bag-duration', 'nan')
+    assert "Couldn't parse remap rule: '-r foo'; valid: -r FROM:=TO" in _refused(
+        capfd, 'record', '-o', str(tmp_path / 'new'), '--ros-args', '-r', 'foo')
+    assert "unknown ROS argument(s) ['foo'] after --ros-args" in _refused(
+        capfd, 'play', str(written_bag), '--ros-args', 'foo')
+    assert not (tmp_path / 'new').exists()
+
+
+@pytest.mark.ros
+def test_play_refuses_a_missing_bag_and_a_bag_with_nothing_to_play(tmp_path):
+    """As a user runs it (play starts ROS before it reads the bag): one line, exit 2."""
+    magic_only = tmp_path / 'magic_only.mcap'          # an MCAP cut right after its magic
+    magic_only.write_bytes(b'\x89MCAP0\r\n' + bytes(range(256)) * 4)
+    for bag, reason in ((tmp_path / 'absent', 'does not exist'),
+                        (magic_only, 'no message to play')):
+        result = auv_bag('play', str(bag))
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert result.returncode == 2 and len(lines) == 1, result.stderr
+        assert lines[0].startswith('auv_bag play: error: ') and str(bag) in lines[0]
+        assert reason in lines[0], lines[0]
+        assert 'Traceback' not in result.stderr + result.stdout
+
+
+def test_reindex_survives_a_channel_with_hostile_qos_metadata(tmp_path, capfd):
+    """A channel whose offered_qos_profiles string nests 10^4 levels (PyYAML's pure-Python
+    loader recursed out of its stack on it): reindex records no QoS for that topic."""
+    from rclpy.serialization import serialize_message
+    writer = BagWriter(tmp_path / 'hostile', chunk_size=4096)
+    writer.add_topic('/stern_plane', 'sensor_msgs/msg/JointState', [])
+    writer._channels['/stern_plane'].metadata['offered_qos_profiles'] = \
+        '[' * 10_000 + ']' * 10_000
+    for i in range(10):
+        writer.write('/stern_plane', serialize_message(stern_plane_message(0.0, i)), i, i)
+    writer.close()
+    metadata = reindex(tmp_path / 'hostile')
+    assert metadata.message_count == 10
+    assert metadata.topics[0].offered_qos_profiles == []

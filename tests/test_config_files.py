@@ -74,8 +74,8 @@ def test_the_declarations_include_every_group() -> None:
 @pytest.mark.parametrize('node', NODES)
 def test_params_file_has_every_declared_parameter_at_its_default(node: str) -> None:
     document = yaml.safe_load((CONFIG / f'{node}.yaml').read_text())
-    assert set(document) == {node}
-    values = flatten(document[node]['ros__parameters'])
+    assert set(document) == {f'/**/{node}'}         # the node under any namespace
+    values = flatten(document[f'/**/{node}']['ros__parameters'])
     specs = declared(node)
     assert set(values) == set(specs)
     for name, value in values.items():
@@ -116,7 +116,7 @@ def _params_file(tmp_path: Path, node: str, changes: dict) -> Path:
     document = yaml.safe_load((CONFIG / f'{node}.yaml').read_text())
     for name, value in changes.items():
         *groups, key = name.split('.')
-        tree = document[node]['ros__parameters']
+        tree = document[f'/**/{node}']['ros__parameters']
         for group in groups:
             tree = tree[group]
         assert key in tree, name
@@ -159,10 +159,10 @@ def test_node_refuses_a_params_file_value_its_declaration_does_not_allow(
 
 def test_lockstep_file_only_sets_known_parameters():
     document = yaml.safe_load((CONFIG / 'lockstep.yaml').read_text())
-    assert set(document) == {'auv_sim', 'auv_observer', 'auv_controller'}
-    assert document['auv_sim']['ros__parameters'] == {'lockstep': True}
+    assert set(document) == {'/**/auv_sim', '/**/auv_observer', '/**/auv_controller'}
+    assert document['/**/auv_sim']['ros__parameters'] == {'lockstep': True}
     for node in ('auv_observer', 'auv_controller'):
-        assert document[node]['ros__parameters'] == {'use_sim_time': True}
+        assert document[f'/**/{node}']['ros__parameters'] == {'use_sim_time': True}
 
 
 def test_generated_reference_is_up_to_date():

@@ -1,5 +1,6 @@
-"""The controller's minimum-phase guard, runtime envelope, /diagnostics and reference
-generator, in lockstep with the nodes in-process."""
+"""The controller's minimum-phase guard, runtime envelope, /diagnostics, reference generator,
+bad estimates, depth bounds of the parameters and input QoS, with the nodes in-process (in
+lockstep, except where the real-time QoS is checked)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,17 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import ReliabilityPolicy
 
-from auv_controller_node.laws import LAWS
+from auv_controller_node.laws import LAWS, make_law
 from auv_controller_node.node import ControllerNode
-from auv_ros.messages import stamp_to_ns
+from auv_model import DivingPlaneModel, load_profile
+from auv_model.plausibility import COMMAND_BOUND
+from auv_model.reference import Reference
+from auv_ros.messages import SUITE_QOS, odometry_to_state, stamp_to_ns, state_to_odometry
 from auv_tools.monitor import LoopMonitor
 from auv_ros.ros_params import ConfigurationError
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, overrides
@@ -80,8 +86,8 @@ def test_the_envelope_switches_to_the_fallback_before_pitch_reaches_90_degrees()
     pitch = np.degrees(np.abs(truth[:, 1]))
     crossed = np.argmax(pitch > 60.0)
     assert crossed > 0 and stamps[crossed] * 1e-9 < 1.0     # it does diverge, and fast
-    # Switched on the first sample beyond 60 deg, before 90 deg (measured: 67.4 deg at
-    # 0.15 s; the pitch rate is then -30 rad/s, so the unlimited fin cannot stop the roll-over
+    # Switched on the first sample beyond 60 deg, before 90 deg (measured: 66.7 deg at
+    # 0.15 s; the pitch rate is then -28 rad/s, so the unlimited fin cannot stop the roll-over
     # that follows: the envelope protects the law from dividing by cos(pitch) ~ 0).
     assert switched_ns == stamps[crossed]
     assert 60.0 < pitch[crossed] < 90.0
@@ -102,6 +108,9 @@ def test_diagnostics_report_the_running_law_and_staleness():
     assert all(s.message == 'running pole_placement' for _, s in monitor.statuses)
     values = {kv.key: kv.value for kv in monitor.statuses[-1][1].values}
     assert values['selected'] == values['running'] == 'pole_placement'
+    assert values['rejected_inputs'] == values['callback_errors'] == '{}'
+    assert values['stale_transitions'] == values['fresh_transitions'] == '0'
+    assert values['time_jumped_back'] == '0'
 
 
 def test_the_reference_generator_publishes_a_sine_that_lqr_follows():
@@ -126,3 +135,114 @@ def test_the_reference_generator_publishes_a_sine_that_lqr_follows():
     error = np.abs(truth[late, 0] - reference)
     assert error.max() < 0.45
     assert 0.9 * amplitude < np.abs(truth[late, 0]).max() < 1.05 * amplitude
+
+
+HOUR_NS = 3600 * 10 ** 9
+
+
+class BadEstimates(LoopMonitor):
+    """Stands in for the observer: forwards each ground truth sample as the estimate, after
+    three bad ones: the same state stamped an hour ahead (once froze the loop for good), a
+    depth of 1e300 and one beyond the rated depth (finite: they once reached the fin)."""
+
+    def __init__(self, **kwargs):
+        super().__init__(name='bad_estimates', **kwargs)
+        self.publisher = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS)
+        self.create_subscription(Odometry, 'ground_truth', self._forward, SUITE_QOS)
+
+    def _forward(self, msg):
+        stamp = stamp_to_ns(msg.header.stamp)
+        state = odometry_to_state(msg)
+        self.publisher.publish(state_to_odometry(state, stamp + HOUR_NS))
+        self.publisher.publish(state_to_odometry((1e300, *state[1:]), stamp))
+        self.publisher.publish(state_to_odometry((150.0, *state[1:]), stamp))
+        self.publisher.publish(msg)
+
+
+def test_bad_estimates_neither_freeze_the_loop_nor_reach_the_fin():
+    with loop() as harness:
+        script = harness.add(BadEstimates)
+        sim = lockstep_sim(harness, 2.0, lockstep_timeout=5.0)
+        controller = controller_node(harness, controller='lqr')
+        harness.spin_until(lambda: script.command.newest_ns >= 2 * 10 ** 9)
+        rejected = dict(controller.supervisor.rejected)
+        misses = sim.schedule.misses
+    # No sample went unanswered. The old controller took the hour-ahead stamp as the newest
+    # and dropped every later estimate as out of order: every step would have timed out (the
+    # 5 s time-out is long enough that a stall of this loaded machine is not a miss).
+    assert misses == 0
+    # Every sample's three bad estimates were rejected (the t = 0 sample is sent a few times
+    # until the loop closes, so at least 201 of each).
+    assert rejected['stamp_in_future'] >= 201
+    assert rejected['state_implausible'] >= 2 * 201
+    assert set(rejected) == {'stamp_in_future', 'state_implausible'}
+    # Each command is the law's on the true state: nothing of the bad estimates got through.
+    law = make_law('lqr', DivingPlaneModel.from_profile(load_profile('remus_thesis')))
+    stamps, commands = script.command.arrays()
+    assert len(stamps) == 201
+    expected = [law.command(np.array(script.truth.values[s]), Reference(0.0)) for s in stamps]
+    np.testing.assert_array_equal(commands[:, 0], expected)
+    assert np.abs(commands).max() <= COMMAND_BOUND
+
+
+def test_depths_beyond_the_rated_depth_and_malformed_values_are_refused_with_the_reason():
+    with loop() as harness:
+        controller = controller_node(harness)
+        client = AsyncParameterClient(harness.add(LoopMonitor, name='client'),
+                                      'auv_controller')
+        assert client.wait_for_services(timeout_sec=10.0)
+        refused = [
+            ([Parameter('depth_setpoint', value=150.0)],
+             'depth_setpoint = 150 m is beyond the rated depth of vehicle remus_thesis: must '
+             'be within +-100 m (profile key max_depth)'),
+            ([Parameter('reference.waypoints', value=[0.0, 1e6])],
+             'reference.waypoints = [0.0, 1000000.0]: must be a list of 1 to 1000 finite '
+             'numbers, each in [-10000, 10000]'),
+            ([Parameter('reference.waypoints', value=[1.0] * 1001)],
+             'reference.waypoints: 1001 elements; must be a list of 1 to 1000 finite numbers'),
+            ([Parameter('reference.type', value='waypoints'),
+              Parameter('reference.waypoints', value=[0.0, 5.0, 120.0])],
+             'reference.waypoints[2] = 120 m is beyond the rated depth'),
+            ([Parameter('reference.type', value='sine'),
+              Parameter('reference.depth', value=99.5)],
+             '|reference.depth| + reference.amplitude = 100.5 m is beyond the rated depth'),
+            ([Parameter('fallback_controller', value='lqr\n')],
+             "fallback_controller = 'lqr\\n': must be a string of at most 256 printable "
+             'characters'),
+        ]
+        for parameters, reason in refused:
+            future = client.set_parameters_atomically(parameters)
+            harness.spin_until(future.done)
+            result = future.result().result
+            assert not result.successful and result.reason.startswith(reason), result.reason
+        supervisor = controller.supervisor
+        assert supervisor.reference_spec.kind == 'setpoint'
+        assert supervisor.reference_spec.waypoints == (0.0,)
+        assert supervisor.depth_reference == 0.0 and supervisor.fallback.name == 'lqr'
+        accepted = [Parameter('depth_setpoint', value=-100.0),
+                    Parameter('reference.waypoints', value=[1.0] * 1000)]
+        future = client.set_parameters_atomically(accepted)
+        harness.spin_until(future.done)
+        assert future.result().result.successful
+        assert supervisor.depth_reference == -100.0
+        assert supervisor.reference_spec.waypoints == (1.0,) * 1000
+        for values, reason in (({'depth_setpoint': 100.5}, 'depth_setpoint = 100.5 m'),
+                               ({'reference.waypoints': [0.0] * 1001}, '1001 elements')):
+            with pytest.raises(ConfigurationError, match=reason):
+                harness.add(ControllerNode, parameter_overrides=overrides(
+                    {'use_sim_time': True, **values}))
+
+
+@pytest.mark.parametrize('lockstep, reliability, depth', [
+    (True, ReliabilityPolicy.RELIABLE, 1000), (False, ReliabilityPolicy.BEST_EFFORT, 1)])
+def test_the_state_estimate_subscription_keeps_every_sample_only_in_lockstep(
+        lockstep, reliability, depth):
+    with loop() as harness:
+        controller = harness.add(ControllerNode, parameter_overrides=overrides(
+            {'use_sim_time': lockstep}))
+        (subscription,) = [s for s in controller.subscriptions
+                           if s.topic_name == '/state_estimate']
+        assert subscription.qos_profile.reliability == reliability
+        assert subscription.qos_profile.depth == depth
+        assert controller.supervisor.future_tolerance_ns == (520_000_000 if lockstep
+                                                             else 500_000_000)

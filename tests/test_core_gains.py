@@ -7,6 +7,7 @@ Signs: the thesis writes d = -F x (3.12, 3.30). Where the thesis prints a gain w
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -16,8 +17,11 @@ from auv_controller_node.laws import LAWS, LawConfigError, make_law
 from auv_model.analysis import (controllability_matrix, controllability_rank, is_minimum_phase,
                                 observability_matrix, observability_rank,
                                 zero_dynamics_eigenvalues)
-from auv_model.design import DesignError, ackermann, lqr, luenberger_gain
+from auv_model.design import (FASTEST_POLE, WEIGHT_MAXIMUM, DesignError, ackermann,
+                              format_eigenvalues, hurwitz_violation, lqr, luenberger_gain,
+                              refusing_design_failures, spectral_radius)
 from auv_model.reference import Reference
+from auv_observer_node.observers import OBSERVERS, ObserverConfigError, make_observer
 
 PLACEMENT_POLES = [-1.0, -2.0, -3.0, -4.0]          # thesis 3.5, (3.17)
 OBSERVER_POLES = [-1.5, -2.5, -3.5, -4.5]           # thesis 3.6.1
@@ -270,3 +274,145 @@ def test_make_law_unknown_name_lists_valid_laws(thesis_model) -> None:
     assert {'neutral', 'pole_placement', 'lqr'} <= set(LAWS)
     for valid in LAWS:
         assert valid in message, message
+
+
+# --- Every derived gain is checked before it is accepted (issue 9) ----------------------------
+
+def test_ackermann_refuses_a_gain_that_is_not_finite(thesis_ab) -> None:
+    """[-1e80] * 4: the desired polynomial overflows (c4 = 1e320), and the NaN gain that came
+    out used to be accepted. Now a refusal, without a numpy warning on the way."""
+    a, b = thesis_ab
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with pytest.raises(DesignError, match='not finite'):
+            ackermann(a, b, [-1e80] * 4)
+        with pytest.raises(DesignError, match='not finite'):
+            luenberger_gain(a.T.copy(), b.T.copy(), [-1e100] * 4)
+
+
+def test_ackermann_refuses_a_placement_that_comes_out_unstable(any_model) -> None:
+    """[-1000] * 4 gives a finite gain (|F| 5.4e11 on remus_thesis, 3.6e12 on remus_min_phase)
+    whose computed A - B F has eigenvalues +7.7 and +3965 / +0.35 and +42520 (measured):
+    ill-conditioned, refused by the Hurwitz check with the eigenvalues it came out with."""
+    a, b = any_model.linearize()
+    with pytest.raises(DesignError,
+                       match=r'come out as eigenvalues \[.*\] of the closed loop, not all < 0'):
+        ackermann(a, b, [FASTEST_POLE] * 4)
+
+
+def test_luenberger_gain_far_poles_are_a_design_error(thesis_model, thesis_ab) -> None:
+    """The issue's luenberger.poles = [-1e100, ...]: before, a LinAlgError escaped from the
+    discretisation; the design now refuses it itself (one pole placed, the others not)."""
+    a, _ = thesis_ab
+    with pytest.raises(DesignError, match='come out as eigenvalues'):
+        luenberger_gain(a, thesis_model.C, [-1e100, -2.5, -3.5, -4.5])
+
+
+@pytest.mark.parametrize('poles', [[-100.0] * 4, [-100.0, -1.0, -1.0, -1.0], [-1e-3] * 4])
+def test_poles_of_moderate_magnitude_are_placed_stable(any_model, poles: list[float]) -> None:
+    """Within the range the check accepts what it should: [-100] * 4 comes out with its slowest
+    eigenvalue at -96.9 (remus_thesis) / -77.5 (remus_min_phase), measured; [-1e-3] * 4 near
+    -8.6e-7..-1e-3. Both Hurwitz, with a finite gain."""
+    a, b = any_model.linearize()
+    gain = ackermann(a, b, poles)
+    assert np.all(np.isfinite(gain))
+    assert np.all(np.real(np.linalg.eigvals(a - b @ gain)) < 0.0)
+    observer = luenberger_gain(a, any_model.C, poles)
+    assert np.all(np.real(np.linalg.eigvals(a - observer @ any_model.C)) < 0.0)
+
+
+def test_lqr_at_the_ends_of_the_weight_range(any_model) -> None:
+    """Q = 1e9 I with R = 1e-9 (the range's extreme ratio) gives |F| = 2.7e9, stable
+    (measured); 1e15 is beyond the range and has no finite Riccati solution: a refusal."""
+    a, b = any_model.linearize()
+    design = lqr(a, b, [WEIGHT_MAXIMUM] * 4, 1.0 / WEIGHT_MAXIMUM)
+    assert np.all(np.isfinite(design.gain)) and np.all(np.isfinite(design.riccati))
+    assert np.all(np.real(np.linalg.eigvals(a - b @ design.gain)) < 0.0)
+    with pytest.raises(DesignError, match='Riccati'):
+        lqr(a, b, [1e15] * 4, 1e-9)
+    with pytest.raises(LawConfigError, match=r'^lqr\.q_diagonal = .*each <= 1e\+09$'):
+        make_law('lqr', any_model, {'q_diagonal': [1e15] * 4})
+
+
+def test_hurwitz_violation_and_spectral_radius_of_bad_matrices() -> None:
+    assert hurwitz_violation(np.diag([-1.0, -2.0])) is None
+    assert hurwitz_violation(np.diag([-1.0, 0.0])) == '[-1, 0]'
+    assert hurwitz_violation(np.array([[0.0, 1.0], [-1.0, 0.0]])) == '[0-1j, 0+1j]'
+    assert hurwitz_violation(np.diag([-1.0, math.nan])) == 'not finite'
+    assert spectral_radius(np.diag([0.5, -0.9])) == pytest.approx(0.9)
+    assert spectral_radius(np.diag([0.5, math.inf])) == math.inf
+    assert format_eigenvalues([-2.0, -1.0 + 0.5j, -1.0 - 0.5j]) == '[-2, -1-0.5j, -1+0.5j]'
+
+
+# The issue's parameters and the design-level refusals, as the nodes call the registries.
+ISSUE_REFUSALS = [
+    ('law', 'pole_placement', {'poles': [-1e80] * 4}, r'^pole_placement\.poles = .* >= -1000$'),
+    ('law', 'pole_placement', {'poles': [FASTEST_POLE] * 4},
+     r'^pole_placement\.poles: .*come out as eigenvalues'),
+    ('law', 'full_state_smc', {'poles': [-1e-300] * 3},
+     r'^full_state_smc\.poles: .*sliding motion is not stable'),
+    ('law', 'lqr', {'r': 10 ** 400}, r'^lqr\.r = 1000.*must be a finite number'),
+    ('observer', 'luenberger', {'poles': [-1e100, -2.5, -3.5, -4.5]},
+     r'^luenberger\.poles = .* >= -1000$'),
+    ('observer', 'luenberger', {'poles': [-1e-300] * 4}, r'^luenberger\.poles: .*not all < 0'),
+    ('observer', 'hgo_full', {'coefficients': [4e75, 6e150, 4e225, 1e300]},
+     r'^hgo_full\.coefficients = .*in \[0, 1e\+06\]$'),
+]
+
+
+@pytest.mark.parametrize('kind, name, params, match', ISSUE_REFUSALS)
+def test_unusable_designs_are_refusals_naming_the_parameter(
+        thesis_model, kind: str, name: str, params: dict, match: str) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        if kind == 'law':
+            with pytest.raises(LawConfigError, match=match):
+                make_law(name, thesis_model, params)
+        else:
+            with pytest.raises(ObserverConfigError, match=match):
+                make_observer(name, thesis_model, 0.01, params)
+
+
+@pytest.mark.parametrize('failure', [
+    np.linalg.LinAlgError('Singular matrix'), ZeroDivisionError('float division by zero'),
+    OverflowError('math range error'), ValueError('array must not contain infs or NaNs'),
+    KeyError('f1'), RuntimeError('no\nnewline'),
+], ids=lambda exc: type(exc).__name__)
+def test_every_exception_of_a_design_becomes_a_refusal(failure: Exception) -> None:
+    def build() -> None:
+        raise failure
+    with pytest.raises(LawConfigError) as info:
+        refusing_design_failures(LawConfigError, 'lqr', {'r': 2.0, 'q_diagonal': [1.0]}, build)
+    message = str(info.value)
+    assert message.startswith(f"lqr: no usable design for r = 2.0, q_diagonal = [1.0]: "
+                              f"{type(failure).__name__}: "), message
+    assert '\n' not in message and info.value.__cause__ is failure
+
+
+def test_a_design_refusal_passes_unchanged_and_numpy_overflow_is_one() -> None:
+    own = ObserverConfigError('luenberger.poles: poles [...] must all be < 0')
+
+    def refuse() -> None:
+        raise own
+    with pytest.raises(ObserverConfigError) as info:
+        refusing_design_failures(ObserverConfigError, 'luenberger', {}, refuse)
+    assert info.value is own
+    with pytest.raises(LawConfigError, match='FloatingPointError: overflow'):
+        refusing_design_failures(LawConfigError, 'x', {},
+                                 lambda: np.array([1e308]) * np.array([10.0]))
+    with pytest.raises(LawConfigError, match=r'LinAlgError: .*\(RuntimeWarning: ill\)'):
+        refusing_design_failures(LawConfigError, 'x', {}, _warn_then_fail)
+    assert refusing_design_failures(LawConfigError, 'x', {}, lambda: 42) == 42
+
+
+def _warn_then_fail() -> None:
+    warnings.warn('ill', RuntimeWarning)
+    raise np.linalg.LinAlgError('singular')
+
+
+@pytest.mark.parametrize('name', sorted(OBSERVERS))
+@pytest.mark.parametrize('period', [0.0, -0.01, math.nan, math.inf])
+def test_every_observer_refuses_a_sample_period_it_cannot_use(
+        thesis_model, name: str, period: float) -> None:
+    with pytest.raises(ObserverConfigError, match=f'^{name}: sample period .* must be a finite'):
+        make_observer(name, thesis_model, period)

@@ -19,6 +19,7 @@ import pytest
 from auv_controller_node.laws import make_law
 from auv_controller_node.laws.base import ControlLaw
 from auv_model import DivingPlaneModel, load_profile
+from auv_model.command import STERN_PLANE_JOINT, check_command
 from auv_model.metrics import overshoot_percent, settling_time
 from auv_model.normal_form import lie_derivatives
 from auv_model.profiles import HYDRODYNAMIC_COEFFICIENTS
@@ -41,14 +42,18 @@ def simulate(law: ControlLaw, plant: DivingPlaneModel, x0, duration: float,
              config: PlantConfig = PlantConfig(),
              reference: Callable[[float], Reference] = lambda t: Reference(),
              stop_pitch: float = math.inf) -> Run:
-    """Sampled loop; stops early once |pitch| > stop_pitch (rad)."""
+    """Sampled loop; stops early once |pitch| > stop_pitch (rad). Each command passes the
+    sim's check (auv_model.command): an implausible one is refused and the last one held."""
     sim = PlantSimulator(plant, x0, config)
     steps = round(duration / PERIOD)
     states, commands = [sim.state], []
+    held = 0.0
     for k in range(steps):
         d = law.command(np.array(sim.state), reference(k * PERIOD))
         commands.append(d)
-        sim.advance(PERIOD, d)
+        check = check_command([STERN_PLANE_JOINT], [d], config.stern_plane_limit)
+        held = held if check.value is None else check.value
+        sim.advance(PERIOD, held)
         states.append(sim.state)
         if abs(sim.state[1]) > stop_pitch:
             break

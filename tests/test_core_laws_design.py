@@ -9,6 +9,7 @@ model and their parameters.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ from auv_model.analysis import zero_dynamics_eigenvalues
 from auv_model.design import DesignError, sliding_surface
 from auv_model.normal_form import (from_normal_form, lie_derivatives, normal_form_rhs,
                                    to_normal_form)
-from auv_model.params import ParamSpec
+from auv_model.params import MAX_STRING_LENGTH, ParamSpec
 from auv_model.reference import Reference
 from auv_observer_node.observers import OBSERVERS, ObserverConfigError, make_observer
 
@@ -452,3 +453,75 @@ def test_param_spec_validation() -> None:
                                   ('string', 'a', {'minimum': 0.0}), ('float', 1.0, {})):
         with pytest.raises(ValueError):
             ParamSpec('bad', kind, default, 'an invalid declaration', **limits)
+
+
+# --- Design checks of issue 9: bounded specs, finite and stable derived gains ----------------
+
+@pytest.mark.parametrize('name, spec', [
+    pytest.param(name, spec, id=f'{name}.{spec.name}')
+    for registry in (LAWS, OBSERVERS) for name, entry in registry.items()
+    for spec in entry.parameters if spec.kind in ('double', 'double_array')])
+def test_every_number_parameter_has_a_stated_range(name: str, spec: ParamSpec) -> None:
+    """A double has both bounds; a double array a fixed length (or the max_length cap) and at
+    least one bound, the other side being a design condition (poles < 0, q1 > 0, ...) that
+    the design checks with its own reason."""
+    if spec.kind == 'double':
+        assert spec.minimum is not None and spec.maximum is not None
+    else:
+        assert spec.length is not None or spec.max_length <= 64
+        assert spec.minimum is not None or spec.maximum is not None
+
+
+def test_full_state_smc_checks_the_loop_inside_the_boundary_layer(
+        thesis_model: DivingPlaneModel) -> None:
+    """Inside |sigma| < eps the linearised loop has {-k/eps, p2, p3, p4}: [-4, -3, -2, -1] for
+    the defaults. k/eps = 1e12 (k = 1e6, eps = 1e-6, both in range) comes out unstable on
+    remus_thesis (measured) and is refused naming the three parameters."""
+    law = make_law('full_state_smc', thesis_model)
+    a, b = thesis_model.linearize()
+    poles = np.linalg.eigvals(a - b @ law.boundary_layer_gain()[None, :])
+    np.testing.assert_allclose(np.sort(poles.real), [-4.0, -3.0, -2.0, -1.0], atol=1e-8)
+    with pytest.raises(LawConfigError, match=r'^full_state_smc\.poles/full_state_smc\.'
+                       r'switching_gain/full_state_smc\.eps: inside the boundary layer'):
+        make_law('full_state_smc', thesis_model, {'switching_gain': 1e6, 'eps': 1e-6})
+
+
+def test_outer_gain_is_decided_on_its_coefficients(min_phase_model: DivingPlaneModel) -> None:
+    """s^2 + f2 s + f1 with f1 = 1e-6, f2 = 598203 is Hurwitz (a pole at -1.7e-12); computed
+    eigenvalues put it at 0 and the law was refused "both must be > 0" (found by the fuzz)."""
+    law = make_law('feedback_linearization', min_phase_model, {'f1': 1e-6, 'f2': 598203.0})
+    np.testing.assert_array_equal(law.gain, [1e-6, 598203.0])
+
+
+def test_lyapunov_redesign_needs_a_positive_definite_p(min_phase_model: DivingPlaneModel) -> None:
+    """Nominal feedback_linearization with f2 = 1e-6 (nearly undamped) and Q = diag(1e-9, 0):
+    the Lyapunov equation's computed P is negative definite (measured -4.5e-6, -4.5e-12), so
+    V = xi^T P xi certifies nothing: refused."""
+    with pytest.raises(LawConfigError, match=r'^lyapunov_redesign\.q_diagonal = .*not a finite '
+                       'positive definite matrix'):
+        make_law('lyapunov_redesign', min_phase_model,
+                 {'nominal': 'feedback_linearization', 'q_diagonal': [1e-9, 0.0], 'f1': 1e6,
+                  'f2': 1e-6})
+
+
+def test_param_spec_refuses_what_dds_or_floats_cannot_carry() -> None:
+    """Strings with a control character (DDS cuts at a NUL: 'none\\x00x' arrived as 'none')
+    or longer than 256 characters; arrays without a fixed length beyond 1..max_length (the
+    issue's 200 000 waypoints); numbers beyond the float range (10**400, an OverflowError
+    before), shown without converting 5000-digit integers to text."""
+    name = ParamSpec('name', 'string', 'lqr', 'a name')
+    assert name.validate('hgo_reduced') == 'hgo_reduced'
+    for text in ('none\x00x', 'a\nb', 'tab\there', 'x' * (MAX_STRING_LENGTH + 1)):
+        with pytest.raises(ValueError, match='at most 256 printable characters$'):
+            name.validate(text)
+    waypoints = ParamSpec('waypoints', 'double_array', [0.0], 'depths', max_length=8)
+    assert waypoints.validate([1.0] * 8) == [1.0] * 8
+    for items in ([], [1.0] * 9, [1.0] * 200_000):
+        with pytest.raises(ValueError, match=f'{len(items)} elements; must be a list of 1 to 8'):
+            waypoints.validate(items)
+    gain = ParamSpec('gain', 'double', 1.0, 'a gain')
+    for huge, shown in ((10 ** 400, '1' + '0' * 10), (Fraction(10 ** 400, 3), '<Fraction beyond'),
+                        (10 ** 5000, '<an integer of 16610 bits>')):
+        with pytest.raises(ValueError, match=f'^gain = {shown}.*: must be a finite number$'):
+            gain.validate(huge)
+    assert gain.validate(Fraction(1, 4)) == 0.25

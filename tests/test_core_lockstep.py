@@ -1,13 +1,20 @@
 """The sim's timing without ROS: the lockstep protocol of auv_sim_node.lockstep on a fake wall
-clock (waiting at t = 0, the audience, the start delay, answers, time-outs, end_time) and the
-real-time command bookkeeping (latency, periods without a new command)."""
+clock (waiting at t = 0, the audience, the start delay, answers, time-outs, end_time), the
+real-time schedule (elapsed-time integration, overruns, lost time), the command stamp checks,
+the real-time command bookkeeping (latency, periods without a new command) and the command
+guards of auv_sim_node.watchdog (the command watchdog, the command source)."""
 
 from __future__ import annotations
 
 import pytest
 
-from auv_sim_node.lockstep import (REPUBLISH_AFTER, Action, Answer, CommandTiming,
-                                   LockstepScheduler, SampleSchedule, end_step_for)
+from auv_model.plausibility import future_tolerance_ns
+from auv_sim_node.lockstep import (MAX_INTEGRATION_NS, REPUBLISH_AFTER, Action, Answer,
+                                   CommandStamps, CommandTiming, LockstepScheduler,
+                                   RealTimeSchedule, SampleSchedule, end_step_for)
+from auv_sim_node.watchdog import (NEUTRAL, CommandSource, CommandWatchdog,
+                                   command_source_refusal, commanders_problem, fully_qualified,
+                                   timeout_action_refusal)
 
 PERIOD_NS = 10_000_000          # 100 Hz
 
@@ -253,3 +260,173 @@ def test_latency_record_is_bounded():
     for k in range(5):
         timing.on_command(k * PERIOD_NS, k * PERIOD_NS + 1000 * (k + 1))
     assert list(timing.latencies_ns) == [3000, 4000, 5000]
+
+
+# --- real time: the schedule follows the wall clock ---------------------------------------------
+
+MS = 1_000_000
+
+
+def test_real_time_ticks_integrate_the_time_that_passed():
+    schedule = RealTimeSchedule(PERIOD_NS, end_step=None)
+    assert schedule.on_tick(5_000 * MS) == 0                   # the first sample: t = 0
+    assert schedule.step == 0 and schedule.sample_time_ns() == 0
+    assert schedule.on_tick(5_010 * MS) == 10 * MS
+    assert schedule.on_tick(5_024 * MS) == 14 * MS             # 1.4 periods: late, no overrun
+    assert schedule.overruns == 0
+    assert schedule.on_tick(5_040 * MS) == 16 * MS             # 1.6 periods: an overrun
+    assert schedule.overruns == 1 and schedule.lost_time_ns == 0
+    assert schedule.step == 3 and schedule.sample_time_ns() == 40 * MS   # = the wall time
+
+
+def test_a_tick_integrates_at_most_the_cap_and_counts_the_rest_as_lost():
+    schedule = RealTimeSchedule(PERIOD_NS, end_step=None)
+    schedule.on_tick(0)
+    assert schedule.on_tick(2_500 * MS) == MAX_INTEGRATION_NS  # a 2.5 s stall (SIGSTOP)
+    assert schedule.lost_time_ns == 1_500 * MS and schedule.overruns == 1
+    assert schedule.sample_time_ns() == MAX_INTEGRATION_NS     # behind the wall by the loss
+    assert schedule.on_tick(2_510 * MS) == 10 * MS
+    assert schedule.lost_time_ns == 1_500 * MS
+
+
+def test_real_time_ends_at_the_first_sample_within_half_a_period_of_end_time():
+    schedule = RealTimeSchedule(PERIOD_NS, end_step=end_step_for(0.05, PERIOD_NS))
+    now = 0
+    schedule.on_tick(now)
+    assert not schedule.on_sample_published(0.0)
+    for elapsed in (10, 10, 13, 11):                            # 44 ms of vehicle time
+        now += elapsed * MS
+        schedule.on_tick(now)
+        assert not schedule.on_sample_published(0.0)
+    schedule.on_tick(now + 1 * MS)                              # 45 ms: within half a period
+    assert schedule.on_sample_published(0.0) and schedule.finished
+
+
+# --- the command stamps --------------------------------------------------------------------------
+
+def test_a_command_stamped_in_the_future_is_refused_and_blocks_nothing():
+    tolerance = future_tolerance_ns(False, 0.01)                # 0.5 s in real time
+    stamps = CommandStamps(tolerance, ordered=True)
+    now = 1_000_000 * MS
+    assert stamps.refusal(now + 3_600_000 * MS, now) == 'stamp_in_future'    # an hour ahead
+    assert stamps.refusal(now + tolerance + 1, now) == 'stamp_in_future'
+    assert stamps.refusal(now + tolerance, now) is None
+    stamps.on_applied(now - 5 * MS)
+    assert stamps.refusal(now, now) is None                     # later valid commands pass
+
+
+def test_in_real_time_a_command_older_than_the_newest_applied_is_out_of_order():
+    stamps = CommandStamps(future_tolerance_ns(False, 0.01), ordered=True)
+    now = 1_000_000 * MS
+    assert stamps.refusal(now - 3_600_000 * MS, now) is None    # nothing applied yet
+    stamps.on_applied(now - 20 * MS)
+    stamps.on_applied(now - 30 * MS)                            # never moves back
+    assert stamps.refusal(now - 30 * MS, now) == 'out_of_order'
+    assert stamps.refusal(now - 20 * MS, now) is None           # a repeat is not older
+    assert stamps.refusal(now - 10 * MS, now) is None
+
+
+def test_in_lockstep_the_future_check_uses_the_sample_time_and_order_is_the_schedulers():
+    stamps = CommandStamps(future_tolerance_ns(True, 0.01), ordered=False)   # 0.52 s
+    stamps.on_applied(50 * PERIOD_NS)
+    assert stamps.refusal(0, 50 * PERIOD_NS) is None
+    assert stamps.refusal(50 * PERIOD_NS + 520 * MS, 50 * PERIOD_NS) is None
+    assert stamps.refusal(50 * PERIOD_NS + 521 * MS, 50 * PERIOD_NS) == 'stamp_in_future'
+
+
+# --- the command watchdog ------------------------------------------------------------------------
+
+def test_the_watchdog_fires_once_after_the_timeout_and_recovers_with_a_command():
+    watchdog = CommandWatchdog(0.2, 'neutral', tick_cap_ns=15 * MS)
+    for _ in range(50):
+        assert not watchdog.on_tick(10 * MS)                    # not armed before a command
+    assert watchdog.seconds_since_command(10_000 * MS) is None
+    assert not watchdog.on_command(10_000 * MS)
+    for _ in range(20):                                         # 0.2 s: not yet
+        assert not watchdog.on_tick(10 * MS)
+    assert watchdog.applied(0.3) == 0.3
+    assert watchdog.on_tick(10 * MS) and watchdog.fired         # 0.21 s
+    assert not watchdog.on_tick(10 * MS)                        # fires once per timeout
+    assert watchdog.applied(0.3) == NEUTRAL
+    assert watchdog.seconds_since_command(10_500 * MS) == pytest.approx(0.5)
+    assert watchdog.on_command(10_600 * MS)                     # recovered
+    assert not watchdog.fired and watchdog.applied(-0.2) == -0.2
+    for _ in range(20):
+        watchdog.on_tick(10 * MS)
+    assert watchdog.on_tick(10 * MS) and watchdog.firings == 2
+
+
+def test_a_stall_of_the_sim_itself_is_not_a_command_timeout():
+    watchdog = CommandWatchdog(0.2, 'neutral', tick_cap_ns=15 * MS)
+    watchdog.on_command(0)
+    assert not watchdog.on_tick(2_000 * MS)                     # SIGSTOP: counted as 15 ms
+    assert watchdog.silence_ns == 15 * MS
+    for _ in range(18):
+        assert not watchdog.on_tick(10 * MS)                    # 195 ms of its own running
+    assert watchdog.on_tick(10 * MS)
+
+
+def test_the_watchdog_can_hold_and_be_switched_off():
+    watchdog = CommandWatchdog(0.2, 'hold', tick_cap_ns=15 * MS)
+    watchdog.on_command(0)
+    assert not watchdog.on_tick(150 * MS)                       # at most 15 ms per tick
+    for _ in range(14):
+        watchdog.on_tick(15 * MS)
+    assert watchdog.fired and watchdog.applied(0.3) == 0.3      # 225 ms
+    watchdog.configure(0.0, 'hold')                             # off: the timeout ends
+    assert not watchdog.fired and not watchdog.on_tick(10_000 * MS)
+    watchdog.configure(0.2, 'neutral')
+    assert watchdog.on_tick(10 * MS) and watchdog.applied(0.3) == NEUTRAL
+
+
+@pytest.mark.parametrize('action', ['stop', '', 'Neutral', 'neutral\x00', None])
+def test_the_watchdog_refuses_an_unknown_action_naming_the_valid_ones(action):
+    assert 'must be one of hold, neutral' in timeout_action_refusal(action)
+    with pytest.raises(ValueError, match='hold, neutral'):
+        CommandWatchdog(0.2, action, 15 * MS)
+    with pytest.raises(ValueError, match='hold, neutral'):
+        CommandWatchdog(0.2, 'hold', 15 * MS).configure(0.2, action)
+
+
+# --- the command source ------------------------------------------------------------------------
+
+def test_an_unrestricted_source_accepts_any_publisher():
+    source = CommandSource('')
+    source.update(['/auv_controller', '/intruder'], 2, 0)
+    assert source.accepts() and source.foreign() == []
+
+
+def test_a_restricted_source_accepts_only_while_the_source_alone_publishes():
+    source = CommandSource('/auv_controller')
+    assert not source.accepts()                                 # the graph not asked yet
+    source.update(['/auv_controller'], 1, 0)
+    assert source.accepts()
+    source.update(['/auv_controller', '/intruder'], 2, 0)
+    assert not source.accepts() and source.foreign() == ['/intruder']
+    source.update(['/vehicle/auv_controller'], 1, 0)            # another namespace: foreign
+    assert not source.accepts()
+    source.update([], 0, 0)
+    assert not source.accepts()
+
+
+def test_the_source_asks_the_graph_again_when_the_match_count_changes_or_it_is_old():
+    source = CommandSource('/auv_controller', refresh_ns=100 * MS)
+    assert source.stale(1, 0)
+    source.update(['/auv_controller'], 1, 0)
+    assert not source.stale(1, 99 * MS)
+    assert source.stale(2, 1 * MS)                              # a publisher matched
+    assert source.stale(1, 100 * MS)                            # or it is old
+
+
+def test_node_names_and_the_commanders_problem():
+    assert fully_qualified('auv_controller', '/') == '/auv_controller'
+    assert fully_qualified('auv_controller', '/vehicle') == '/vehicle/auv_controller'
+    assert fully_qualified('/other/ctrl', '/vehicle') == '/other/ctrl'
+    for valid in ('', 'auv_controller', '/vehicle/auv_controller'):
+        assert command_source_refusal(valid) is None
+    for invalid in ('auv controller', '1node', 'a//b', 'a/', 'ctrl\x00'):
+        assert 'must be empty (any publisher) or a node name' in command_source_refusal(invalid)
+    assert commanders_problem(['/auv_controller']) is None
+    assert commanders_problem([]) is None
+    assert commanders_problem(['/auv_controller', '/intruder']) == \
+        '2 publishers on stern_plane_cmd: /auv_controller, /intruder'

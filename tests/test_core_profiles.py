@@ -1,5 +1,7 @@
 """Vehicle profiles (thesis Appendix A.1): shipped files load; malformed files are rejected with
-a ProfileError that names the offending key."""
+a ProfileError that names the offending key; hostile files (binary, huge, deeply nested, alias
+bombs, paths the OS refuses) and values beyond the documented bounds too (random documents:
+test_fuzz_profiles)."""
 
 from __future__ import annotations
 
@@ -10,8 +12,9 @@ from typing import Any
 import pytest
 import yaml
 
-from auv_model.profiles import (COEFFICIENT_UNITS, HYDRODYNAMIC_COEFFICIENTS, PROFILE_DIR_ENV,
-                                ProfileError, VehicleProfile, load_profile)
+from auv_model.profiles import (COEFFICIENT_UNITS, HYDRODYNAMIC_COEFFICIENTS, MAX_COEFFICIENT,
+                                MAX_PROFILE_BYTES, MAX_PROFILE_DEPTH, MIN_EFFECTIVE_INERTIA,
+                                PROFILE_DIR_ENV, ProfileError, VehicleProfile, load_profile)
 
 SHIPPED = ('remus_thesis', 'remus_min_phase')
 
@@ -147,3 +150,99 @@ def test_scaled_multiplies_and_rejects_unknown_names() -> None:
     for bad in ('m', 'Kp'):
         with pytest.raises(ProfileError, match=bad):
             base.scaled({bad: 1.1})
+
+
+# --- hostile files: refused before YAML builds them, each a ProfileError naming the file ----
+
+def _written(tmp_path: Path, content: str | bytes, name: str = 'hostile.yaml') -> str:
+    path = tmp_path / name
+    path.write_bytes(content) if isinstance(content, bytes) else path.write_text(content)
+    return str(path)
+
+
+@pytest.mark.parametrize('content, reason', [
+    pytest.param(b'\xff\xfe\x00profile: x\n', 'not UTF-8 text (byte 0)', id='binary'),
+    pytest.param('profile: x\n#' + '#' * MAX_PROFILE_BYTES, f'larger than {MAX_PROFILE_BYTES}',
+                 id='larger-than-the-limit'),
+    pytest.param('[' * 100_000 + ']' * 100_000, 'larger than', id='nested-1e5-levels'),
+    pytest.param('[' * 30_000 + ']' * 30_000, 'exceeded maximum nesting depth',
+                 id='nested-flow-within-the-size-limit'),
+    pytest.param(''.join(' ' * i + 'a:\n' for i in range(MAX_PROFILE_DEPTH + 1)) + ' ' * 9 + '1',
+                 f'nested deeper than {MAX_PROFILE_DEPTH} levels (line {MAX_PROFILE_DEPTH + 1})',
+                 id='nested-block-one-level-too-deep'),
+    pytest.param('a: 1\n---\nb: 2\n', 'not valid YAML', id='two-documents'),
+    pytest.param('a: !!python/object:os.system 1\n', 'not valid YAML', id='python-tag'),
+    pytest.param('a: \x01\n', 'not valid YAML', id='control-character'),
+])
+def test_a_hostile_file_is_refused_with_the_reason(tmp_path: Path, content, reason: str) -> None:
+    path = _written(tmp_path, content)
+    with pytest.raises(ProfileError) as info:
+        load_profile(path)
+    assert str(info.value).startswith(f'{path}: ') and reason in str(info.value), info.value
+
+
+def test_the_depth_limit_admits_a_profile_nested_to_it(tmp_path: Path) -> None:
+    # The limit counts mappings and lists: a profile has 3; 8 levels still parse (and are then
+    # refused for their content, not their depth).
+    text = ''.join(' ' * i + 'a:\n' for i in range(MAX_PROFILE_DEPTH)) + ' ' * 8 + '1'
+    with pytest.raises(ProfileError, match="unknown key 'a'"):
+        load_profile(_written(tmp_path, text))
+
+
+def test_aliases_are_not_expanded_into_messages(tmp_path: Path) -> None:
+    """A billion-laughs value (lists of 9 aliases of the list before, 9 levels: 9^9 elements
+    if walked) stays shared; its refusal quotes a few dozen characters of it."""
+    laughs = ['&l0 [1, 2, 3, 4, 5, 6, 7, 8, 9]'] + [
+        f'&l{i} [' + ', '.join([f'*l{i - 1}'] * 9) + ']' for i in range(1, 9)]
+    text = yaml.safe_dump(_document()).replace('value: 30.48', f'value: [{", ".join(laughs)}]')
+    assert text.count('*l7') == 9
+    with pytest.raises(ProfileError) as info:
+        load_profile(_written(tmp_path, text))
+    message = str(info.value)
+    assert "coefficient 'm' has non-numeric" in message
+    assert len(message) < 200 + len(str(tmp_path)), message[:400]
+
+
+@pytest.mark.parametrize('change, message', [
+    pytest.param(_set_value('m', 10 ** 400), "coefficient 'm' has non-numeric or non-finite",
+                 id='integer-beyond-a-float'),
+    pytest.param(_set_value('Zw', -1e13), "coefficient 'Zw' = -1e+13 kg/s: |value| must be <=",
+                 id='beyond-the-magnitude-bound'),
+    pytest.param(_set_value('Zwdot', 30.48 - 1e-9), 'effective mass or inertia',
+                 id='effective-mass-below-the-floor'),
+    pytest.param(lambda d: d.update(profile='remus\nthesis'), 'printable',
+                 id='name-with-a-control-character'),
+    pytest.param(lambda d: d.update(max_depth={'value': 10 ** 400, 'unit': 'm'}), 'max_depth',
+                 id='max-depth-integer-beyond-a-float'),
+    pytest.param(lambda d: d.update(max_depth={'value': float('nan'), 'unit': 'm'}),
+                 'max_depth', id='max-depth-nan'),
+])
+def test_a_value_beyond_the_documented_bounds_is_refused(tmp_path: Path, change,
+                                                         message: str) -> None:
+    with pytest.raises(ProfileError) as info:
+        load_profile(str(_write(tmp_path, _mutated(change))))
+    assert message in str(info.value), str(info.value)
+
+
+def test_values_at_the_bounds_are_accepted(tmp_path: Path) -> None:
+    document = _mutated(_set_value('Zw', -MAX_COEFFICIENT))
+    document['coefficients']['Zwdot']['value'] = 30.48 - 2 * MIN_EFFECTIVE_INERTIA
+    profile = load_profile(str(_write(tmp_path, document)))
+    assert profile.Zw == -MAX_COEFFICIENT
+    assert profile.m - profile.Zwdot >= MIN_EFFECTIVE_INERTIA
+
+
+@pytest.mark.parametrize('name, reason', [
+    pytest.param('a' * 300 + '.yaml', 'does not exist', id='name-too-long-for-the-os'),
+    pytest.param('remus\x00thesis.yaml', 'does not exist', id='embedded-nul'),
+    pytest.param('/dev/null', 'is not a regular file', id='a-device'),
+])
+def test_a_path_the_os_refuses_is_a_profile_error(name: str, reason: str) -> None:
+    with pytest.raises(ProfileError, match=reason):
+        load_profile(name)
+
+
+def test_a_directory_is_not_a_profile(tmp_path: Path) -> None:
+    (tmp_path / 'dir.yaml').mkdir()
+    with pytest.raises(ProfileError, match='is not a regular file'):
+        load_profile(str(tmp_path / 'dir.yaml'))

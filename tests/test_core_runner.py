@@ -1,7 +1,9 @@
 """EstimatorRunner without ROS (auv_observer_node/runner.py): the per-message handling the
 observer node and `auv_bag reestimate` share (duplicates, rejections and their counters, the
 initial estimate), and lockstep determinism: whatever order the depth, imu, command and their
-republished copies arrive in, every observer computes the same estimates bit for bit."""
+republished copies arrive in, every observer computes the same estimates bit for bit. Then the
+robustness rules (issue 9): plausibility of inputs and estimates, stamps ahead of the
+receiver's clock, time jumping back, gaps, and the `observer: none` refusal."""
 
 from __future__ import annotations
 
@@ -10,21 +12,34 @@ import math
 import numpy as np
 import pytest
 
-from auv_model.model import DivingPlaneModel
+from auv_model.model import DivingPlaneModel, Measurement
+from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.profiles import load_profile
 from auv_observer_node.observers import OBSERVERS, ObserverConfigError, make_observer
-from auv_observer_node.runner import EstimatorRunner, InitialEstimateError, initial_estimate
+from auv_observer_node.observers.base import StateObserver
+from auv_observer_node.runner import (MAX_GAP_NS, EstimatorRunner, InitialEstimateError,
+                                      initial_estimate, observer_none_refusal,
+                                      orientation_violation)
 from auv_sim_node.plant import PlantConfig, PlantSimulator
 
 PERIOD = 0.01
 PERIOD_NS = 10_000_000
 STEPS = 60
-MODEL = DivingPlaneModel.from_profile(load_profile('remus_min_phase'))
+PROFILE = load_profile('remus_min_phase')
+MODEL = DivingPlaneModel.from_profile(PROFILE)
+BOUNDS = plausible_range(PROFILE)    # |z| <= 100 m (max_depth), |q| <= BOUNDS.pitch_rate
 START = [0.5, 0.0, 0.0, 0.0]         # as the thesis campaign's hgo runs: 0.5 m off in depth
+STERN = ['stern_plane']
 
 
 def observer(name: str):
     return make_observer(name, MODEL, PERIOD)
+
+
+def runner_for(name: str, start=None, lockstep: bool = True) -> EstimatorRunner:
+    """A runner as the node builds it (lockstep: the tolerance of use_sim_time)."""
+    return EstimatorRunner(observer(name), BOUNDS, start,
+                           future_tolerance_ns(lockstep, PERIOD))
 
 
 def samples() -> list[tuple[int, float, float, float, float]]:
@@ -59,13 +74,13 @@ def deliver(runner: EstimatorRunner, order: str, rng: np.random.Generator) -> di
                 previous = data[k - 1]
                 messages.insert(int(rng.integers(0, len(messages))),
                                 ('depth', previous[0], previous[1]))
-        for topic, message_stamp, value in messages:
+        for topic, message_stamp, value in messages:         # the receiver's clock: t_k
             if topic == 'depth':
-                outcome = runner.on_depth(message_stamp, value, True)
+                outcome = runner.on_depth(message_stamp, value, stamp, True)
             elif topic == 'imu':
-                outcome = runner.on_imu(message_stamp, *value, True)
+                outcome = runner.on_imu(message_stamp, *value, stamp, True)
             else:
-                outcome = runner.on_command(message_stamp, ['stern_plane'], [value], True)
+                outcome = runner.on_command(message_stamp, STERN, [value], stamp, True)
             assert outcome.rejected is None
             for s, estimate in outcome.estimates:
                 published.setdefault(s, tuple(float(v) for v in estimate))
@@ -86,7 +101,7 @@ def spied(name: str) -> tuple[EstimatorRunner, list[str]]:
         calls.append(f'update {measurement!r} {command!r} {dt!r}')
         update(measurement, command, dt)
     inner.reset, inner.update = spy_reset, spy_update
-    return EstimatorRunner(inner, initial_estimate(False, START)), calls
+    return EstimatorRunner(inner, BOUNDS, initial_estimate(False, START)), calls
 
 
 @pytest.mark.parametrize('name', sorted(OBSERVERS))
@@ -104,43 +119,46 @@ def test_arrival_order_changes_nothing_bit_for_bit(name: str) -> None:
 
 
 def test_a_sample_waits_for_the_command_answering_the_previous_one() -> None:
-    runner = EstimatorRunner(observer('hgo_full'))
-    assert [s for s, _ in runner.on_depth(0, 1.0, True).estimates] == [0]
-    assert runner.on_depth(PERIOD_NS, 1.0, True).estimates == []      # no command for t = 0
-    produced = runner.on_command(0, ['stern_plane'], [0.3], True).estimates
+    runner = runner_for('hgo_full')
+    assert [s for s, _ in runner.on_depth(0, 1.0, 0, True).estimates] == [0]
+    assert runner.on_depth(PERIOD_NS, 1.0, PERIOD_NS, True).estimates == []   # no command, t=0
+    produced = runner.on_command(0, STERN, [0.3], PERIOD_NS, True).estimates
     assert [s for s, _ in produced] == [PERIOD_NS]
     reference = observer('hgo_full')
     reference.reset(runner._last_measurement, None)
     reference.update(runner._last_measurement, 0.3, PERIOD)
     np.testing.assert_array_equal(produced[0][1], reference.estimate())
     # Without waiting (real time) a sample is processed with the command held so far.
-    eager = EstimatorRunner(observer('hgo_full'))
-    eager.on_depth(0, 1.0, False)
-    assert [s for s, _ in eager.on_depth(PERIOD_NS, 1.0, False).estimates] == [PERIOD_NS]
+    eager = runner_for('hgo_full', lockstep=False)
+    eager.on_depth(0, 1.0, 0, False)
+    assert [s for s, _ in eager.on_depth(PERIOD_NS, 1.0, PERIOD_NS, False).estimates] == \
+        [PERIOD_NS]
 
 
 def test_duplicates_republish_and_rejections_are_counted() -> None:
-    runner = EstimatorRunner(observer('hgo_reduced'))
-    assert runner.on_depth(0, 1.0, True).estimates == []              # waits for the imu
-    first = runner.on_imu(0, 0.1, 0.0, True).estimates
+    runner = runner_for('hgo_reduced')
+    now = PERIOD_NS
+    assert runner.on_depth(0, 1.0, now, True).estimates == []          # waits for the imu
+    first = runner.on_imu(0, 0.1, 0.0, now, True).estimates
     assert len(first) == 1
-    again = runner.on_depth(0, 1.0, True).estimates                   # a lockstep republish
+    again = runner.on_depth(0, 1.0, now, True).estimates               # a lockstep republish
     assert len(again) == 1 and again[0][0] == 0 and again[0][1] is first[0][1]
-    assert runner.on_imu(0, 0.1, 0.0, True).estimates == []
-    for outcome, key in ((runner.on_depth(PERIOD_NS, math.nan, True), 'depth_not_finite'),
-                         (runner.on_imu(PERIOD_NS, math.inf, 0.0, True), 'imu_not_finite'),
-                         (runner.on_command(0, ['rudder'], [0.1], True),
+    assert runner.on_imu(0, 0.1, 0.0, now, True).estimates == []
+    for outcome, key in ((runner.on_depth(PERIOD_NS, math.nan, now, True), 'depth_not_finite'),
+                         (runner.on_imu(PERIOD_NS, math.inf, 0.0, now, True),
+                          'imu_not_finite'),
+                         (runner.on_command(0, ['rudder'], [0.1], now, True),
                           'command_wrong_joint_name'),
-                         (runner.on_command(0, ['stern_plane'], [], True), 'command_no_position'),
-                         (runner.on_command(0, ['stern_plane'], [math.nan], True),
+                         (runner.on_command(0, STERN, [], now, True), 'command_no_position'),
+                         (runner.on_command(0, STERN, [math.nan], now, True),
                           'command_not_finite')):
         assert outcome.rejected == key and outcome.estimates == []
         assert runner.counters[key] == 1
     assert runner.command_stamp_ns is None                            # nothing was accepted
     # No process (trigger timer, observer none): stored, not estimated.
-    assert runner.on_depth(PERIOD_NS, 1.0, True, process=False).estimates == []
-    assert runner.on_imu(PERIOD_NS, 0.1, 0.0, True, process=False).estimates == []
-    assert [s for s, _ in runner.process_latest()] == [PERIOD_NS]
+    assert runner.on_depth(PERIOD_NS, 1.0, now, True, process=False).estimates == []
+    assert runner.on_imu(PERIOD_NS, 0.1, 0.0, now, True, process=False).estimates == []
+    assert [s for s, _ in runner.process_latest().estimates] == [PERIOD_NS]
 
 
 def test_initial_estimate_is_validated_once_for_node_and_reestimate() -> None:
@@ -152,8 +170,8 @@ def test_initial_estimate_is_validated_once_for_node_and_reestimate() -> None:
             initial_estimate(False, values)
     assert issubclass(InitialEstimateError, ObserverConfigError)
     assert issubclass(InitialEstimateError, ValueError)
-    runner = EstimatorRunner(observer('hgo_full'), initial_estimate(False, START))
-    (_, estimate), = runner.on_depth(0, 1.0, True).estimates
+    runner = runner_for('hgo_full', initial_estimate(False, START))
+    (_, estimate), = runner.on_depth(0, 1.0, 0, True).estimates
     np.testing.assert_allclose(estimate, START, atol=1e-12)
 
 
@@ -162,32 +180,262 @@ def test_switch_to_an_imu_observer_never_starts_from_a_missing_pitch(
         imu_before_switch: bool) -> None:
     """luenberger does not wait for the imu, so its newest sample may have none yet: the
     hgo_reduced switched to starts once that sample's imu (or the next sample) is there."""
-    runner = EstimatorRunner(observer('luenberger'))
+    runner = runner_for('luenberger')
     data = samples()
     for k in range(3):
         stamp, depth, pitch, rate, command = data[k]
-        runner.on_depth(stamp, depth, True)              # estimated before its imu arrives
+        runner.on_depth(stamp, depth, stamp, True)       # estimated before its imu arrives
         if k < 2 or imu_before_switch:
-            runner.on_imu(stamp, pitch, rate, True)
-        runner.on_command(stamp, ['stern_plane'], [command], True)
+            runner.on_imu(stamp, pitch, rate, stamp, True)
+        runner.on_command(stamp, STERN, [command], stamp, True)
     runner.replace_observer(observer('hgo_reduced'))
     stamp, depth, pitch, rate, _ = data[3]
     if not imu_before_switch:
-        runner.on_imu(data[2][0], data[2][2], data[2][3], True)    # the late imu of t = 20 ms
-    runner.on_depth(stamp, depth, True)
-    (produced_stamp, estimate), = runner.on_imu(stamp, pitch, rate, True).estimates
+        runner.on_imu(data[2][0], data[2][2], data[2][3], stamp, True)  # late imu of t = 20 ms
+    runner.on_depth(stamp, depth, stamp, True)
+    (produced_stamp, estimate), = runner.on_imu(stamp, pitch, rate, stamp, True).estimates
     assert produced_stamp == stamp
     assert np.all(np.isfinite(estimate))
     assert estimate[1] == pitch                          # hgo_reduced reports the imu pitch
 
 
 def test_switch_before_the_imu_arrives_starts_at_the_next_sample() -> None:
-    runner = EstimatorRunner(observer('luenberger'))
-    runner.on_depth(0, 1.0, True)
-    runner.on_command(0, ['stern_plane'], [0.0], True)
+    runner = runner_for('luenberger')
+    runner.on_depth(0, 1.0, 0, True)
+    runner.on_command(0, STERN, [0.0], 0, True)
     runner.replace_observer(observer('hgo_reduced'))
     assert runner.latest()[1][0] == 1.0                  # still the luenberger estimate
-    runner.on_depth(PERIOD_NS, 0.99, True)
-    (_, estimate), = runner.on_imu(PERIOD_NS, 0.05, 0.01, True).estimates
+    runner.on_depth(PERIOD_NS, 0.99, PERIOD_NS, True)
+    (_, estimate), = runner.on_imu(PERIOD_NS, 0.05, 0.01, PERIOD_NS, True).estimates
     np.testing.assert_allclose(estimate[[0, 1, 3]], [0.99, 0.05, 0.01])
     assert np.all(np.isfinite(estimate))
+
+
+# --- robustness (issue 9) -------------------------------------------------------------------
+HOUR_NS = 3600 * 10 ** 9
+
+
+class ScriptedObserver(StateObserver):
+    """A stand-in observer: reset starts from the measured depth (or the start given), each
+    update takes the next entry of `script` as its estimate, or raises it if it is an
+    exception. Records what it was asked to do."""
+
+    name = 'scripted'
+    summary = 'test double'
+
+    def __init__(self, script: list) -> None:
+        super().__init__(MODEL, {}, PERIOD)
+        self.script = list(script)
+        self.calls: list[str] = []
+        self._x = np.zeros(4)
+
+    def reset(self, measurement: Measurement, initial_estimate: np.ndarray | None) -> None:
+        self.calls.append('reset')
+        self._x = np.array([measurement.depth, 0.0, 0.0, 0.0] if initial_estimate is None
+                           else initial_estimate, dtype=float)
+
+    def update(self, measurement: Measurement, command: float, dt: float) -> None:
+        self.calls.append('update')
+        entry = self.script.pop(0)
+        if isinstance(entry, Exception):
+            raise entry
+        self._x = np.array(entry, dtype=float)
+
+    def estimate(self) -> np.ndarray:
+        return self._x.copy()
+
+
+def test_inputs_beyond_the_plausible_range_are_rejected_and_change_nothing() -> None:
+    runner = runner_for('hgo_reduced')
+    now = PERIOD_NS
+    runner.on_depth(0, 1.0, now, True)
+    assert len(runner.on_imu(0, 0.0, 0.0, now, True, orientation=(0, 0, 0, 1)).estimates) == 1
+    roll = (0.1, 0.0, 0.0, math.sqrt(0.99))                          # a unit quaternion, roll
+    for outcome, key in (
+            (runner.on_depth(PERIOD_NS, 100.5, now, True), 'depth_implausible'),
+            (runner.on_depth(PERIOD_NS, -1e300, now, True), 'depth_implausible'),
+            (runner.on_imu(PERIOD_NS, 0.0, 1.01 * BOUNDS.pitch_rate, now, True),
+             'imu_implausible'),
+            (runner.on_imu(PERIOD_NS, 4.0, 0.0, now, True), 'imu_implausible'),
+            (runner.on_imu(PERIOD_NS, 0.0, 0.0, now, True, orientation=(0, 0, 0, 2)),
+             'imu_orientation_invalid'),
+            (runner.on_imu(PERIOD_NS, 0.0, 0.0, now, True, orientation=(0, 0, 0, 0)),
+             'imu_orientation_invalid'),
+            (runner.on_imu(PERIOD_NS, 0.0, 0.0, now, True, orientation=roll),
+             'imu_orientation_invalid'),
+            (runner.on_imu(PERIOD_NS, 0.0, 0.0, now, True, orientation=(math.nan, 0, 0, 1)),
+             'imu_not_finite'),
+            (runner.on_command(0, STERN, [1e308], now, True), 'command_implausible'),
+            (runner.on_command(0, STERN, [-1000.5], now, True), 'command_implausible')):
+        assert (outcome.rejected, outcome.estimates) == (key, [])
+    assert runner.rejections() == {'depth_implausible': 2, 'imu_implausible': 2,
+                                   'imu_orientation_invalid': 3, 'imu_not_finite': 1,
+                                   'command_implausible': 2}
+    assert runner.events() == {}
+    assert (runner.last_stamp_ns, runner.command_stamp_ns, runner._pending) == (0, None, {})
+    # At the bounds: accepted (a quaternion 5e-4 off unit norm, e.g. single precision, too).
+    assert runner.on_command(0, STERN, [999.0], now, True).rejected is None
+    assert runner.on_depth(PERIOD_NS, 100.0, now, True).rejected is None
+    slightly_long = (0.0, 0.0, 0.0, 1.0005)
+    (stamp, estimate), = runner.on_imu(PERIOD_NS, 0.0, BOUNDS.pitch_rate, now, True,
+                                       orientation=slightly_long).estimates
+    assert stamp == PERIOD_NS and estimate[3] == BOUNDS.pitch_rate
+
+
+def test_orientation_must_be_a_unit_quaternion_of_a_pure_pitch() -> None:
+    for pitch in np.linspace(-math.pi, math.pi, 9):
+        assert orientation_violation(0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)) is None
+    for x, z in ((9e-4, 0.0), (0.0, -9e-4)):           # within ORIENTATION_TOLERANCE = 1e-3
+        assert orientation_violation(x, 0.0, z, math.sqrt(1 - x * x - z * z)) is None
+    for x, z in ((1.1e-3, 0.0), (0.0, -1.1e-3)):
+        w = math.sqrt(1 - x * x - z * z)
+        assert orientation_violation(x, 0.0, z, w) == 'imu_orientation_invalid'
+    assert orientation_violation(0.0, 0.0, 0.0, 1.0011) == 'imu_orientation_invalid'
+    assert orientation_violation(0.0, 1e200, 0.0, 1e200) == 'imu_orientation_invalid'
+    assert orientation_violation(0.0, math.inf, 0.0, 1.0) == 'imu_not_finite'
+
+
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_a_stamp_ahead_of_the_clock_is_rejected_and_blocks_nothing(lockstep: bool) -> None:
+    tolerance = future_tolerance_ns(lockstep, PERIOD)     # 0.5 s (+ two periods in lockstep)
+    runner = runner_for('luenberger', lockstep=lockstep)
+    now = 5 * 10 ** 9
+    assert len(runner.on_depth(now, 1.0, now, lockstep).estimates) == 1
+    for outcome in (runner.on_depth(now + HOUR_NS, 2.0, now, lockstep),
+                    runner.on_imu(now + HOUR_NS, 0.0, 0.0, now, lockstep),
+                    runner.on_command(now + HOUR_NS, STERN, [0.2], now, lockstep),
+                    runner.on_depth(now + tolerance + 1, 1.0, now, lockstep)):
+        assert (outcome.rejected, outcome.estimates) == ('stamp_in_future', [])
+    assert runner.counters['stamp_in_future'] == 4
+    # Neither the newest stamp, nor a pending sample, nor the held command.
+    assert (runner.last_stamp_ns, runner.command_stamp_ns, runner._pending) == (now, None, {})
+    runner.on_command(now, STERN, [0.1], now, lockstep)
+    (stamp, _), = runner.on_depth(now + tolerance, 1.0, now, lockstep).estimates
+    assert stamp == now + tolerance                      # exactly the tolerance ahead: valid
+    later = now + tolerance + PERIOD_NS
+    runner.on_command(now + tolerance, STERN, [0.1], later, lockstep)
+    assert [s for s, _ in runner.on_depth(later, 1.0, later, lockstep).estimates] == [later]
+    assert runner.command == 0.1
+
+
+def test_a_timeline_restarting_reinitialises_from_the_measurement() -> None:
+    """The sim restarted (or a bag replays from its start): stamps jump back from 3.59 s to 0.
+    The observer starts again from the measurement (not from initial_estimate), and the new
+    timeline runs as a fresh one, waiting for its own commands; a small step back is still
+    a reordering, dropped."""
+    runner = runner_for('luenberger', initial_estimate(False, START))
+    offset = 3 * 10 ** 9
+    for stamp, depth, _, _, command in samples():
+        runner.on_depth(stamp + offset, depth, stamp + offset, True)
+        runner.on_command(stamp + offset, STERN, [command], stamp + offset, True)
+    assert runner.last_stamp_ns == offset + (STEPS - 1) * PERIOD_NS
+    assert runner.events() == {}
+    outcome = runner.on_depth(0, 2.0, 0, True)
+    assert outcome.notices == ('time_jumped_back',)
+    (stamp, estimate), = outcome.estimates
+    assert stamp == 0
+    np.testing.assert_array_equal(estimate, [2.0, 0.0, 0.0, 0.0])
+    assert runner.command_stamp_ns is None                # the old timeline's command is gone
+    assert runner.on_depth(PERIOD_NS, 2.0, PERIOD_NS, True).estimates == []   # waits for it
+    produced = runner.on_command(0, STERN, [0.0], PERIOD_NS, True).estimates
+    assert [s for s, _ in produced] == [PERIOD_NS]
+    runner.on_command(PERIOD_NS, STERN, [0.0], PERIOD_NS, True)
+    assert len(runner.on_depth(2 * PERIOD_NS, 2.0, 2 * PERIOD_NS, True).estimates) == 1
+    late = runner.on_depth(PERIOD_NS // 2, 2.0, 2 * PERIOD_NS, True)
+    assert (late.estimates, late.notices) == ([], ())
+    assert runner.counters['time_jumped_back'] == 1
+    assert runner.last_stamp_ns == 2 * PERIOD_NS
+
+
+def test_commands_jumping_back_start_a_new_timeline_of_commands() -> None:
+    runner = runner_for('luenberger', lockstep=False)
+    now = 5 * 10 ** 9
+    runner.on_command(5 * 10 ** 9, STERN, [0.3], now, False)
+    assert runner.on_command(5 * 10 ** 9 - PERIOD_NS, STERN, [0.1], now, False).notices == ()
+    assert runner.command == 0.3                         # older, within 1 s: not applied
+    # A command 2 s behind the receiver's clock is too old to be a restart: refused.
+    assert runner.on_command(3 * 10 ** 9, STERN, [0.2], now, False).rejected == 'stamp_too_old'
+    assert runner.command == 0.3
+    # The receiver's clock went back with it (a restarted lockstep sim): a new timeline.
+    outcome = runner.on_command(3 * 10 ** 9, STERN, [0.2], 3 * 10 ** 9, False)
+    assert outcome.notices == ('command_time_jumped_back',)
+    assert (runner.command, runner.command_stamp_ns) == (0.2, 3 * 10 ** 9)
+
+
+def test_samples_far_behind_the_receivers_clock_are_refused_as_too_old() -> None:
+    """A plausible depth stamped an hour (or 1.001 s) behind the receiver's clock, e.g. from a
+    second node, is refused and does not re-initialise the observer; 1 s behind is accepted."""
+    runner = runner_for('luenberger', lockstep=False)
+    now = 3600 * 10 ** 9
+    runner.on_depth(now, 1.0, now, False)
+    for stamp in (0, now - MAX_GAP_NS - 1):
+        assert runner.on_depth(stamp, 2.0, now, False).rejected == 'stamp_too_old'
+    assert runner.counters['stamp_too_old'] == 2 and runner.counters['time_jumped_back'] == 0
+    assert runner.latest()[0] == now
+    later = now + MAX_GAP_NS
+    assert runner.on_depth(now + PERIOD_NS, 1.0, later, False).rejected is None
+
+
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_a_gap_reinitialises_without_waiting_for_a_command(lockstep: bool) -> None:
+    """More than 1 s without a sample (the observer was stopped, SIGSTOP, or the sim was):
+    the next sample re-initialises from its measurement, at once even in lockstep (a reset
+    needs no command: the command answering the sample before the gap never came)."""
+    runner = runner_for('luenberger', lockstep=lockstep)
+    runner.on_depth(0, 1.0, 0, lockstep)
+    after_gap = MAX_GAP_NS + PERIOD_NS
+    outcome = runner.on_depth(after_gap, 3.0, after_gap, lockstep)
+    assert outcome.notices == ('reinitialised_after_gap',)
+    (stamp, estimate), = outcome.estimates
+    assert stamp == after_gap
+    np.testing.assert_array_equal(estimate, [3.0, 0.0, 0.0, 0.0])
+    # Exactly 1 s is not a gap: an update.
+    runner.on_command(after_gap, STERN, [0.0], after_gap, lockstep)
+    outcome = runner.on_depth(after_gap + MAX_GAP_NS, 3.0, after_gap + MAX_GAP_NS, lockstep)
+    assert outcome.notices == () and len(outcome.estimates) == 1
+    assert runner.counters['reinitialised_after_gap'] == 1
+
+
+def test_an_implausible_estimate_is_never_returned_and_the_next_sample_reinitialises() -> None:
+    scripted = ScriptedObserver([[1.1, 0.0, 0.0, 0.0], [150.0, 0.0, 0.0, 0.0],
+                                 [1.2, math.nan, 0.0, 0.0], FloatingPointError('overflow'),
+                                 [1.3, 0.0, 0.0, 0.0]])
+    runner = EstimatorRunner(scripted, BOUNDS)
+    published = []
+    for k in range(8):
+        stamp = k * PERIOD_NS
+        outcome = runner.on_depth(stamp, 1.0 + k, stamp, True)
+        published.append((outcome.estimates[0][1][0] if outcome.estimates else None,
+                          outcome.notices))
+        if k == 2:          # the sim republishing sample 2: nothing to publish again
+            assert runner.on_depth(stamp, 3.0, stamp, True).estimates == []
+            assert runner.latest() is None
+        elif outcome.estimates:                           # the controller answers
+            runner.on_command(stamp, STERN, [0.0], stamp, True)
+    # Samples 3, 5 and 7 re-initialise from their depth, without waiting for the command of
+    # the sample before (the controller never got an estimate for it).
+    assert published == [(1.0, ()), (1.1, ()), (None, ('estimate_implausible',)),
+                         (4.0, ()), (None, ('estimate_not_finite',)), (6.0, ()),
+                         (None, ('observer_failed',)), (8.0, ())]
+    assert scripted.calls == ['reset', 'update', 'update', 'reset', 'update', 'reset',
+                              'update', 'reset']
+    assert runner.events() == {'estimate_implausible': 1, 'estimate_not_finite': 1,
+                               'observer_failed': 1}
+    assert runner.rejections() == {}
+
+
+def test_an_implausible_initial_estimate_is_not_published() -> None:
+    runner = runner_for('luenberger', initial_estimate(False, [500.0, 0.0, 0.0, 0.0]))
+    outcome = runner.on_depth(0, 1.0, 0, True)
+    assert (outcome.estimates, outcome.notices) == ([], ('estimate_implausible',))
+    (_, estimate), = runner.on_depth(PERIOD_NS, 1.0, PERIOD_NS, True).estimates
+    np.testing.assert_array_equal(estimate, [1.0, 0.0, 0.0, 0.0])
+
+
+def test_observer_none_is_refused_while_someone_listens() -> None:
+    assert observer_none_refusal([]) is None
+    assert observer_none_refusal(['auv_controller']) == (
+        'observer none would stop state_estimate while auv_controller subscribes to it; '
+        'remap the controller to ground_truth first')
+    assert 'while auv_controller, auv_monitor subscribe to it' in \
+        observer_none_refusal(['auv_monitor', 'auv_controller'])

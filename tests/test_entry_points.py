@@ -1,17 +1,24 @@
 """The nodes started as a user starts them: console scripts with --ros-args, params files,
 remaps and a namespace; one real-time run at 100 Hz (no timing thresholds asserted). The loop
 runner (auv_tools.run) that starts them: a node that dies or a loop that never ends is a failed
-outcome, not an exception."""
+outcome, not an exception. The entry-point wrapper's callback guard: a callback that raises is
+counted and logged, and the node keeps spinning (bad start-up inputs: test_startup_errors)."""
 
 from __future__ import annotations
 
 import subprocess
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 import yaml
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rclpy.node import Node
 
+from auv_ros.ros_main import CallbackGuard, answer_every_request, spin_guarded
 from auv_tools.launching import start_node
 from auv_tools.monitor import LoopMonitor
 from auv_tools.run import ROLES, LoopRun, LoopSpec, final_sample_bound_ns, run_loop
@@ -21,15 +28,16 @@ CONFIG = Path(__file__).resolve().parent.parent / 'config'
 
 
 def test_real_time_loop_closes_at_100_hz(tmp_path):
-    # Each node with its params file (config/auv_*.yaml, the defaults), in a namespace, in
-    # real time with no end_time: the run lasts until the monitor has seen 1200 commands.
+    # Each node with its params file (config/auv_*.yaml, the defaults, for any namespace), in
+    # a namespace, in real time with no end_time: the run lasts until the monitor has seen
+    # 1200 commands.
     spec = LoopSpec(duration=None, lockstep=False, namespace='/auv1',
                     params_files={role: str(CONFIG / f'auv_{role}.yaml') for role in ROLES})
     with LoopRun(spec, tmp_path) as run:
         monitor = run.add(LoopMonitor, namespace='/auv1')
         run.start()
-        # 12 s of vehicle time once the loop has closed (the sim starts on its own); a node
-        # that exits before makes the wait fail.
+        # 12 s of vehicle time once the loop has closed (the sim holds its initial state until
+        # the first command); a node that exits before makes the wait fail.
         closed = run.wait(lambda: len(monitor.command.values) >= 1200, timeout=90.0,
                           what='1200 commands')
     assert closed, run.outcome.failed
@@ -50,8 +58,9 @@ def test_real_time_loop_closes_at_100_hz(tmp_path):
     assert len(applied_nonzero) > 500 and matched >= 0.95 * len(applied_nonzero)
     est_stamps, _ = monitor.estimate.arrays()
     # Estimates carry the stamps of measurements (from the first ground_truth the monitor
-    # received: it may match the sim's publisher after the observer's).
-    est_stamps = est_stamps[est_stamps >= stamps[0]]
+    # received: it may match the sim's publisher after the observer's; up to the last one it
+    # received: the run stops as the 1200th command arrives, an estimate may beat its truth).
+    est_stamps = est_stamps[(est_stamps >= stamps[0]) & (est_stamps <= stamps[-1])]
     assert est_stamps.size > 100 and set(est_stamps) <= set(stamps)
     for process in processes:
         output = process.output()
@@ -135,3 +144,117 @@ def test_the_final_sample_bound_separates_the_last_sample_from_the_one_before():
     last = 1_700_000_000_000_000_000
     bound = final_sample_bound_ns(realtime, stamp_ns=last + 200_000)
     assert last >= bound > last - period
+
+
+class _Logger:
+    def __init__(self) -> None:
+        self.errors: list[str] = []
+
+    def error(self, text: str) -> None:
+        self.errors.append(text)
+
+
+class _Host:
+    """What CallbackGuard uses of a node: its logger and (optionally) callback_errors."""
+
+    def __init__(self, with_counter: bool) -> None:
+        self.logger = _Logger()
+        if with_counter:
+            self.callback_errors: Counter[str] = Counter()
+
+    def get_logger(self) -> _Logger:
+        return self.logger
+
+
+def test_the_callback_guard_counts_every_exception_and_logs_each_type_throttled():
+    now = [100.0]
+    host = _Host(with_counter=True)
+    guard = CallbackGuard(host, throttle=2.0, clock=lambda: now[0])
+    for _ in range(3):
+        guard(ValueError('bad\nvalue'))
+        now[0] += 0.5
+    guard(ZeroDivisionError('float division by zero'))
+    now[0] += 1.0                              # 2.5 s after the first ValueError
+    guard(ValueError('again'))
+    assert host.callback_errors == {'ValueError': 4, 'ZeroDivisionError': 1}
+    assert guard.counts is host.callback_errors
+    assert host.logger.errors == [
+        'callback failed: ValueError: bad value; 1 so far',
+        'callback failed: ZeroDivisionError: float division by zero; 1 so far',
+        'callback failed: ValueError: again; 4 so far']
+    bare = _Host(with_counter=False)           # a node without the attribute: the guard's own
+    CallbackGuard(bare)(KeyError('k'))
+    assert not hasattr(bare, 'callback_errors') and bare.logger.errors == [
+        "callback failed: KeyError: 'k'; 1 so far"]
+
+
+class _FaultyNode(Node):
+    """A timer that raises every other tick, another that counts; stops itself after
+    `ticks` ticks of the second."""
+
+    def __init__(self, context, stop: list[int], ticks: int) -> None:
+        super().__init__('faulty', context=context)
+        self.callback_errors: Counter[str] = Counter()
+        self.faulty_ticks = self.good_ticks = 0
+        self.create_timer(0.005, self._faulty)
+        self.create_timer(0.005, self._good)
+        self._stop, self._ticks = stop, ticks
+
+    def _faulty(self) -> None:
+        self.faulty_ticks += 1
+        if self.faulty_ticks % 2:
+            raise RuntimeError(f'tick {self.faulty_ticks}')
+
+    def _good(self) -> None:
+        self.good_ticks += 1
+        if self.good_ticks >= self._ticks:
+            self._stop.append(0)
+
+
+def test_a_node_whose_callback_raises_keeps_spinning(capfd):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    stop: list[int] = []
+    node = _FaultyNode(context, stop, ticks=40)
+    try:
+        spin_guarded(node, stop)
+        assert stop and node.good_ticks == 40
+        raised = (node.faulty_ticks + 1) // 2
+        # Measured 40-42 faulty ticks per 40 good ones (the timers share a period) at a load
+        # of 16 on 2 cores: 10 raised leaves room for a much slower machine.
+        assert raised >= 10 and node.callback_errors == {'RuntimeError': raised}
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    log = capfd.readouterr().err
+    assert 'callback failed: RuntimeError: tick 1; 1 so far' in log
+    assert 'Traceback' not in log
+
+
+def test_a_parameter_request_rclpy_cannot_decode_is_answered_with_a_refusal():
+    # rclpy's parameter service raises ValueError on a type id it does not know (255): the
+    # request would never be answered and `ros2 param set` would hang. Now it is refused.
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Node('answering', context=context)
+    try:
+        node.callback_errors = Counter()
+        node.declare_parameter('gain', 1.0)
+        answer_every_request(node, CallbackGuard(node))
+        services = {service.srv_name: service for service in node.services}
+        bad = ParameterMsg(name='gain')
+        bad.value.type = 255
+        request = SetParameters.Request(parameters=[bad, bad])
+        response = services['answering/set_parameters'].callback(
+            request, SetParameters.Response())
+        assert [r.successful for r in response.results] == [False, False]
+        assert response.results[0].reason.startswith('request refused: ValueError: 255')
+        atomic = services['answering/set_parameters_atomically'].callback(
+            SetParametersAtomically.Request(parameters=[bad]),
+            SetParametersAtomically.Response())
+        assert not atomic.result.successful
+        assert node.callback_errors == {'ValueError': 2}
+        assert node.get_parameter('gain').value == 1.0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

@@ -194,23 +194,30 @@ class EstimateScript(LoopMonitor):
             self.publisher.publish(msg)
 
 
-def test_stale_state_input_makes_the_controller_go_neutral_and_resume():
+def test_stale_state_input_in_lockstep_holds_the_fin_and_the_law_resumes():
+    # No estimate for 0.3 s of vehicle time (30 samples). In lockstep the stale controller
+    # answers nothing: each of those samples waits lockstep_timeout (0.05 s of wall time) and
+    # the sim holds the last command (a neutral answer would release every sample at once and
+    # run the vehicle open loop as fast as the CPU goes). The law resumes after the gap.
     with loop() as harness:
-        script = harness.add(EstimateScript, gap=(1.0, 2.0))
-        sim = lockstep_sim(harness, 3.0, lockstep_timeout=0.5)
+        script = harness.add(EstimateScript, gap=(1.0, 1.3))
+        sim = lockstep_sim(harness, 2.0, lockstep_timeout=0.05)
         controller = controller_node(harness, controller='lqr', stale_periods=5)
-        harness.spin_until(lambda: script.latest_truth_time() >= 3.0)
+        harness.spin_until(lambda: script.latest_truth_time() >= 2.0)
         misses = sim.schedule.misses
         assert not controller.supervisor.stale
+        assert controller.supervisor.counts['stale_transitions'] == 1
     stamps, commands = script.command.arrays()
     t = stamps * 1e-9
-    during = commands[(t > 1.0 + 0.06) & (t < 2.0)][:, 0]
-    assert len(during) > 50 and np.all(during == 0.0)     # neutral while stale
-    assert np.all(commands[(t > 0.5) & (t < 1.0)] != 0.0)  # the law before
-    assert np.all(commands[t > 2.05] != 0.0)               # and again after
-    # The sim waited (0.5 s of wall time each) for the first periods of the gap, until the
-    # controller saw the estimate 5 periods old; then its neutral commands answered.
-    assert 4 <= misses <= 7
+    assert not np.any((t > 1.0 + 1e-9) & (t < 1.3 - 1e-9))  # nothing answered the gap
+    assert np.all(commands[(t > 0.5) & (t < 1.0)] != 0.0)   # the law before
+    assert np.all(commands[t > 1.35] != 0.0)                # and again after
+    _, fin = script.fin.arrays()
+    fin_stamps = script.fin.arrays()[0] * 1e-9
+    held = fin[(fin_stamps > 1.0 + 0.005) & (fin_stamps < 1.3), 0]
+    assert held.size and np.all(held == held[0]) and held[0] != 0.0   # the last law command
+    # Every sample of the gap but the one answered before it was a miss.
+    assert 28 <= misses <= 30
 
 
 def test_nodes_survive_malformed_input():

@@ -1,6 +1,8 @@
 """The observer node's parameters: validation through the parameter service, run-time
-switching, and re-initialisation of the new observer from the latest measurement; its input
-callbacks (duplicates republished, rejected inputs counted and logged)."""
+switching, and re-initialisation of the new observer from the latest measurement, `observer:
+none` refused at run time while a node subscribes to state_estimate; its input callbacks
+(duplicates republished, rejected inputs counted and logged, one line per kind), its input
+QoS and its /diagnostics."""
 
 from __future__ import annotations
 
@@ -10,11 +12,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped
+from rclpy.clock import ClockType
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
-from auv_ros.messages import ns_to_stamp, stamp_to_ns, stern_plane_message
+from auv_ros.messages import ns_to_stamp, pitch_to_quaternion, stamp_to_ns, stern_plane_message
 from auv_tools.monitor import LoopMonitor
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
 
@@ -69,11 +74,13 @@ def test_observer_parameters_are_validated_and_switching_reinitialises():
 def test_callbacks_republish_duplicates_and_log_rejected_inputs(capfd):
     """The node's callbacks hand each message to EstimatorRunner.on_depth/on_imu/on_command:
     a repeated depth stamp publishes the latest estimate again, rejected inputs are counted
-    and logged."""
+    and logged, one warning per kind (rclpy's throttle is per call site: a second kind within
+    the 2 s would be hidden), on /diagnostics too."""
     with loop() as harness:
-        node = observer_node(harness, observer='hgo_full')
-        sent = []
+        node = observer_node(harness, observer='hgo_full')    # sim time, no /clock: t = 0
+        sent, diagnostics = [], []
         node.estimate_pub = SimpleNamespace(publish=sent.append)
+        node.diagnostics_pub = SimpleNamespace(publish=diagnostics.append)
         depth = PointStamped()
         depth.point.z = 1.0
         node._on_depth(depth)
@@ -81,16 +88,86 @@ def test_callbacks_republish_duplicates_and_log_rejected_inputs(capfd):
         assert [stamp_to_ns(m.header.stamp) for m in sent] == [0, 0] and sent[0] == sent[1]
         assert sent[0].pose.pose.position.z == 1.0
         depth.header.stamp = ns_to_stamp(10_000_000)
-        depth.point.z = math.nan
+        for z in (math.nan, 1e300, math.nan):
+            depth.point.z = z
+            node._on_depth(depth)
+        depth.point.z = 1.0
+        depth.header.stamp = ns_to_stamp(3600 * 10 ** 9)     # an hour ahead of the clock
         node._on_depth(depth)
         node._on_command(stern_plane_message(0.1, 0, joint='rudder'))
+        node._on_command(stern_plane_message(1e308, 0))
         imu = Imu()
         imu.header.stamp = ns_to_stamp(10_000_000)
         imu.orientation.w = 1.0
         imu.angular_velocity.y = math.inf
         node._on_imu(imu)
+        imu.angular_velocity.y = 0.0
+        imu.orientation.x = 0.2                     # not a pure pitch (nor a unit quaternion)
+        node._on_imu(imu)
+        imu.orientation = pitch_to_quaternion(0.1)
+        node._on_imu(imu)                           # valid: stored (hgo_full needs a depth)
         assert len(sent) == 2
-        assert dict(node.rejected) == {'depth_not_finite': 1, 'command_wrong_joint_name': 1,
-                                       'imu_not_finite': 1}
-    assert "rejected depth input nan; rejected so far: {'depth_not_finite': 1}" in \
-        capfd.readouterr().err
+        rejected = {'depth_not_finite': 2, 'depth_implausible': 1, 'stamp_in_future': 1,
+                    'command_wrong_joint_name': 1, 'command_implausible': 1,
+                    'imu_not_finite': 1, 'imu_orientation_invalid': 1}
+        assert dict(node.rejected) == rejected
+        node._publish_diagnostics()
+    (status,), = [d.status for d in diagnostics]
+    values = {kv.key: kv.value for kv in status.values}
+    assert values['rejected_inputs'] == str(rejected)
+    assert values['callback_errors'] == '{}' and values['estimate_events'] == '{}'
+    err = capfd.readouterr().err
+    assert "rejected depth input (depth_not_finite): nan stamped 0.01 s; rejected so far: " \
+        "{'depth_not_finite': 1}" in err
+    for key in rejected:                            # each kind once (2 s throttle per kind)
+        assert err.count(f'({key})') == 1, (key, err)
+    assert 'stamped 3600 s' in err and 'Traceback' not in err
+
+
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_inputs_are_best_effort_keep_last_1_in_real_time(lockstep: bool):
+    """Real time: depth, imu and stern_plane_cmd keep only the newest sample, so after a stall
+    the observer estimates the present instead of replaying a backlog; lockstep keeps every
+    sample (the suite's reliable keep-last 1000)."""
+    with loop() as harness:
+        node = observer_node(harness, use_sim_time=lockstep)
+        qos = {s.topic_name: (s.qos_profile.reliability, s.qos_profile.depth)
+               for s in node.subscriptions}
+        timers = [t for t in node.timers if t.callback == node._publish_diagnostics]
+        assert [t.clock.clock_type for t in timers] == [ClockType.STEADY_TIME]
+    expected = (ReliabilityPolicy.RELIABLE, 1000) if lockstep else \
+        (ReliabilityPolicy.BEST_EFFORT, 1)
+    for topic in ('/depth', '/imu', '/stern_plane_cmd'):
+        assert qos[topic] == expected
+
+
+def test_observer_none_is_refused_while_a_node_subscribes_to_the_estimate():
+    """At run time `none` would silently stop the controller's input: refused with the reason
+    while auv_controller subscribes to state_estimate, accepted once nobody does. At start-up
+    it stays allowed (a loop whose controller runs on ground_truth)."""
+    with loop() as harness:
+        observer = observer_node(harness)
+        controller = controller_node(harness)
+        probe = harness.add(Node, node_name='observer_probe')
+        client = AsyncParameterClient(probe, 'auv_observer')
+        assert client.wait_for_services(timeout_sec=10.0)
+
+        def set_observer(name: str):
+            future = client.set_parameters([Parameter('observer', value=name)])
+            harness.spin_until(future.done)
+            return future.result().results[0]
+
+        harness.spin_until(lambda: observer.count_subscribers('state_estimate') == 1)
+        result = set_observer('none')
+        assert not result.successful
+        assert result.reason == ('observer none would stop state_estimate while auv_controller '
+                                 'subscribes to it; remap the controller to ground_truth first')
+        assert observer.observer_name == 'luenberger'
+        assert set_observer('hgo_full').successful          # any other observer: as before
+        harness.remove(controller)
+        harness.spin_until(lambda: observer.count_subscribers('state_estimate') == 0)
+        assert set_observer('none').successful
+        assert observer.observer_name == 'none'
+    with loop() as harness:
+        controller_node(harness)
+        assert observer_node(harness, observer='none').observer_name == 'none'

@@ -17,6 +17,7 @@ from auv_controller_node.laws.optimal_smc import OptimalSmcLaw
 from auv_controller_node.laws.pole_placement import PolePlacementLaw
 from auv_controller_node.laws.robust_optimal_tracking import RobustOptimalTrackingLaw
 from auv_controller_node.laws.smc import SmcLaw
+from auv_model.design import refusing_design_failures
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamValue, defaults, parameter_values
 
@@ -44,14 +45,18 @@ def make_law(name: str, model: DivingPlaneModel,
              params: Mapping[str, ParamValue] | None = None) -> ControlLaw:
     """Build the law `name` with its parameters (defaults where not given). Every given value
     is checked against the law's ParamSpec first (kind, range, length: LawConfigError naming
-    `<law>.<parameter>` and what is valid); the law then checks what depends on the design."""
+    `<law>.<parameter>` and what is valid); the law then checks what depends on the design
+    (finite gains, a stable closed loop). Whatever else a design raises (numpy/scipy
+    LinAlgError, ValueError, ArithmeticError such as an overflow, ...) is a LawConfigError
+    too, with the reason: a node refuses the parameters instead of crashing."""
     if name not in LAWS:
         raise LawConfigError(f'unknown controller {name!r}; valid: {sorted(LAWS)}')
     try:
         values = parameter_values(LAWS[name].parameters, params or {}, name)
-    except ValueError as exc:
+    except (ValueError, ArithmeticError) as exc:
         raise LawConfigError(str(exc)) from exc
-    return LAWS[name](model, values)
+    return refusing_design_failures(LawConfigError, name, values,
+                                    lambda: LAWS[name](model, values))
 
 
 __all__ = ['LAWS', 'ControlLaw', 'LawConfigError', 'default_parameters', 'make_law']

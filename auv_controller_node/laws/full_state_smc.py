@@ -29,7 +29,7 @@ import numpy as np
 
 from auv_controller_node.laws.base import ControlLaw, LawConfigError
 from auv_controller_node.laws.normal_form_laws import format_gain, sat
-from auv_model.design import DesignError, sliding_surface
+from auv_model.design import FASTEST_POLE, DesignError, hurwitz_violation, sliding_surface
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec, ParamValue
 from auv_model.reference import Reference
@@ -41,7 +41,8 @@ class FullStateSmcLaw(ControlLaw):
     parameters = (
         ParamSpec('poles', 'double_array', [-1.0, -3.0, -4.0],
                   'the three poles of A - B F besides 0 (1/s; the sliding dynamics): 3 real '
-                  'numbers < 0', length=3),
+                  'numbers in [-1000, 0); refused unless the computed sliding motion and the '
+                  'loop inside the boundary layer are stable', minimum=FASTEST_POLE, length=3),
         ParamSpec('switching_gain', 'double', 1.0,
                   'gain k of -k sat(sigma/eps) / (S^T B) (thesis 4.45: rho^2), > 0; the '
                   'boundary-layer pole is -k/eps', minimum=1e-6, maximum=1e6),
@@ -61,6 +62,18 @@ class FullStateSmcLaw(ControlLaw):
         self.surface_input = float(self.surface @ b[:, 0])          # S^T B
         self.switching_gain = float(params['switching_gain'])
         self.eps = float(params['eps'])
+        unstable = hurwitz_violation(a - b @ self.boundary_layer_gain()[None, :])
+        if unstable:
+            raise LawConfigError(
+                f'{self.name}.poles/{self.name}.switching_gain/{self.name}.eps: inside the '
+                f'boundary layer the linearised loop has eigenvalues {unstable}, not all < 0 '
+                f'(designed: -k/eps = {-self.switching_gain / self.eps:.4g} and the poles '
+                f'{list(params["poles"])}); choose poles and k/eps of moderate magnitude')
+
+    def boundary_layer_gain(self) -> np.ndarray:
+        """F + (k / eps) S^T / (S^T B): the state feedback the law is inside the boundary layer
+        |sigma| < eps, where the linearised loop has the poles {-k/eps, p2, p3, p4}."""
+        return self.gain + self.switching_gain / (self.eps * self.surface_input) * self.surface
 
     def command(self, x: np.ndarray, reference: Reference) -> float:
         x_eq, d_eq = self.model.equilibrium(reference.depth)

@@ -7,7 +7,7 @@ from typing import Mapping
 import numpy as np
 
 from auv_controller_node.laws.base import LawConfigError, LinearStateFeedback
-from auv_model.design import DesignError, lqr
+from auv_model.design import WEIGHT_MAXIMUM, DesignError, lqr
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec, ParamValue
 
@@ -17,9 +17,10 @@ class LqrLaw(LinearStateFeedback):
     summary = 'LQR, Q = diag(q_diagonal), R = r (scipy solve_continuous_are)'
     parameters = (
         ParamSpec('q_diagonal', 'double_array', [1.0, 1.0, 1.0, 1.0],
-                  'diagonal of the state weight Q (thesis 3.28): 4 numbers >= 0', length=4),
+                  'diagonal of the state weight Q (thesis 3.28): 4 numbers in [0, 1e9]',
+                  maximum=WEIGHT_MAXIMUM, length=4),
         ParamSpec('r', 'double', 1.0, 'input weight R > 0 (thesis 3.28)',
-                  minimum=1e-9, maximum=1e9),
+                  minimum=1.0 / WEIGHT_MAXIMUM, maximum=WEIGHT_MAXIMUM),
     )
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue]) -> None:

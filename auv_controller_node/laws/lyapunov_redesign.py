@@ -40,6 +40,7 @@ from auv_controller_node.laws.normal_form_laws import (DOUBLE_INTEGRATOR_A, DOUB
                                                        NormalFormLaw, double_integrator_lqr,
                                                        format_gain, hurwitz_gain, lqr_params,
                                                        outer_gain_params)
+from auv_model.design import all_finite
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec, ParamValue
 
@@ -85,6 +86,11 @@ class LyapunovRedesignLaw(NormalFormLaw):
             closed = DOUBLE_INTEGRATOR_A - DOUBLE_INTEGRATOR_B @ self.nominal_gain[None, :]
             self.riccati = scipy.linalg.solve_continuous_lyapunov(closed.T, -q)
         self.riccati = 0.5 * (self.riccati + self.riccati.T)
+        if not all_finite(self.riccati) or np.any(np.linalg.eigvalsh(self.riccati) <= 0.0):
+            raise LawConfigError(f'{self.name}.q_diagonal = {q.diagonal().tolist()} (nominal '
+                                 f'{nominal}): P = {self.riccati.tolist()} is not a finite '
+                                 'positive definite matrix, so V = xi^T P xi is no Lyapunov '
+                                 'function; choose weights nearer 1')
         self.w_gain = 2.0 * (self.riccati @ DOUBLE_INTEGRATOR_B)[:, 0]      # (4.74)
         self.kappa0 = float(params['kappa0'])
         self.rho1 = float(params['rho1'])

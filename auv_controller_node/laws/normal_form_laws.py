@@ -29,7 +29,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from auv_controller_node.laws.base import ControlLaw, LawConfigError
-from auv_model.design import DesignError, LqrDesign, is_hurwitz, lqr
+from auv_model.design import WEIGHT_MAXIMUM, DesignError, LqrDesign, all_finite, lqr
 from auv_model.model import DivingPlaneModel
 from auv_model.normal_form import lie_derivatives
 from auv_model.params import ParamSpec, ParamValue
@@ -58,9 +58,12 @@ def outer_gain_params(f1: float = 8.0, f2: float = 6.0,
 
 
 def hurwitz_gain(law: str, params: Mapping[str, ParamValue]) -> np.ndarray:
-    """[f1, f2] such that v = -f1 xi1 - f2 xi2 makes the double integrator Hurwitz (4.29)."""
+    """[f1, f2] such that v = -f1 xi1 - f2 xi2 makes the double integrator Hurwitz (4.29): its
+    characteristic polynomial is s^2 + f2 s + f1, Hurwitz exactly when f1 > 0 and f2 > 0
+    (Routh; decided on the coefficients, not on computed eigenvalues, which rounding puts at
+    0 for e.g. f1 = 1e-6, f2 = 6e5, a valid pair with a pole at -1.7e-12)."""
     gain = np.array([params['f1'], params['f2']], dtype=float)
-    if not is_hurwitz(DOUBLE_INTEGRATOR_A - DOUBLE_INTEGRATOR_B @ gain[None, :]):
+    if not (gain[0] > 0.0 and gain[1] > 0.0 and all_finite(gain)):
         raise LawConfigError(f'{law}.f1 = {gain[0]:g}, {law}.f2 = {gain[1]:g}: '
                              's^2 + f2 s + f1 is not Hurwitz; both must be > 0')
     return gain
@@ -71,9 +74,10 @@ def lqr_params(q_diagonal: Sequence[float] = (0.1, 0.1),
     return (
         ParamSpec('q_diagonal', 'double_array', [float(v) for v in q_diagonal],
                   'diagonal of the state weight Q on [xi1, xi2] of the double-integrator LQR '
-                  '(thesis 4.50 / 3.28): 2 numbers, q1 > 0 and q2 >= 0', length=2),
+                  '(thesis 4.50 / 3.28): 2 numbers <= 1e9, q1 > 0 and q2 >= 0',
+                  maximum=WEIGHT_MAXIMUM, length=2),
         ParamSpec('r', 'double', float(r), 'input weight R of the double-integrator LQR, > 0',
-                  minimum=1e-9, maximum=1e9),
+                  minimum=1.0 / WEIGHT_MAXIMUM, maximum=WEIGHT_MAXIMUM),
     )
 
 
@@ -94,8 +98,9 @@ def double_integrator_lqr(law: str, params: Mapping[str, ParamValue]) -> LqrDesi
 def sliding_params(switching_gain_minimum: float = 1e-6) -> tuple[ParamSpec, ...]:
     return (
         ParamSpec('sigma_coefficients', 'double_array', [0.5, 1.5],
-                  'sliding surface sigma = c1 xi1 + c2 xi2 (thesis 4.49): [c1, c2], both > 0 '
-                  '(stable sliding motion xi1\' = -(c1/c2) xi1)', length=2),
+                  'sliding surface sigma = c1 xi1 + c2 xi2 (thesis 4.49): [c1, c2], both in '
+                  '(0, 1e6] (stable sliding motion xi1\' = -(c1/c2) xi1)',
+                  maximum=1e6, length=2),
         ParamSpec('eps', 'double', 0.5, 'boundary-layer width of sat(sigma/eps), in the units '
                   'of sigma (thesis 4.45-4.48), > 0', minimum=1e-6, maximum=1e6),
         ParamSpec('switching_gain', 'double', 1.0,
@@ -149,8 +154,8 @@ def sontag_params() -> tuple[ParamSpec, ...]:
     return (
         ParamSpec('q_coefficients', 'double_array', [-1.0, 1.0],
                   'state cost q = q11 xi1^2 + q22 xi2^2 of Sontag\'s formula (thesis 4.81-4.89): '
-                  '[q11, q22] with q11 >= -1, q22 > 0; [-1, 1] (q = xi2^2 - xi1^2) gives '
-                  'v = -xi1 - xi2 (4.89)', length=2),
+                  '[q11, q22] with -1 <= q11 <= 1e6, 0 < q22 <= 1e6; [-1, 1] (q = xi2^2 - '
+                  'xi1^2) gives v = -xi1 - xi2 (4.89)', maximum=1e6, length=2),
     )
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Mapping
 
 from auv_controller_node.laws.base import LawConfigError, LinearStateFeedback
-from auv_model.design import DesignError, ackermann
+from auv_model.design import FASTEST_POLE, DesignError, ackermann
 from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamSpec, ParamValue
 
@@ -15,7 +15,9 @@ class PolePlacementLaw(LinearStateFeedback):
     summary = 'Ackermann pole placement on the linearisation at the origin'
     parameters = (
         ParamSpec('poles', 'double_array', [-1.0, -2.0, -3.0, -4.0],
-                  'closed-loop poles of A - B F (1/s): 4 real numbers < 0 (thesis 3.14)',
+                  'closed-loop poles of A - B F (1/s): 4 real numbers in [-1000, 0) '
+                  '(thesis 3.14); refused unless the computed A - B F is Hurwitz (fast poles '
+                  'are ill-conditioned: |F| ~ 1e9 at -100 1/s)', minimum=FASTEST_POLE,
                   length=4),
     )
 

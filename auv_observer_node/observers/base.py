@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import ClassVar, Mapping
 
@@ -18,8 +19,8 @@ class ObserverConfigError(ValueError):
 class StateObserver(ABC):
     """Estimates x = [z, theta, w, q]. make_observer checks every value against `parameters`
     (kind, range, length) before construction; construction designs the gains for the node's
-    sample period and raises ObserverConfigError if the result would not be stable at that
-    period."""
+    sample period (a finite number > 0) and raises ObserverConfigError if the result would not
+    be stable at that period or a gain would not be finite."""
 
     name: ClassVar[str]
     summary: ClassVar[str]
@@ -28,9 +29,14 @@ class StateObserver(ABC):
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
                  sample_period: float) -> None:
+        if isinstance(sample_period, bool) or not (
+                isinstance(sample_period, (int, float)) and math.isfinite(sample_period)
+                and sample_period > 0.0):
+            raise ObserverConfigError(f'{self.name}: sample period {sample_period!r} s must be '
+                                      'a finite number > 0')
         self.model = model
         self.params = dict(params)
-        self.sample_period = sample_period
+        self.sample_period = float(sample_period)
 
     @abstractmethod
     def reset(self, measurement: Measurement, initial_estimate: np.ndarray | None) -> None:

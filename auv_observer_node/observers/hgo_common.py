@@ -40,7 +40,8 @@ from typing import ClassVar, Mapping
 import numpy as np
 
 from auv_model.analysis import observability_matrix
-from auv_model.design import observer_ackermann, spectral_radius, zoh_discretize
+from auv_model.design import (all_finite, format_eigenvalues, observer_ackermann,
+                              spectral_radius, zoh_discretize)
 from auv_model.integrate import rk4_integrate
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamValue
@@ -56,10 +57,10 @@ def hurwitz_roots(observer: str, name: str, coefficients: np.ndarray) -> np.ndar
     root is strictly in the left half plane."""
     roots = np.roots(np.concatenate([[1.0], coefficients]))
     if np.any(np.real(roots) >= 0.0):
-        text = ', '.join(f'{r.real:.4g}{r.imag:+.4g}j' for r in sorted(roots, key=np.real))
         raise ObserverConfigError(
             f'{observer}.{name} = {coefficients.tolist()}: s^{len(coefficients)} + '
-            f'a1 s^{len(coefficients) - 1} + ... is not Hurwitz, roots {text}; give '
+            f'a1 s^{len(coefficients) - 1} + ... is not Hurwitz, roots '
+            f'{format_eigenvalues(roots)}; give '
             'coefficients whose polynomial has every root with real part < 0, e.g. the '
             'binomial [4, 6, 4, 1] of (s + 1)^4')
     return roots
@@ -97,9 +98,6 @@ class SampledHighGainObserver(StateObserver, ABC):
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
                  sample_period: float) -> None:
         super().__init__(model, params, sample_period)
-        if not math.isfinite(sample_period) or sample_period <= 0.0:
-            raise ObserverConfigError(f'{self.name}: sample period {sample_period!r} s must be '
-                                      '> 0')
         self._a, self._b = model.linearize()
         self._designs: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
@@ -149,9 +147,12 @@ class SampledHighGainObserver(StateObserver, ABC):
             try:
                 gain = matched_gain(phi, self._output_row()[None, :], self.continuous_poles,
                                     design_dt)
-            except np.linalg.LinAlgError as exc:
+            except (np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
                 raise ObserverConfigError(f'{self.name}: no gain at {1.0 / dt:g} Hz: '
                                           f'{exc}') from exc
+            if not all_finite(phi_x, gamma_x, gain):
+                raise ObserverConfigError(f'{self.name}: eps = {self.params["eps"]} gives a '
+                                          f'gain that is not finite at {1.0 / dt:g} Hz')
             self._designs[key] = (phi_x, gamma_x[:, 0], phi, gain)
         return self._designs[key]
 

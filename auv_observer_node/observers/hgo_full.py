@@ -49,8 +49,9 @@ class FullHighGainObserver(SampledHighGainObserver):
                   'roots(a) / eps (thesis 4.97); below ~0.03 convergence is only local and '
                   'depth noise is amplified ~1/eps^3 into pitch', minimum=1e-4, maximum=1.0),
         ParamSpec('coefficients', 'double_array', [4.0, 6.0, 4.0, 1.0],
-                  'a1..a4 of s^4 + a1 s^3 + a2 s^2 + a3 s + a4, must be Hurwitz (the thesis\'s '
-                  '1, 2, 3, 4 are not); default (s + 1)^4', length=4),
+                  'a1..a4 of s^4 + a1 s^3 + a2 s^2 + a3 s + a4, each in [0, 1e6], must be '
+                  'Hurwitz (the thesis\'s 1, 2, 3, 4 are not); default (s + 1)^4',
+                  minimum=0.0, maximum=1e6, length=4),
         ParamSpec('saturation', 'double_array', [1000.0, 1.0, 2.0, 2.0],
                   'bounds on |depth| (m), |pitch| (rad, < pi/2), |heave velocity| (m/s), '
                   '|pitch rate| (rad/s) of the estimate the controller sees, against peaking '

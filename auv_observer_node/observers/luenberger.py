@@ -3,12 +3,13 @@ discretised exactly (zero-order hold on u and y over the sample period)."""
 
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import numpy as np
 
-from auv_model.design import (DesignError, is_hurwitz, luenberger_gain, spectral_radius,
-                              zoh_discretize)
+from auv_model.design import (FASTEST_POLE, DesignError, all_finite, is_hurwitz,
+                              luenberger_gain, spectral_radius, zoh_discretize)
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import ObserverConfigError, StateObserver
@@ -22,8 +23,9 @@ class LuenbergerObserver(StateObserver):
     summary = 'Luenberger observer, x_hat\' = A x_hat + B d + L (y - C x_hat)'
     parameters = (
         ParamSpec('poles', 'double_array', [-1.5, -2.5, -3.5, -4.5],
-                  'observer poles, eig(A - L C) (1/s): 4 real numbers < 0 (thesis 3.6.1)',
-                  length=4),
+                  'observer poles, eig(A - L C) (1/s): 4 real numbers in [-1000, 0) (thesis '
+                  '3.6.1); refused unless the computed A - L C is Hurwitz and its discretisation '
+                  'at the node rate has spectral radius < 1', minimum=FASTEST_POLE, length=4),
     )
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
@@ -39,8 +41,8 @@ class LuenbergerObserver(StateObserver):
         # Inputs [d, y] enter x_hat' = (A - L C) x_hat + [B L] [d; y].
         self._input_matrix = np.hstack([b, self.gain])
         self._discrete: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        phi, _ = self._discretization(sample_period)
-        radius = spectral_radius(phi)
+        phi, gamma = self._discretization(sample_period)
+        radius = spectral_radius(phi) if all_finite(gamma) else math.inf
         if not is_hurwitz(self._error_matrix) or radius >= 1.0:
             raise ObserverConfigError(
                 f'luenberger.poles {list(params["poles"])} give a discrete observer with '

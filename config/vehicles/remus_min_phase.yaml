@@ -3,6 +3,9 @@
 # the chapter-4 feedback-linearising laws need; the chapter-3 gains are then not reproduced.
 profile: remus_min_phase
 description: remus_thesis with Muud = +6.15 as Appendix A.1 prints it (minimum phase; chapter 4)
+# Rated depth of the REMUS 100 (Hydroid): depth readings, estimates and setpoints beyond it are
+# refused as implausible (docs/bad_input.md).
+max_depth: {value: 100, unit: m}
 coefficients:
   m:     {value: 30.48, unit: kg}
   Iy:    {value: 3.45,  unit: kg m^2}

@@ -5,6 +5,9 @@
 # chapter-4 normal-form laws must not be used on this profile.
 profile: remus_thesis
 description: Thesis Appendix A.1 with the signs pinned by chapter 3 (non-minimum phase)
+# Rated depth of the REMUS 100 (Hydroid): depth readings, estimates and setpoints beyond it are
+# refused as implausible (docs/bad_input.md).
+max_depth: {value: 100, unit: m}
 coefficients:
   m:     {value: 30.48, unit: kg}
   Iy:    {value: 3.45,  unit: kg m^2}
