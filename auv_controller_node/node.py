@@ -53,9 +53,10 @@ from auv_model.model import DivingPlaneModel
 from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.profiles import ProfileError, load_profile
 from auv_model.reference import ReferenceSpec
-from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, WORLD_FRAME, diagnostic_array,
-                              input_events, input_qos, ns_to_stamp, odometry_to_state,
-                              stamp_to_ns, stern_plane_message)
+from auv_ros.log_throttle import KeyedThrottle
+from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, depth_message, diagnostic_array,
+                              fill_depth, fill_stern_plane, input_events, input_qos,
+                              odometry_to_state, stamp_to_ns, stern_plane_template)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
                                 short_names, validate_selection)
@@ -65,6 +66,7 @@ _LEVELS = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
            Level.ERROR: DiagnosticStatus.ERROR}
 _REJECTIONS = (EventKind.STATE_REJECTED, EventKind.SETPOINT_REJECTED,
                EventKind.COMMAND_NOT_FINITE, EventKind.COMMAND_CLAMPED)
+_THROTTLED = frozenset({*_REJECTIONS, EventKind.TIME_JUMPED_BACK, EventKind.LAW_FAILED})
 
 
 class ControllerNode(Node):
@@ -109,11 +111,14 @@ class ControllerNode(Node):
         # At most one status on a change per diagnostics period (the periodic one goes out
         # anyway and carries later changes).
         self._immediate_statuses = RateLimit(round(p('diagnostics_period') * 1e9))
+        self._log_throttle = KeyedThrottle(_LOG_THROTTLE)    # per EventKind (_log)
 
         self.command_pub = self.create_publisher(JointState, 'stern_plane_cmd', SUITE_QOS,
                                                  event_callbacks=OUTPUT_EVENTS)
         self.reference_pub = self.create_publisher(PointStamped, 'depth_setpoint', SUITE_QOS,
                                                    event_callbacks=OUTPUT_EVENTS)
+        # One message per publisher, refilled for each command / reference (auv_ros.messages).
+        self._command_msg, self._reference_msg = stern_plane_template(), depth_message()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                      event_callbacks=OUTPUT_EVENTS)
         self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
@@ -154,7 +159,7 @@ class ControllerNode(Node):
         values.update(overrides)
         values['kind'] = values.pop('type')
         values['waypoints'] = tuple(values['waypoints'])
-        spec = ReferenceSpec(**values)
+        spec = ReferenceSpec(**values).for_model(self.model)     # feasible: speed, acceleration
         refusal = reference_refusal(spec, self.plausible, self.profile.name)
         if refusal:
             raise ValueError(refusal)
@@ -200,7 +205,8 @@ class ControllerNode(Node):
         if self._candidate is not None:
             law, fallback, envelope, reference, self.allow_unstable = self._candidate
             self._candidate = None
-            self.supervisor.configure(fallback, envelope, reference)
+            self.supervisor.configure(fallback, envelope, reference,
+                                      self.get_clock().now().nanoseconds)
             if law is not None:               # a selection (again) clears a fallback latch
                 self._carry_out(self.supervisor.select(law))
         for parameter in parameters:
@@ -237,33 +243,31 @@ class ControllerNode(Node):
             if self._immediate_statuses.allow(now.nanoseconds):
                 self._publish_status(changes[-1], now)
         if decision.reference is not None:
-            message = PointStamped()
-            message.header.stamp = ns_to_stamp(decision.reference.stamp_ns)
-            message.header.frame_id = WORLD_FRAME
-            message.point.z = decision.reference.depth
-            self.reference_pub.publish(message)
+            self.reference_pub.publish(fill_depth(self._reference_msg, decision.reference.depth,
+                                                  decision.reference.stamp_ns))
         for event in decision.command_events:
             self._log(event)
         if decision.command is not None:
-            self.last_command = stern_plane_message(decision.command.value,
-                                                    decision.command.stamp_ns)
+            self.last_command = fill_stern_plane(self._command_msg, decision.command.value,
+                                                 decision.command.stamp_ns)
             self.command_pub.publish(self.last_command)
         elif decision.republish:              # a lockstep republish: answer again
             self.command_pub.publish(self.last_command)
 
     def _log(self, event: Event) -> None:
-        """One line per event (none when the supervisor held it back); each throttled kind
-        logs from its own line (rclpy throttles per call site), the rejections together."""
+        """One line per event (none when the supervisor held it back); the rejections, a
+        time jump and a failed law at most once per _LOG_THROTTLE s per event kind (one kind
+        never hides another)."""
         logger = self.get_logger()
         kind, text = event.kind, event.text
         if text is None:
             pass                              # stale / fresh again: rate-limited upstream
-        elif kind in _REJECTIONS:
-            logger.warn(text, throttle_duration_sec=_LOG_THROTTLE)
-        elif kind is EventKind.TIME_JUMPED_BACK:
-            logger.warn(text, throttle_duration_sec=_LOG_THROTTLE)
+        elif kind in _THROTTLED and not self._log_throttle.due(kind):
+            pass
+        elif kind in _REJECTIONS or kind is EventKind.TIME_JUMPED_BACK:
+            logger.warn(text)
         elif kind is EventKind.LAW_FAILED:
-            logger.error(text, throttle_duration_sec=_LOG_THROTTLE)
+            logger.error(text)
         elif kind in (EventKind.FALLBACK, EventKind.STALE):
             logger.error(text)
         else:                                 # fresh again, selected

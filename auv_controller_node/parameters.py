@@ -11,7 +11,7 @@ from auv_controller_node.laws import LAWS
 from auv_controller_node.supervisor import FRESH_SAMPLES, Envelope
 from auv_model.params import ParamSpec
 from auv_model.process import PROCESS_PARAMETERS
-from auv_model.reference import REFERENCE_TYPES, ReferenceSpec
+from auv_model.reference import ACCELERATION_SHARE, REFERENCE_TYPES, ReferenceSpec
 
 # m; the range of every depth parameter. The vehicle profile's rated depth (max_depth, REMUS
 # 100: 100 m) is the tighter bound the node checks them and every depth setpoint against.
@@ -68,15 +68,15 @@ REFERENCE_PARAMETERS = (
               f'depth reference: one of {list(REFERENCE_TYPES)}; setpoint = the '
               'depth_setpoint topic, the others are generated here and published on it'),
     ParamSpec('depth', 'double', _DEFAULT_SPEC.depth,
-              'constant depth; start depth of step and ramp; mean of the sine (m); with the '
-              'sine amplitude within the vehicle profile max_depth',
+              'constant depth; start depth of step, ramp and feasible; mean of the sine (m); '
+              'with the sine amplitude within the vehicle profile max_depth',
               minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
     ParamSpec('target_depth', 'double', _DEFAULT_SPEC.target_depth,
-              'final depth of step and ramp (m); within the vehicle profile max_depth',
-              minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
+              'final depth of step, ramp and feasible (m); within the vehicle profile '
+              'max_depth', minimum=-DEPTH_LIMIT, maximum=DEPTH_LIMIT),
     ParamSpec('start_time', 'double', _DEFAULT_SPEC.start_time,
-              'time of the step, start of the ramp and of the waypoints (s since the first '
-              'state estimate)', minimum=0.0, maximum=1e9),
+              'time of the step (also feasible), start of the ramp and of the waypoints (s '
+              'since the first state estimate)', minimum=0.0, maximum=1e9),
     ParamSpec('rate', 'double', _DEFAULT_SPEC.rate, 'ramp rate (m/s)', minimum=1e-6,
               maximum=100.0),
     ParamSpec('amplitude', 'double', _DEFAULT_SPEC.amplitude, 'sine amplitude (m)',
@@ -90,6 +90,17 @@ REFERENCE_PARAMETERS = (
               minimum=0.0, maximum=1e9),
     ParamSpec('max_rate', 'double', _DEFAULT_SPEC.max_rate,
               'rate limit of the waypoint transitions (m/s)', minimum=1e-6, maximum=100.0),
+    ParamSpec('max_pitch', 'double', _DEFAULT_SPEC.max_pitch,
+              'feasible: the path pitch (rad; 30 deg as MSS\'s REMUS 100 autopilot) that '
+              'bounds the depth rate to speed sin(max_pitch)', minimum=0.01, maximum=1.5),
+    ParamSpec('speed', 'double', _DEFAULT_SPEC.speed,
+              'feasible: surge speed (m/s) of that rate bound; 0 = the nominal profile\'s u',
+              minimum=0.0, maximum=100.0),
+    ParamSpec('max_acceleration', 'double', _DEFAULT_SPEC.max_acceleration,
+              f'feasible: peak depth acceleration (m/s^2); 0 = {ACCELERATION_SHARE:g} x what '
+              'the nominal profile\'s fin holds at its angle limit (refused with an ideal '
+              'actuator)',
+              minimum=0.0, maximum=100.0),
 )
 
 # (prefix, specs): the node declares `prefix + spec.name` for each.

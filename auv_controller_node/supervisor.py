@@ -232,6 +232,9 @@ class ControllerSupervisor:
         self.fallback_reason: str | None = None
         self.fallback_stamp_ns: int | None = None      # the estimate that left the envelope
         self.reference_origin_ns: int | None = None    # t = 0 of a generated reference
+        # Setpoints stamped before this (ns) are refused: the generated reference this node
+        # published before `reference.type` went back to setpoint, arriving late.
+        self.setpoints_from_ns: int | None = None
         self.state: np.ndarray | None = None
         self.state_stamp_ns: int | None = None
         self.last_command: Command | None = None
@@ -245,9 +248,15 @@ class ControllerSupervisor:
 
     # --- configuration --------------------------------------------------------------------
     def configure(self, fallback: ControlLaw, envelope: Envelope,
-                  reference_spec: ReferenceSpec) -> None:
+                  reference_spec: ReferenceSpec, now_ns: int | None = None) -> None:
         """New fallback, envelope and reference (a running fallback and the reference's
-        origin are kept)."""
+        origin are kept). When a generated reference gives way to the setpoint input at
+        `now_ns`, setpoints stamped before `now_ns` are refused from then on: this node's own
+        generated references, still in the subscription's queue, would otherwise become the
+        setpoint (the node cannot tell its own publications from another node's)."""
+        if (now_ns is not None and reference_spec.kind == 'setpoint'
+                and self.reference_spec.kind != 'setpoint'):
+            self.setpoints_from_ns = now_ns
         self.fallback, self.envelope, self.reference_spec = fallback, envelope, reference_spec
 
     def select(self, law: ControlLaw) -> Decision:
@@ -321,6 +330,9 @@ class ControllerSupervisor:
         if self.plausible.depth_violation(depth):
             reason = (f'must be finite, |z| <= {self.plausible.depth:g} m (the rated depth of '
                       f'vehicle {self.profile_name})')
+        elif self.setpoints_from_ns is not None and stamp_ns < self.setpoints_from_ns:
+            reason = (f'stamped {(self.setpoints_from_ns - stamp_ns) * 1e-9:.3f} s before '
+                      'reference.type became setpoint (a generated reference of this node)')
         elif stamp_in_future(stamp_ns, now_ns, self.future_tolerance_ns) \
                 or stamp_too_old(stamp_ns, now_ns):
             reason = (f'stamped {(stamp_ns - now_ns) * 1e-9:+.3f} s from this node\'s clock; '

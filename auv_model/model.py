@@ -12,6 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
+from auv_model.actuator import IDEAL_ACTUATOR, ActuatorSpec
 from auv_model.profiles import VehicleProfile
 
 STATE_NAMES = ('depth', 'pitch', 'heave_velocity', 'pitch_rate')
@@ -37,6 +38,9 @@ class DivingPlaneModel:
     A41: float
     A42: float
     B41: float
+    # The stern-plane actuator the laws design for (issue 10); the thesis's ideal one unless
+    # the profile states one.
+    actuator: ActuatorSpec = IDEAL_ACTUATOR
 
     @classmethod
     def from_profile(cls, p: VehicleProfile) -> 'DivingPlaneModel':
@@ -51,6 +55,7 @@ class DivingPlaneModel:
             A41=p.Mw / pitch_inertia,
             A42=p.Mq / pitch_inertia,
             B41=p.Muud / pitch_inertia,
+            actuator=p.actuator,
         )
 
     def derivatives(self, z: float, theta: float, w: float, q: float,

@@ -14,7 +14,13 @@ ProfileError naming the file and the key; values in messages are shortened (repr
 
 Each coefficient is a finite number with |value| <= MAX_COEFFICIENT (1e12); m, Iy and u are
 positive, and the effective mass and inertia m - Zwdot, Iy - Mqdot are at least
-MIN_EFFECTIVE_INERTIA (1e-6 kg, kg m^2), so the A.2 coefficients are finite."""
+MIN_EFFECTIVE_INERTIA (1e-6 kg, kg m^2), so the A.2 coefficients are finite.
+
+An optional key `actuator` states the stern-plane actuator (issue 10; auv_model.actuator):
+`{angle_limit: {value, unit: rad}, rate_limit: {value, unit: rad/s}, time_constant: {value,
+unit: s}}`, every field required, each a finite number: angle_limit in (0, pi/2], rate_limit
+> 0, time_constant >= 0. A profile without it has the thesis's ideal actuator
+(IDEAL_ACTUATOR)."""
 
 from __future__ import annotations
 
@@ -28,6 +34,8 @@ from typing import Any, Mapping
 
 import numpy as np
 import yaml
+
+from auv_model.actuator import IDEAL_ACTUATOR, ActuatorSpec
 
 # Coefficient name -> the unit the file must state (thesis A.1; see docs/model.md for why the
 # fin coefficients are per radian with the u^2 folded in: that is how A.2 uses them).
@@ -47,7 +55,13 @@ COEFFICIENT_UNITS: dict[str, str] = {
 }
 # The coefficients a parametric-uncertainty study may scale (everything but mass, inertia, speed).
 HYDRODYNAMIC_COEFFICIENTS = ('Zw', 'Zq', 'Zwdot', 'Xudot', 'Mw', 'Mq', 'Mqdot', 'Zuud', 'Muud')
-_TOP_LEVEL_KEYS = {'profile', 'description', 'coefficients', 'max_depth'}
+_TOP_LEVEL_KEYS = {'profile', 'description', 'coefficients', 'max_depth', 'actuator'}
+# Field of the optional `actuator` section -> the unit the file must state (ActuatorSpec).
+ACTUATOR_UNITS: dict[str, str] = {
+    'angle_limit': 'rad',
+    'rate_limit': 'rad/s',
+    'time_constant': 's',
+}
 # Rated depth (m) of a profile that does not state one: the REMUS 100's (Hydroid). Depth
 # readings, estimates and setpoints beyond it are implausible (auv_model.plausibility).
 DEFAULT_MAX_DEPTH = 100.0
@@ -89,6 +103,8 @@ class VehicleProfile:
     Zuud: float
     Muud: float
     max_depth: float = DEFAULT_MAX_DEPTH      # m, rated depth (optional key `max_depth`)
+    # The stern-plane actuator (optional key `actuator`); the thesis's ideal one without it.
+    actuator: ActuatorSpec = IDEAL_ACTUATOR
 
     def scaled(self, factors: Mapping[str, float]) -> 'VehicleProfile':
         """Return a copy with hydrodynamic coefficients multiplied by the given factors."""
@@ -163,6 +179,25 @@ def _finite_number(value: object) -> float | None:
     return number if math.isfinite(number) else None
 
 
+def _quantity(section: dict, key: str, unit: str, what: str, source: str) -> float:
+    """The finite number of `section[key]`, a {value: <number>, unit: `unit`} entry;
+    ProfileError naming `what` and the key otherwise."""
+    if key not in section:
+        raise ProfileError(f'{source}: missing {what} {key!r} [{unit}]')
+    entry = section[key]
+    if not isinstance(entry, dict) or set(entry) != {'value', 'unit'}:
+        raise ProfileError(f'{source}: {what} {key!r} must be {{value: <number>, '
+                           f'unit: {unit!r}}}')
+    value = _finite_number(entry['value'])
+    if value is None:
+        raise ProfileError(f'{source}: {what} {key!r} has non-numeric or non-finite '
+                           f'value {_short(entry["value"])}')
+    if entry['unit'] != unit:
+        raise ProfileError(f'{source}: {what} {key!r} has unit '
+                           f'{_short(entry["unit"])}; expected {unit!r}')
+    return value
+
+
 def parse_profile(data: Any, source: str = '<profile>') -> VehicleProfile:
     """Validate a parsed profile document and build the VehicleProfile."""
     if not isinstance(data, dict):
@@ -178,19 +213,7 @@ def parse_profile(data: Any, source: str = '<profile>') -> VehicleProfile:
                     'known')
     values: dict[str, float] = {}
     for key, unit in COEFFICIENT_UNITS.items():
-        if key not in coefficients:
-            raise ProfileError(f'{source}: missing coefficient {key!r} [{unit}]')
-        entry = coefficients[key]
-        if not isinstance(entry, dict) or set(entry) != {'value', 'unit'}:
-            raise ProfileError(f'{source}: coefficient {key!r} must be {{value: <number>, '
-                               f'unit: {unit!r}}}')
-        value = _finite_number(entry['value'])
-        if value is None:
-            raise ProfileError(f'{source}: coefficient {key!r} has non-numeric or non-finite '
-                               f'value {_short(entry["value"])}')
-        if entry['unit'] != unit:
-            raise ProfileError(f'{source}: coefficient {key!r} has unit '
-                               f'{_short(entry["unit"])}; expected {unit!r}')
+        value = _quantity(coefficients, key, unit, 'coefficient', source)
         if abs(value) > MAX_COEFFICIENT:
             raise ProfileError(f'{source}: coefficient {key!r} = {value:g} {unit}: |value| '
                                f'must be <= {MAX_COEFFICIENT:g}')
@@ -219,7 +242,29 @@ def parse_profile(data: Any, source: str = '<profile>') -> VehicleProfile:
             raise ProfileError(f'{source}: key max_depth must be {{value: <number in (0, '
                                f"12000)>, unit: 'm'}}")
         max_depth = depth
-    return VehicleProfile(name=name, description=description, max_depth=max_depth, **values)
+    actuator = _parse_actuator(data['actuator'], source) if 'actuator' in data \
+        else IDEAL_ACTUATOR
+    return VehicleProfile(name=name, description=description, max_depth=max_depth,
+                          actuator=actuator, **values)
+
+
+def _parse_actuator(section: Any, source: str) -> ActuatorSpec:
+    """The ActuatorSpec of a profile's `actuator` section (module docstring); ProfileError
+    naming the field otherwise."""
+    if not isinstance(section, dict):
+        raise ProfileError(f'{source}: key actuator must be a mapping with keys '
+                           f'{list(ACTUATOR_UNITS)}')
+    _refuse_unknown(section, list(ACTUATOR_UNITS), f'{source}: unknown actuator key', 'known')
+    values = {key: _quantity(section, key, unit, 'actuator key', source)
+              for key, unit in ACTUATOR_UNITS.items()}
+    checks = (('angle_limit', 0.0 < values['angle_limit'] <= math.pi / 2, 'in (0, pi/2] rad'),
+              ('rate_limit', values['rate_limit'] > 0.0, '> 0 rad/s'),
+              ('time_constant', values['time_constant'] >= 0.0, '>= 0 s'))
+    for key, valid, bound in checks:
+        if not valid:
+            raise ProfileError(f'{source}: actuator key {key!r} = {values[key]:g} '
+                               f'{ACTUATOR_UNITS[key]}: must be {bound}')
+    return ActuatorSpec(**values)
 
 
 def parse_yaml_text(text: str, source: str, what: str, max_depth: int) -> Any:

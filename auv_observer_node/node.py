@@ -17,8 +17,6 @@ is refused at run time while a node subscribes to state_estimate.
 
 from __future__ import annotations
 
-import math
-import time
 from collections import Counter
 
 import numpy as np
@@ -38,8 +36,10 @@ from auv_observer_node.observers import (NO_OBSERVER, OBSERVERS, ObserverConfigE
 from auv_observer_node.parameters import PARAMETER_GROUPS
 from auv_observer_node.runner import (NOTICES, EstimatorRunner, InputOutcome,
                                       initial_estimate, observer_none_refusal)
-from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, diagnostic_array, input_events,
-                              input_qos, quaternion_to_pitch, stamp_to_ns, state_to_odometry)
+from auv_ros.log_throttle import KeyedThrottle
+from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, diagnostic_array, fill_odometry,
+                              input_events, input_qos, odometry_message, quaternion_to_pitch,
+                              stamp_to_ns)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
                                 validate_selection)
@@ -61,7 +61,7 @@ class ObserverNode(Node):
             raise ConfigurationError(str(exc)) from exc
         self.model = DivingPlaneModel.from_profile(profile)
         self.callback_errors: Counter[str] = Counter()   # run_node counts callback exceptions
-        self._logged: dict[str, float] = {}               # counter key -> last warning (s)
+        self._log_throttle = KeyedThrottle(_LOG_THROTTLE)   # one warning per counter key
         self.period = 1.0 / p('publish_rate')
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
         trigger = p('trigger')
@@ -82,6 +82,7 @@ class ObserverNode(Node):
         self._candidate: tuple[str, StateObserver | None] | None = None
         self.estimate_pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS,
                                                   event_callbacks=OUTPUT_EVENTS)
+        self._estimate_msg = odometry_message()   # refilled per estimate (auv_ros.messages)
         qos = input_qos(self.lockstep)
         for message_type, topic, callback in ((PointStamped, 'depth', self._on_depth),
                                               (Imu, 'imu', self._on_imu),
@@ -179,7 +180,7 @@ class ObserverNode(Node):
 
     def _handle(self, outcome: InputOutcome, topic: str, stamp_ns: int, value) -> None:
         """Log what the input caused (throttled per counter key), publish the estimates."""
-        if outcome.rejected is not None and self._due(outcome.rejected):
+        if outcome.rejected is not None and self._log_throttle.due(outcome.rejected):
             shown = repr(value)
             if len(shown) > _LOGGED_VALUE:
                 shown = shown[:_LOGGED_VALUE] + f'... ({len(shown)} characters)'
@@ -191,18 +192,9 @@ class ObserverNode(Node):
 
     def _log_notices(self, outcome: InputOutcome) -> None:
         for key in outcome.notices:
-            if self._due(key):
+            if self._log_throttle.due(key):
                 self.get_logger().warn(f'{self.observer_name}: {NOTICES[key]} '
                                        f'({self.rejected[key]} so far)')
-
-    def _due(self, key: str) -> bool:
-        """True at most once per _LOG_THROTTLE s per counter key: one warning per kind
-        (rclpy's throttle is per call site, which would let one kind hide the others)."""
-        now = time.monotonic()
-        if now - self._logged.get(key, -math.inf) < _LOG_THROTTLE:
-            return False
-        self._logged[key] = now
-        return True
 
     # --- output ---------------------------------------------------------------------------
     def _estimating(self) -> bool:
@@ -212,7 +204,7 @@ class ObserverNode(Node):
     def _publish(self, estimates: list[tuple[int, np.ndarray]]) -> None:
         if self.observer_name != NO_OBSERVER:
             for stamp, estimate in estimates:
-                self.estimate_pub.publish(state_to_odometry(estimate, stamp))
+                self.estimate_pub.publish(fill_odometry(self._estimate_msg, estimate, stamp))
 
     def _on_timer(self) -> None:
         if self.observer_name == NO_OBSERVER:

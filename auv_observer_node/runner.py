@@ -28,12 +28,22 @@ An estimate that leaves the PlausibleRange (a diverged observer), or an observer
 raises ('observer_failed'), is never returned: it is counted ('estimate_implausible',
 'estimate_not_finite') and the observer re-initialises from the next measurement, which then
 needs no command to be processed. NOTICES says what each such event means; the node logs it.
+
+Re-initialisation (any of the above, never the first sample, which starts from
+initial_estimate or from the depth with the rest 0): the observer starts from the depth of
+the sample, the pitch and pitch rate of the newest imu reading stamped at most MAX_GAP_NS
+before it (the sample's own when it has one; the gap rule of the depth), 0 only when there is
+none, and heave velocity 0: it is not measured, and the observer's own estimate is no better
+(more than 1 s old after a gap, of another timeline after a jump, diverged after a failure).
+So that this does not depend on the arrival order, an observer without imu that
+re-initialises waits for the sample's imu, once any imu has arrived, until a newer sample
+has its depth (then it starts from the newest imu there is).
 """
 
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -151,6 +161,9 @@ class EstimatorRunner:
     _last_sample: _Sample | None = None            # the newest sample processed, imu included
     _restart: bool = False       # reset from the next sample (observer switch, bad estimate)
     _started: bool = False       # the first sample (initial_estimate) has been processed
+    _imu_seen: bool = False      # an imu reading was accepted (re-initialisations wait for one)
+    # (stamp, pitch, pitch rate) of the newest imu readings of this timeline, arrival order
+    _imus: deque = field(default_factory=lambda: deque(maxlen=_MAX_PENDING))
     _notices: list[str] = field(default_factory=list)
 
     # --- one input message (the node's callbacks, auv_bag reestimate) ------------------
@@ -183,10 +196,13 @@ class EstimatorRunner:
             or self.bounds.imu_violation(pitch, pitch_rate)
         if rejected is not None:
             return self._rejected(rejected)
+        self._imu_seen = True
         if self.is_duplicate(stamp_ns):
+            self._imus.append((stamp_ns, pitch, pitch_rate))
             self._complete_last_sample(pitch, pitch_rate)
             return InputOutcome()
         self._follow_timeline(stamp_ns)
+        self._imus.append((stamp_ns, pitch, pitch_rate))
         slot = self._slot(stamp_ns)
         slot.pitch, slot.pitch_rate = pitch, pitch_rate
         return self._outcome(wait_for_command, process)
@@ -249,6 +265,7 @@ class EstimatorRunner:
             return
         self._notice('time_jumped_back')
         self._pending.clear()
+        self._imus.clear()
         self.last_stamp_ns = None
         self._estimate = None
         if self.command_stamp_ns is not None and self.command_stamp_ns > stamp_ns:
@@ -261,10 +278,19 @@ class EstimatorRunner:
         return self._pending.setdefault(stamp_ns, _Sample())
 
     # --- processing -----------------------------------------------------------------------
-    def _complete(self, sample: _Sample) -> bool:
+    def _complete(self, stamp_ns: int, sample: _Sample) -> bool:
         if sample.depth is None:
             return False
-        return not self.observer.uses_imu or math.isfinite(sample.pitch)
+        if math.isfinite(sample.pitch):
+            return True
+        return not self.observer.uses_imu and not self._awaits_imu(stamp_ns)
+
+    def _awaits_imu(self, stamp_ns: int) -> bool:
+        """An observer without imu re-initialising from sample `stamp_ns` waits for that
+        sample's imu (its pitch and pitch rate), once any imu has arrived, until a newer sample
+        has its depth: the start then does not depend on which of the two arrived first."""
+        return self._imu_seen and self._started and self._resets_at(stamp_ns) and not any(
+            s > stamp_ns and v.depth is not None for s, v in self._pending.items())
 
     def is_duplicate(self, stamp_ns: int) -> bool:
         """A repeat of the sample already processed (a lockstep republish)."""
@@ -286,12 +312,13 @@ class EstimatorRunner:
                 del self._pending[stamp]
                 continue
             sample = self._pending[stamp]
-            if not self._complete(sample):
+            if not self._complete(stamp, sample):
                 continue
             if wait_for_command and not self._resets_at(stamp) and (
                     self.command_stamp_ns is None
                     or self.command_stamp_ns < self.last_stamp_ns):
-                newer = any(s > stamp and self._complete(v) for s, v in self._pending.items())
+                newer = any(s > stamp and self._complete(s, v)
+                            for s, v in self._pending.items())
                 if not newer:
                     break
                 self.counters['processed_without_command'] += 1
@@ -304,7 +331,7 @@ class EstimatorRunner:
     def process_latest(self) -> InputOutcome:
         """Trigger timer: process only the newest complete sample, with the latest command."""
         self._notices = []
-        complete = [s for s, v in self._pending.items() if self._complete(v)
+        complete = [s for s, v in self._pending.items() if self._complete(s, v)
                     and (self.last_stamp_ns is None or s > self.last_stamp_ns)]
         if not complete:
             return InputOutcome()
@@ -333,7 +360,13 @@ class EstimatorRunner:
                 if self._resets_at(stamp_ns):
                     if gap is not None and gap > MAX_GAP_NS:
                         self._notice('reinitialised_after_gap')
-                    start = None if self._started else self.initial_estimate
+                    if not self._started:
+                        start = self.initial_estimate
+                    elif self._restart and self._estimate is not None and gap is not None \
+                            and gap <= MAX_GAP_NS:
+                        start = self._carried_estimate(sample)   # a switch that waited
+                    else:
+                        start = self._reinitialisation(stamp_ns, sample)
                     self._started, self._restart = True, False
                     self.observer.reset(measurement, start)
                 else:
@@ -352,6 +385,20 @@ class EstimatorRunner:
         self._estimate = estimate
         return estimate
 
+    def _reinitialisation(self, stamp_ns: int, sample: _Sample) -> np.ndarray:
+        """Where a re-initialised observer starts (module docstring): [the sample's depth,
+        the pitch of the newest imu reading at most MAX_GAP_NS older than the sample (the
+        sample's own if it has one), 0 heave velocity, that reading's pitch rate]; pitch and
+        pitch rate 0 when there is no such reading. Heave velocity is not measured, and the
+        observer's own estimate is no better: over 1 s old after a gap, of another timeline
+        after a jump, diverged after a failure."""
+        pitch, rate = sample.pitch, sample.pitch_rate
+        if not math.isfinite(pitch):
+            recent = [imu for imu in self._imus if 0 <= stamp_ns - imu[0] <= MAX_GAP_NS]
+            _, pitch, rate = max(reversed(recent), key=lambda imu: imu[0],
+                                 default=(0, 0.0, 0.0))
+        return np.array([sample.depth, pitch, 0.0, rate])
+
     def rejections(self) -> dict[str, int]:
         """The counters of rejected inputs (every key but EVENT_KEYS)."""
         return {k: v for k, v in self.counters.items() if k not in EVENT_KEYS}
@@ -367,9 +414,14 @@ class EstimatorRunner:
 
     # --- observer switch ------------------------------------------------------------------
     def replace_observer(self, observer: StateObserver) -> None:
-        """Switch observer; the new one starts from the newest sample processed. If it uses
-        the imu and that sample's imu has not arrived yet, it starts when the imu arrives or
-        from the next sample, whichever comes first (never from a NaN pitch)."""
+        """Switch observer (another one, or the same with new gains): bumpless, the new one
+        starts at the newest sample processed from the current estimate, with the states that
+        sample measures (depth; pitch and pitch rate when its imu is there) taken from the
+        measurement (`_carried_estimate`). Starting from the measurement alone would set the
+        unmeasured states to 0 at every gain change, a kick to the controller each time. If the
+        new observer uses the imu and that sample's imu has not arrived yet, it starts when the
+        imu arrives or from the next sample (the estimate carried to it, unless a gap came
+        between), whichever comes first (never from a NaN pitch)."""
         self.observer = observer
         self._restart = False
         if self._last_sample is None:
@@ -391,6 +443,19 @@ class EstimatorRunner:
 
     def _reset_from_last_sample(self) -> None:
         measurement = self._measurement(self.observer, self._last_sample)
-        self.observer.reset(measurement, None)
+        self.observer.reset(measurement, self._carried_estimate())
         self._last_measurement = measurement
         self._estimate = self.observer.estimate()
+
+    def _carried_estimate(self, sample: _Sample | None = None) -> np.ndarray | None:
+        """What a switched-to observer starts from: the current estimate with the measured
+        states of `sample` (default: the newest processed) in place of their estimates; None
+        (start from the measurement) when there is no current estimate."""
+        if self._estimate is None:
+            return None
+        carried = np.array(self._estimate, dtype=float)
+        sample = self._last_sample if sample is None else sample
+        carried[0] = sample.depth
+        if math.isfinite(sample.pitch) and math.isfinite(sample.pitch_rate):
+            carried[1], carried[3] = sample.pitch, sample.pitch_rate
+        return carried

@@ -9,11 +9,11 @@ from typing import Sequence
 
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Quaternion
+from geometry_msgs.msg import PointStamped, Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Imu, JointState
 
 WORLD_FRAME = 'odom_ned'
 BODY_FRAME = 'base_link_fsd'
@@ -62,13 +62,29 @@ def stamp_to_ns(stamp: TimeMsg) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def fill_stamp(stamp: TimeMsg, nanoseconds: int) -> TimeMsg:
+    """Set `stamp` in place to `nanoseconds` since the epoch; returns it."""
+    stamp.sec = nanoseconds // 1_000_000_000
+    stamp.nanosec = nanoseconds % 1_000_000_000
+    return stamp
+
+
 def ns_to_stamp(nanoseconds: int) -> TimeMsg:
-    return TimeMsg(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    return fill_stamp(TimeMsg(), nanoseconds)
+
+
+def fill_pitch_quaternion(q: Quaternion, pitch: float) -> Quaternion:
+    """Set `q` in place to the rotation by `pitch` about body y; returns it."""
+    q.x = 0.0
+    q.y = math.sin(0.5 * pitch)
+    q.z = 0.0
+    q.w = math.cos(0.5 * pitch)
+    return q
 
 
 def pitch_to_quaternion(pitch: float) -> Quaternion:
     """Rotation by `pitch` about body y."""
-    return Quaternion(x=0.0, y=math.sin(0.5 * pitch), z=0.0, w=math.cos(0.5 * pitch))
+    return fill_pitch_quaternion(Quaternion(), pitch)
 
 
 def quaternion_to_pitch(q: Quaternion) -> float:
@@ -76,18 +92,42 @@ def quaternion_to_pitch(q: Quaternion) -> float:
     return math.atan2(2.0 * (q.w * q.y - q.x * q.z), 1.0 - 2.0 * (q.x * q.x + q.y * q.y))
 
 
+# Reusing one message per publisher. A node keeps one instance of each message it publishes
+# (the *_message() templates below: frames, names and constant fields set once) and sets only
+# what changes before each publish with the fill_*() functions. That is safe because rclpy
+# serialises during publish(): rclpy/publisher.py Publisher.publish (rclpy 7.1.x, line 70)
+# calls _rclpy Publisher::publish (src/rclpy/publisher.cpp), which converts the Python message
+# into a C message (rclpy_convert_from_py), rcl_publish()es it and destroys the copy before
+# returning, so nothing refers to the Python instance afterwards. The suite spins its nodes on
+# single-threaded executors, so no other callback refills a message while it is published.
+# The builders (state_to_odometry, stern_plane_message, ...) are template + fill: one
+# implementation.
+
+def odometry_message() -> Odometry:
+    """An Odometry in the suite's frames (world WORLD_FRAME, child BODY_FRAME), state zero."""
+    msg = Odometry()
+    msg.header.frame_id = WORLD_FRAME
+    msg.child_frame_id = BODY_FRAME
+    return msg
+
+
+def fill_odometry(msg: Odometry, state: Sequence[float], stamp_ns: int) -> Odometry:
+    """Set the stamp and the state [z, theta, w, q] of an odometry_message() in place (frames
+    and covariances are left as they are); returns it."""
+    fill_stamp(msg.header.stamp, stamp_ns)
+    pose = msg.pose.pose
+    pose.position.z = float(state[0])
+    fill_pitch_quaternion(pose.orientation, float(state[1]))
+    twist = msg.twist.twist
+    twist.linear.z = float(state[2])
+    twist.angular.y = float(state[3])
+    return msg
+
+
 def state_to_odometry(state: Sequence[float], stamp_ns: int) -> Odometry:
     """[z, theta, w, q] as Odometry: pose z, orientation pitch, twist.linear.z = w (body heave),
     twist.angular.y = q (body pitch rate)."""
-    msg = Odometry()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.header.frame_id = WORLD_FRAME
-    msg.child_frame_id = BODY_FRAME
-    msg.pose.pose.position.z = float(state[0])
-    msg.pose.pose.orientation = pitch_to_quaternion(float(state[1]))
-    msg.twist.twist.linear.z = float(state[2])
-    msg.twist.twist.angular.y = float(state[3])
-    return msg
+    return fill_odometry(odometry_message(), state, stamp_ns)
 
 
 def odometry_to_state(msg: Odometry) -> tuple[float, float, float, float]:
@@ -95,12 +135,60 @@ def odometry_to_state(msg: Odometry) -> tuple[float, float, float, float]:
             msg.twist.twist.linear.z, msg.twist.twist.angular.y)
 
 
-def stern_plane_message(angle: float, stamp_ns: int, joint: str = 'stern_plane') -> JointState:
+def stern_plane_template(joint: str = 'stern_plane') -> JointState:
+    """A JointState in BODY_FRAME with the one joint `joint` at angle 0."""
     msg = JointState()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.header.frame_id = BODY_FRAME
     msg.name = [joint]
-    msg.position = [float(angle)]
+    msg.position = [0.0]
+    return msg
+
+
+def fill_stern_plane(msg: JointState, angle: float, stamp_ns: int) -> JointState:
+    """Set the stamp and the angle of a stern_plane_template() in place; returns it. The
+    element is written into the existing position array (assigning a new list would go
+    through the generated setter's array.array conversion)."""
+    fill_stamp(msg.header.stamp, stamp_ns)
+    msg.position[0] = float(angle)
+    return msg
+
+
+def stern_plane_message(angle: float, stamp_ns: int, joint: str = 'stern_plane') -> JointState:
+    return fill_stern_plane(stern_plane_template(joint), angle, stamp_ns)
+
+
+def depth_message() -> PointStamped:
+    """A PointStamped in WORLD_FRAME (depth is +z), at 0."""
+    msg = PointStamped()
+    msg.header.frame_id = WORLD_FRAME
+    return msg
+
+
+def fill_depth(msg: PointStamped, depth: float, stamp_ns: int) -> PointStamped:
+    """Set the stamp and the depth (point.z) of a depth_message() in place; returns it."""
+    fill_stamp(msg.header.stamp, stamp_ns)
+    msg.point.z = depth
+    return msg
+
+
+def pitch_imu_message() -> Imu:
+    """An Imu in BODY_FRAME that gives orientation and angular velocity, no linear
+    acceleration (linear_acceleration_covariance[0] = -1, sensor_msgs/Imu)."""
+    msg = Imu()
+    msg.header.frame_id = BODY_FRAME
+    msg.linear_acceleration_covariance[0] = -1.0
+    return msg
+
+
+def fill_pitch_imu(msg: Imu, stamp_ns: int, pitch: float, pitch_rate: float,
+                   pitch_variance: float, pitch_rate_variance: float) -> Imu:
+    """Set the stamp, pitch, pitch rate (angular_velocity.y) and their variances (the y
+    elements of the covariances) of a pitch_imu_message() in place; returns it."""
+    fill_stamp(msg.header.stamp, stamp_ns)
+    fill_pitch_quaternion(msg.orientation, pitch)
+    msg.angular_velocity.y = pitch_rate
+    msg.orientation_covariance[4] = pitch_variance
+    msg.angular_velocity_covariance[4] = pitch_rate_variance
     return msg
 
 

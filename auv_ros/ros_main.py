@@ -47,6 +47,7 @@ from rclpy.utilities import remove_ros_args
 from rclpy.validate_namespace import validate_namespace
 from rclpy.validate_node_name import validate_node_name
 
+from auv_ros.log_throttle import KeyedThrottle
 from auv_ros.ros_params import (ConfigurationError, expect_command_line, params_file_arguments,
                                 read_params_files, ros_flag_values)
 
@@ -169,16 +170,12 @@ class CallbackGuard:
         counter = getattr(node, 'callback_errors', None)
         self.counts: Counter[str] = counter if isinstance(counter, Counter) else Counter()
         self._logger = node.get_logger()
-        self._throttle = throttle
-        self._clock = clock
-        self._logged: dict[str, float] = {}
+        self._throttle = KeyedThrottle(throttle, clock)
 
     def __call__(self, exc: Exception) -> None:
         kind = type(exc).__name__
         self.counts[kind] += 1
-        now = self._clock()
-        if now - self._logged.get(kind, -float('inf')) >= self._throttle:
-            self._logged[kind] = now
+        if self._throttle.due(kind):
             self._logger.error(one_line(f'callback failed: {kind}: {exc}; '
                                         f'{self.counts[kind]} so far'))
 

@@ -24,7 +24,6 @@ import dataclasses
 import time
 from collections import Counter
 
-import rclpy.logging
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -42,14 +41,17 @@ from auv_model.profiles import (ProfileError, VehicleProfile, load_profile,
 from auv_sim_node.lockstep import (OVERRUN_PERIODS, Action, Answer, CommandStamps,
                                    CommandTiming, LockstepScheduler, RealTimeSchedule,
                                    end_step_for)
-from auv_sim_node.parameters import PARAMETER_GROUPS, PLANT_TUNABLES
-from auv_sim_node.plant import PlantConfig, PlantSimulator
+from auv_sim_node.parameters import (ACTUATOR_TUNABLES, PARAMETER_GROUPS, PLANT_TUNABLES,
+                                     actuator_refusal, actuator_summary)
+from auv_sim_node.plant import PlantConfig, PlantSimulator, actuator_fields
 from auv_sim_node.watchdog import (CommandSource, CommandWatchdog, command_source_refusal,
                                    commanders_problem, fully_qualified, timeout_action_refusal)
-from auv_ros.messages import (BODY_FRAME, OUTPUT_EVENTS, SUITE_QOS, WORLD_FRAME,
-                              diagnostic_array, input_events, input_qos, ns_to_stamp,
-                              pitch_to_quaternion, stamp_to_ns, state_to_odometry,
-                              stern_plane_message)
+from auv_ros.log_throttle import KeyedThrottle
+from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, depth_message, diagnostic_array,
+                              fill_depth, fill_odometry, fill_pitch_imu, fill_stamp,
+                              fill_stern_plane, input_events, input_qos, ns_to_stamp,
+                              odometry_message, pitch_imu_message, stamp_to_ns,
+                              stern_plane_template)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import ConfigurationError, ParameterSet, apply_process_parameters
 
@@ -68,6 +70,7 @@ class SimNode(Node):
             self.destroy_node()     # in-process: no half-made node left answering services
             raise
         p = self.parameters.value
+        self.profile_name = profile.name
         self.period_ns = round(1e9 / p('sensor_rate'))
         self.period = self.period_ns * 1e-9
         end_step = end_step_for(p('end_time'), self.period_ns)
@@ -88,7 +91,8 @@ class SimNode(Node):
         self.source = CommandSource(fully_qualified(source, self.get_namespace())
                                     if source else '')
         self.command_publishers: list[str] = []     # the graph's, at the last diagnostics
-        self._rejection_loggers: dict[str, rclpy.logging.RcutilsLogger] = {}
+        # One warning per kind of event every _LOG_THROTTLE s (each rejection kind its own).
+        self._log_throttle = KeyedThrottle(_LOG_THROTTLE)
 
         self.depth_pub = self.create_publisher(PointStamped, 'depth', SUITE_QOS,
                                                event_callbacks=OUTPUT_EVENTS)
@@ -98,6 +102,10 @@ class SimNode(Node):
                                                event_callbacks=OUTPUT_EVENTS)
         self.fin_pub = self.create_publisher(JointState, 'stern_plane', SUITE_QOS,
                                              event_callbacks=OUTPUT_EVENTS)
+        # One message per sample publisher, refilled for each sample (auv_ros.messages).
+        self._depth_msg, self._imu_msg = depth_message(), pitch_imu_message()
+        self._truth_msg, self._fin_msg = odometry_message(), stern_plane_template()
+        self._clock_msg = ClockMsg()
         self.schedule: RealTimeSchedule | LockstepScheduler = (
             LockstepScheduler(self.period_ns, end_step, p('lockstep_timeout'),
                               p('lockstep_start_delay'), p('lockstep_min_subscribers'),
@@ -122,6 +130,9 @@ class SimNode(Node):
                                    + ', '.join(f'{k} x{v:.4f}' for k, v in self.factors.items()))
         if self.source.restricted:
             self.get_logger().info(f'applying stern_plane_cmd only from {self.source.node}')
+        if self.actuator_mode == 'profile':
+            self.get_logger().info(f'actuator: the profile\'s fin, '
+                                   f'{actuator_summary(self.model.actuator)}')
         if self.lockstep:
             self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS,
                                                    event_callbacks=OUTPUT_EVENTS)
@@ -147,11 +158,20 @@ class SimNode(Node):
             self.factors = perturbation_factors(self.parameters.values('parameter_scale.'),
                                                 p('parameter_uncertainty_percent'), p('seed'))
             profile = nominal.scaled(self.factors)
+            # The fin: the explicit parameters, or (actuator: profile) the profile's section.
+            self.actuator_mode = p('actuator')
+            refusal = actuator_refusal(self.actuator_mode, nominal.name, nominal.actuator,
+                                       {name: p(name) for name in ACTUATOR_TUNABLES})
+            if refusal is not None:
+                raise ConfigurationError(refusal)
+            tunables = {name: p(name) for name in PLANT_TUNABLES}
+            if self.actuator_mode == 'profile':
+                tunables.update(actuator_fields(nominal.actuator))
             self.model = DivingPlaneModel.from_profile(profile)
             self.bounds = plausible_range(profile)
             self.plant = PlantSimulator(self.model, p('initial_state'), PlantConfig(
-                integration_step=p('integration_step'), seed=p('seed'),
-                **{name: p(name) for name in PLANT_TUNABLES}), self.bounds)
+                integration_step=p('integration_step'), seed=p('seed'), **tunables),
+                self.bounds)
         except (ProfileError, ValueError) as exc:
             raise ConfigurationError(str(exc)) from exc
         return profile
@@ -173,17 +193,15 @@ class SimNode(Node):
         overruns, lost_ns = schedule.overruns, schedule.lost_time_ns
         duration_ns = schedule.on_tick(time.monotonic_ns())
         elapsed_ns = duration_ns + schedule.lost_time_ns - lost_ns
-        if self.watchdog.on_tick(elapsed_ns):
+        if self.watchdog.on_tick(elapsed_ns) and self._log_throttle.due('command_timeout'):
             self.get_logger().error(
                 f'no valid stern_plane_cmd for {self.watchdog.timeout:g} s: '
-                f'{self._timeout_effect()} until commands return',
-                throttle_duration_sec=_LOG_THROTTLE)
-        if schedule.overruns > overruns:
+                f'{self._timeout_effect()} until commands return')
+        if schedule.overruns > overruns and self._log_throttle.due('overrun'):
             self.get_logger().warn(
                 f'real time: a tick {elapsed_ns * 1e-6:.1f} ms after the previous sample '
                 f'(period {self.period * 1e3:g} ms): {schedule.overruns} overruns, '
-                f'{schedule.lost_time_ns * 1e-9:.3f} s not integrated so far',
-                throttle_duration_sec=_LOG_THROTTLE)
+                f'{schedule.lost_time_ns * 1e-9:.3f} s not integrated so far')
         if schedule.step:                  # not the first sample
             self.command_timing.on_period_end()
             self._advance_plant(duration_ns * 1e-9)
@@ -208,18 +226,18 @@ class SimNode(Node):
         schedule = self.schedule
         decision = schedule.on_watchdog(time.monotonic())
         if decision.action is Action.ADVANCE_WITH_MISS:
-            self.get_logger().warn(
-                f'lockstep: no command for t = {self.sample_time_ns() * 1e-9:.3f} s within '
-                f'{schedule.timeout} s; holding {self.command:.4f} rad '
-                f'({schedule.misses} misses)', throttle_duration_sec=_LOG_THROTTLE)
+            if self._log_throttle.due('lockstep_miss'):
+                self.get_logger().warn(
+                    f'lockstep: no command for t = {self.sample_time_ns() * 1e-9:.3f} s '
+                    f'within {schedule.timeout} s; holding {self.command:.4f} rad '
+                    f'({schedule.misses} misses)')
             self._lockstep_advance()
         elif decision.action is Action.REPUBLISH:
-            if decision.waiting_at_start:
+            if decision.waiting_at_start and self._log_throttle.due('lockstep_waiting', 5.0):
                 self.get_logger().info(
                     'lockstep: waiting for stern_plane_cmd to close the loop' + (
                         '' if decision.audience_ready else
-                        f' and for {schedule.min_subscribers} ground_truth subscribers'),
-                    throttle_duration_sec=5.0)
+                        f' and for {schedule.min_subscribers} ground_truth subscribers'))
             self._send(self._sample)
             schedule.on_republished(time.monotonic())
 
@@ -228,27 +246,18 @@ class SimNode(Node):
         """Measure the plant and publish this sample (kept for republishing in lockstep)."""
         stamp_ns = self.sample_time_ns() if stamp_ns is None else stamp_ns
         self._sample_stamp_ns = stamp_ns
-        stamp = ns_to_stamp(stamp_ns)
         reading = self.plant.measure()
-        depth = PointStamped()
-        depth.header.stamp = stamp
-        depth.header.frame_id = WORLD_FRAME
-        depth.point.z = reading.depth
-        imu = Imu()
-        imu.header.stamp = stamp
-        imu.header.frame_id = BODY_FRAME
-        imu.orientation = pitch_to_quaternion(reading.pitch)
-        imu.angular_velocity.y = reading.pitch_rate
         cfg = self.plant.config
-        imu.orientation_covariance[4] = cfg.pitch_noise_std ** 2
-        imu.angular_velocity_covariance[4] = cfg.pitch_rate_noise_std ** 2
-        imu.linear_acceleration_covariance[0] = -1.0      # not provided (sensor_msgs/Imu)
-        truth = state_to_odometry(self.plant.state, stamp_ns)
-        fin = stern_plane_message(self.plant.fin_angle, stamp_ns)
+        depth = fill_depth(self._depth_msg, reading.depth, stamp_ns)
+        imu = fill_pitch_imu(self._imu_msg, stamp_ns, reading.pitch, reading.pitch_rate,
+                             cfg.pitch_noise_std ** 2, cfg.pitch_rate_noise_std ** 2)
+        truth = fill_odometry(self._truth_msg, self.plant.state, stamp_ns)
+        fin = fill_stern_plane(self._fin_msg, self.plant.fin_angle, stamp_ns)
         messages = [(self.depth_pub, depth), (self.imu_pub, imu), (self.truth_pub, truth),
                     (self.fin_pub, fin)]
         if self.lockstep:
-            messages.insert(0, (self.clock_pub, ClockMsg(clock=stamp)))
+            fill_stamp(self._clock_msg.clock, stamp_ns)
+            messages.insert(0, (self.clock_pub, self._clock_msg))
         self._sample = messages
         self._send(messages)
         if self.schedule.on_sample_published(time.monotonic()):
@@ -283,10 +292,10 @@ class SimNode(Node):
         else:
             if check.saturated:
                 self.saturated += 1
-                self.get_logger().warn(
-                    f'stern_plane_cmd {msg.position[msg.name.index("stern_plane")]:.4f} rad '
-                    f'saturated to {check.value:.4f} ({self.saturated} so far)',
-                    throttle_duration_sec=_LOG_THROTTLE)
+                if self._log_throttle.due('saturated'):
+                    self.get_logger().warn(
+                        f'stern_plane_cmd {msg.position[msg.name.index("stern_plane")]:.4f} '
+                        f'rad saturated to {check.value:.4f} ({self.saturated} so far)')
             self.command = check.value
             self.command_stamps.on_applied(stamp_ns)
             if not self.lockstep:
@@ -299,11 +308,10 @@ class SimNode(Node):
     def _on_valid_command(self) -> None:
         now = time.monotonic_ns()
         silent = self.watchdog.seconds_since_command(now)
-        if self.watchdog.on_command(now):
+        if self.watchdog.on_command(now) and self._log_throttle.due('command_back'):
             self.get_logger().info(
                 f'stern_plane_cmd back after {silent:.2f} s: applying {self.command:.4f} rad '
-                f'again (command timeouts so far: {self.watchdog.firings})',
-                throttle_duration_sec=_LOG_THROTTLE)
+                f'again (command timeouts so far: {self.watchdog.firings})')
 
     def _from_source(self) -> bool:
         """The graph shows only the command source's publishers on the command topic (asked
@@ -322,15 +330,12 @@ class SimNode(Node):
     def _reject(self, key: str, msg: JointState) -> None:
         """Count a refused command; one warning per kind every _LOG_THROTTLE s."""
         self.rejected[key] += 1
-        logger = self._rejection_loggers.get(key)
-        if logger is None:       # rclpy throttles per logger and call site: a logger per kind
-            logger = rclpy.logging.get_logger(self.get_logger().name)
-            self._rejection_loggers[key] = logger
-        logger.warn(
+        if not self._log_throttle.due(('rejected', key)):
+            return
+        self.get_logger().warn(
             f'rejected stern_plane_cmd ({key}: stamp {stamp_to_ns(msg.header.stamp)} ns, '
             f'name={list(msg.name)[:4]}, position={list(msg.position)[:4]}); holding '
-            f'{self.command:.4f} rad; rejected so far: {dict(self.rejected)}',
-            throttle_duration_sec=_LOG_THROTTLE)
+            f'{self.command:.4f} rad; rejected so far: {dict(self.rejected)}')
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         for parameter in parameters:
@@ -347,6 +352,12 @@ class SimNode(Node):
         if refusal is not None:
             return SetParametersResult(successful=False, reason=refusal)
         changes = {name: value for name, value in proposed.items() if name in PLANT_TUNABLES}
+        if self.actuator_mode == 'profile':
+            # The profile's fin stays: an explicit fin value is refused, a 0 changes nothing.
+            fin = {name: changes.pop(name) for name in ACTUATOR_TUNABLES if name in changes}
+            refusal = actuator_refusal('profile', self.profile_name, self.model.actuator, fin)
+            if refusal is not None:
+                return SetParametersResult(successful=False, reason=refusal)
         if changes:
             self.plant.config = dataclasses.replace(self.plant.config, **changes)
         if 'lockstep_timeout' in proposed and isinstance(self.schedule, LockstepScheduler):

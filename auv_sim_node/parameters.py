@@ -4,15 +4,20 @@ them. ROS-free."""
 
 from __future__ import annotations
 
+from auv_model.actuator import ActuatorSpec
 from auv_model.params import ParamSpec
 from auv_model.process import PROCESS_PARAMETERS
 from auv_model.profiles import HYDRODYNAMIC_COEFFICIENTS
-from auv_sim_node.plant import PlantConfig
+from auv_sim_node.plant import PlantConfig, actuator_fields
 from auv_sim_node.watchdog import WATCHDOG_ACTIONS
 
 # Noise and plant-input parameters may change at run time; the rest is fixed at start-up.
-PLANT_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'input_uncertainty',
-                  'depth_noise_std', 'pitch_noise_std', 'pitch_rate_noise_std')
+PLANT_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'fin_rate_limit',
+                  'input_uncertainty', 'depth_noise_std', 'pitch_noise_std',
+                  'pitch_rate_noise_std')
+# The plant tunables that make up the fin, and where `actuator` takes them from.
+ACTUATOR_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'fin_rate_limit')
+ACTUATOR_MODES = ('ideal', 'profile')
 
 SCALE_PARAMETERS = tuple(
     ParamSpec(name, 'double', 1.0, f'factor on {name} of the simulated vehicle only',
@@ -36,8 +41,17 @@ SIM_PARAMETERS = (
               'stern-plane saturation |d| <= limit (rad); 0 = none as in the thesis; '
               'Prestero: 0.2374 (13.6 deg)', minimum=0.0, maximum=1.5708),
     ParamSpec('fin_time_constant', 'double', _PLANT.fin_time_constant,
-              'first-order fin lag (s); 0 = none',
+              'first-order fin lag (s); 0 = none; Fossen\'s REMUS 100: 0.1',
               minimum=0.0, maximum=10.0),
+    ParamSpec('fin_rate_limit', 'double', _PLANT.fin_rate_limit,
+              'fin rate limit |d\'| <= limit (rad/s), on the lag\'s step; 0 = none',
+              minimum=0.0, maximum=100.0),
+    ParamSpec('actuator', 'string', 'ideal',
+              'the fin the sim applies: ideal = stern_plane_limit, fin_time_constant and '
+              'fin_rate_limit as given (all 0: the thesis\'s ideal fin); profile = the vehicle '
+              'profile\'s actuator section (angle limit, rate limit, lag), refused for a '
+              'profile without one; with profile those three must stay 0 (a non-zero one is '
+              'refused, at start-up and at run time)', read_only=True),
     ParamSpec('input_uncertainty', 'double', _PLANT.input_uncertainty,
               'amplitude (rad) of a uniform random input added to the command, redrawn each '
               'sensor period (thesis 4.5.2 uses 0.1)', minimum=0.0, maximum=1.0),
@@ -86,6 +100,37 @@ SIM_PARAMETERS = (
               'namespace, or absolute); \'\' = any. Judged from the graph: while another '
               'node publishes on the topic no command is applied', read_only=True),
 )
+
+
+def actuator_refusal(mode: str, profile_name: str, actuator: ActuatorSpec,
+                     explicit: dict[str, float]) -> str | None:
+    """Why `actuator: <mode>` cannot run with this profile's actuator and the explicit fin
+    parameters (ACTUATOR_TUNABLES: name -> value); None when it can. 'profile' needs an
+    actuator section and all three explicit values 0 (the profile's and an explicit value are
+    never mixed: which one acts would be a guess)."""
+    if mode not in ACTUATOR_MODES:
+        return f'actuator = {mode!r}: must be {" or ".join(ACTUATOR_MODES)}'
+    if mode == 'ideal':
+        return None
+    if actuator.ideal:
+        return (f'actuator = \'profile\': vehicle profile {profile_name} has no actuator '
+                'section (its fin is the thesis\'s ideal one); add one or use actuator = '
+                '\'ideal\' with explicit stern_plane_limit, fin_time_constant, fin_rate_limit')
+    given = {name: value for name, value in explicit.items() if value != 0.0}
+    if given:
+        listed = ', '.join(f'{name} = {value:g}' for name, value in given.items())
+        return (f'actuator = \'profile\' and {listed}: the profile {profile_name} states the '
+                f'fin ({actuator_summary(actuator)}); give either actuator = \'profile\' with '
+                'these at 0, or actuator = \'ideal\' with explicit values')
+    return None
+
+
+def actuator_summary(actuator: ActuatorSpec) -> str:
+    """'angle limit 0.2374 rad, rate limit 0.5 rad/s, lag 0.1 s' (from the plant's fields)."""
+    fields = actuator_fields(actuator)
+    return (f'angle limit {fields["stern_plane_limit"]:g} rad, rate limit '
+            f'{fields["fin_rate_limit"]:g} rad/s, lag {fields["fin_time_constant"]:g} s')
+
 
 # (prefix, specs): the node declares `prefix + spec.name` for each.
 PARAMETER_GROUPS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (

@@ -1,6 +1,14 @@
 """ROS-free core of auv_sim: the plant of thesis eq. 3.2 integrated with RK4 under a
-zero-order-hold stern-plane command, with fin limit, first-order fin lag, bounded random input
-uncertainty (thesis 4.5.2) and seeded sensor noise.
+zero-order-hold stern-plane command, with fin limit, first-order fin lag, fin rate limit,
+bounded random input uncertainty (thesis 4.5.2) and seeded sensor noise.
+
+The fin (issue 10, in this order): the target is the command plus the input uncertainty,
+clipped to +-stern_plane_limit; on every integration substep h the fin takes the exact step of
+its first-order lag toward the target, and that step's change is clamped to
++-fin_rate_limit * h (without a lag: the fin moves toward the target at the rate limit). With
+fin_rate_limit 0 the arithmetic is the lag step alone, as before the rate limit existed. The fin
+so never leaves the interval between its angle and the target: it passes a limit only when
+the limit is lowered at run time below the angle it has, and then returns at the rate limit.
 
 The plant integrates only plausible input and stays within the plausible range of its vehicle
 (auv_model.plausibility): `advance` refuses a non-finite command or one beyond the command
@@ -15,6 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
+from auv_model.actuator import ActuatorSpec
 from auv_model.integrate import rk4_step, substeps
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.plausibility import PlausibleRange
@@ -31,11 +40,22 @@ class PlantConfig:
     integration_step: float = 0.001       # s, RK4 step (the period is split into equal steps)
     stern_plane_limit: float = 0.0        # rad, |d| <= limit; 0 = no limit (as in the thesis)
     fin_time_constant: float = 0.0        # s, first-order fin lag; 0 = none
+    fin_rate_limit: float = 0.0           # rad/s, |d'| <= limit; 0 = none
     input_uncertainty: float = 0.0        # rad, uniform in [-a, a], redrawn every period
     depth_noise_std: float = 0.0          # m
     pitch_noise_std: float = 0.0          # rad
     pitch_rate_noise_std: float = 0.0     # rad/s
     seed: int = 0
+
+
+def actuator_fields(actuator: ActuatorSpec) -> dict[str, float]:
+    """The PlantConfig fin fields (stern_plane_limit, fin_time_constant, fin_rate_limit) that
+    apply an ActuatorSpec; an infinite limit is the plant's 0 (none)."""
+    def finite(value: float) -> float:
+        return value if math.isfinite(value) else 0.0
+    return {'stern_plane_limit': finite(actuator.angle_limit),
+            'fin_time_constant': actuator.time_constant,
+            'fin_rate_limit': finite(actuator.rate_limit)}
 
 
 def state_outside(bounds: PlausibleRange, state: Sequence[float]) -> str | None:
@@ -48,6 +68,15 @@ def state_outside(bounds: PlausibleRange, state: Sequence[float]) -> str | None:
         if not abs(value) <= bound:              # a NaN too
             return f'{words} {value:.4g} {unit} beyond +-{bound:g} {unit}'
     return None
+
+
+def _rate_limited(fin: float, lagged: float, max_change: float) -> float:
+    """The fin's next angle: `lagged` (the lag's step) when it is within +-max_change of
+    `fin`, else `fin` moved by max_change toward it."""
+    change = lagged - fin
+    if -max_change <= change <= max_change:
+        return lagged
+    return fin + max_change if change > 0.0 else fin - max_change
 
 
 class PlantSimulator:
@@ -87,21 +116,27 @@ class PlantSimulator:
         if self.lost is not None:
             return
         cfg = self.config
-        if cfg.input_uncertainty > 0.0:
-            self.disturbance = float(self._uncertainty_rng.uniform(
-                -cfg.input_uncertainty, cfg.input_uncertainty))
+        # Redrawn every period while configured; none once it is set back to 0 (a draw kept
+        # from before would act as a constant input bias for good).
+        self.disturbance = float(self._uncertainty_rng.uniform(
+            -cfg.input_uncertainty, cfg.input_uncertainty)) if cfg.input_uncertainty > 0.0 \
+            else 0.0
         target = command + self.disturbance
         bound = cfg.stern_plane_limit if cfg.stern_plane_limit > 0.0 else self.bounds.command
         target = max(-bound, min(bound, target))
         steps, h = substeps(period, cfg.integration_step)
         decay = math.exp(-h / cfg.fin_time_constant) if cfg.fin_time_constant > 0.0 else 0.0
+        max_change = cfg.fin_rate_limit * h       # rad per substep; 0 = no rate limit
         rhs = self.model.derivatives
         x = self.state
         fin = self.fin_angle
         try:
             for _ in range(steps):
                 # First-order lag, exact over the step for a held target, applied at step start.
-                fin = target + (fin - target) * decay
+                if max_change > 0.0:
+                    fin = _rate_limited(fin, target + (fin - target) * decay, max_change)
+                else:
+                    fin = target + (fin - target) * decay
                 x = rk4_step(rhs, x, fin, h)
         except (ValueError, OverflowError) as exc:      # math.cos(inf), float overflow
             self.lost = f'integration failed ({exc})'

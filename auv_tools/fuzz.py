@@ -875,7 +875,7 @@ class FuzzNode(Node):
             'parameter_results': {n: dict(sorted(c.items())) for n, c in self.results.items()},
             'mutations': dict(sorted(self.mutations.items())),
             'accepted_invalid': self.accepted_invalid,
-            'accepted_examples': sorted(self.accepted_other)[:60],
+            'accepted_examples': sorted(self.accepted_other),
             'refusal_examples': self.refusals,
             'restore_failures': self.restore_failures,
             'timeouts': self.timeouts,

@@ -1,7 +1,8 @@
 """Recovery times of the loop from single-node faults (SIGKILL and restart, SIGSTOP for 2 s and
-SIGCONT), in real time and in lockstep: the faults and the measurement of tests/test_faults.py
-(resumed: the loop answers new samples again; settled: |z| and |z - z_hat| below 5 cm for
-1 s of vehicle time), repeated, without asserting. Wall seconds from the end of each fault.
+SIGCONT), in real time and in lockstep: the faults and the measurement of auv_tools.faults, as
+tests/test_faults.py runs them (resumed: the loop answers new samples again; settled: |z| and
+|z - z_hat| below 5 cm for 1 s of vehicle time), repeated, without asserting. Wall seconds
+from the end of each fault.
 
     .venv/bin/python benchmarks/recovery_times.py [--repeat 2] [--modes realtime lockstep]
 """
@@ -10,17 +11,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 from pathlib import Path
 
+from auv_tools.faults import FAULTS, FaultyLoop
 from auv_tools.launching import isolate_this_process
-
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / 'tests'))
-
-from bench_common import load_average, print_machine_info, print_table  # noqa: E402
-from test_faults import FAULTS, FaultyLoop  # noqa: E402
+from bench_common import load_average, print_machine_info, print_table
 
 
 def show(values: list[float | None]) -> str:

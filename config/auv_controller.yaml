@@ -3,7 +3,7 @@
 #   --ros-args --params-file config/auv_controller.yaml
 /**/auv_controller:
   ros__parameters:
-    # control law: one of ['feedback_linearization', 'feedback_linearization_smc',
+    # control law: one of ['cascade', 'feedback_linearization', 'feedback_linearization_smc',
     #   'full_state_smc', 'inverse_optimal', 'lqr', 'lyapunov_redesign', 'neutral',
     #   'optimal', 'optimal_smc', 'pole_placement', 'robust_optimal_tracking', 'smc']
     controller: lqr
@@ -45,16 +45,16 @@
       min_cos_pitch: 0.1
     reference:
       # depth reference: one of ['setpoint', 'constant', 'step', 'ramp', 'sine',
-      #   'waypoints']; setpoint = the depth_setpoint topic, the others are generated here
-      #   and published on it
+      #   'waypoints', 'feasible']; setpoint = the depth_setpoint topic, the others are
+      #   generated here and published on it
       type: setpoint
-      # constant depth; start depth of step and ramp; mean of the sine (m); with the sine
-      #   amplitude within the vehicle profile max_depth
+      # constant depth; start depth of step, ramp and feasible; mean of the sine (m); with
+      #   the sine amplitude within the vehicle profile max_depth
       depth: 0.0
-      # final depth of step and ramp (m); within the vehicle profile max_depth
+      # final depth of step, ramp and feasible (m); within the vehicle profile max_depth
       target_depth: 0.0
-      # time of the step, start of the ramp and of the waypoints (s since the first state
-      #   estimate)
+      # time of the step (also feasible), start of the ramp and of the waypoints (s since
+      #   the first state estimate)
       start_time: 0.0
       # ramp rate (m/s)
       rate: 0.1
@@ -68,6 +68,14 @@
       dwell: 10.0
       # rate limit of the waypoint transitions (m/s)
       max_rate: 0.2
+      # feasible: the path pitch (rad; 30 deg as MSS's REMUS 100 autopilot) that bounds the
+      #   depth rate to speed sin(max_pitch)
+      max_pitch: 0.5235987755982988
+      # feasible: surge speed (m/s) of that rate bound; 0 = the nominal profile's u
+      speed: 0.0
+      # feasible: peak depth acceleration (m/s^2); 0 = 0.5 x what the nominal profile's fin
+      #   holds at its angle limit (refused with an ideal actuator)
+      max_acceleration: 0.0
     pole_placement:
       # closed-loop poles of A - B F (1/s): 4 real numbers in [-1000, 0) (thesis 3.14);
       #   refused unless the computed A - B F is Hurwitz (fast poles are ill-conditioned:
@@ -183,3 +191,16 @@
       switching_gain: 1.0
       # boundary-layer width of sat(sigma/eps), in the units of sigma (m, S[0] = 1), > 0
       eps: 0.5
+    cascade:
+      # bound of the pitch reference (rad; 30 deg as the MSS REMUS 100 autopilot)
+      max_pitch: 0.5235987755982988
+      # pitch-loop pole (1/s): the closed loop has a pole at -pitch_bandwidth; refused
+      #   unless the designed loop is stable
+      pitch_bandwidth: 1.5
+      # the depth pole is at -pitch_bandwidth / time_scale_factor (the outer loop this many
+      #   times slower than the pitch loop)
+      time_scale_factor: 4.0
+      # pitch-rate reference bound as a fraction of the steady pitch rate the fin holds at
+      #   its angle limit (the rest is left for the unstable mode); no bound with an
+      #   unlimited fin
+      rate_authority: 0.5

@@ -15,8 +15,16 @@
     # stern-plane saturation |d| <= limit (rad); 0 = none as in the thesis; Prestero: 0.2374
     #   (13.6 deg)
     stern_plane_limit: 0.0
-    # first-order fin lag (s); 0 = none
+    # first-order fin lag (s); 0 = none; Fossen's REMUS 100: 0.1
     fin_time_constant: 0.0
+    # fin rate limit |d'| <= limit (rad/s), on the lag's step; 0 = none
+    fin_rate_limit: 0.0
+    # the fin the sim applies: ideal = stern_plane_limit, fin_time_constant and
+    #   fin_rate_limit as given (all 0: the thesis's ideal fin); profile = the vehicle
+    #   profile's actuator section (angle limit, rate limit, lag), refused for a profile
+    #   without one; with profile those three must stay 0 (a non-zero one is refused, at
+    #   start-up and at run time) [read-only]
+    actuator: ideal
     # amplitude (rad) of a uniform random input added to the command, redrawn each sensor
     #   period (thesis 4.5.2 uses 0.1)
     input_uncertainty: 0.0

@@ -4,6 +4,7 @@ its last plausible state, so nothing it reports is non-finite or out of bound)."
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -174,3 +175,18 @@ def test_no_command_sequence_makes_the_plant_report_an_implausible_state(
             assert not refused
         assert within(BOUNDS, plant.state)
         assert abs(plant.fin_angle) <= (limit or COMMAND_BOUND)
+
+
+def test_input_uncertainty_set_back_to_zero_leaves_no_bias(thesis_model: DivingPlaneModel
+                                                           ) -> None:
+    """Set at run time and back to 0 (as `ros2 param set` does), the input uncertainty stops:
+    the last draw must not stay on the fin as a constant bias. Found by the DDS fuzz (issue
+    9): a kept draw of 0.119 rad held the vehicle 0.85 m off its setpoint for good."""
+    plant = PlantSimulator(thesis_model, [0.0, 0.0, 0.0, 0.0], PlantConfig(seed=3))
+    plant.config = dataclasses.replace(plant.config, input_uncertainty=0.2)
+    for _ in range(5):
+        plant.advance(0.01, 0.05)
+    assert plant.disturbance != 0.0 and plant.fin_angle != 0.05
+    plant.config = dataclasses.replace(plant.config, input_uncertainty=0.0)
+    plant.advance(0.01, 0.05)
+    assert plant.disturbance == 0.0 and plant.fin_angle == 0.05

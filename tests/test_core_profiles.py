@@ -6,15 +6,19 @@ test_fuzz_profiles)."""
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 
-from auv_model.profiles import (COEFFICIENT_UNITS, HYDRODYNAMIC_COEFFICIENTS, MAX_COEFFICIENT,
-                                MAX_PROFILE_BYTES, MAX_PROFILE_DEPTH, MIN_EFFECTIVE_INERTIA,
-                                PROFILE_DIR_ENV, ProfileError, VehicleProfile, load_profile)
+from auv_model.actuator import IDEAL_ACTUATOR, ActuatorSpec
+from auv_model.model import DivingPlaneModel
+from auv_model.profiles import (ACTUATOR_UNITS, COEFFICIENT_UNITS, HYDRODYNAMIC_COEFFICIENTS,
+                                MAX_COEFFICIENT, MAX_PROFILE_BYTES, MAX_PROFILE_DEPTH,
+                                MIN_EFFECTIVE_INERTIA, PROFILE_DIR_ENV, ProfileError,
+                                VehicleProfile, load_profile)
 
 SHIPPED = ('remus_thesis', 'remus_min_phase')
 
@@ -246,3 +250,100 @@ def test_a_directory_is_not_a_profile(tmp_path: Path) -> None:
     (tmp_path / 'dir.yaml').mkdir()
     with pytest.raises(ProfileError, match='is not a regular file'):
         load_profile(str(tmp_path / 'dir.yaml'))
+
+
+# --- the stern-plane actuator section (issue 10) ---------------------------------------------
+
+REMUS_100_FIN = ActuatorSpec(angle_limit=0.2374, rate_limit=0.5, time_constant=0.1)
+
+
+def _actuator_document(**overrides: Any) -> dict[str, Any]:
+    """The valid test document with an actuator section (REMUS 100 values unless overridden;
+    None drops a field)."""
+    values = {'angle_limit': 0.2374, 'rate_limit': 0.5, 'time_constant': 0.1, **overrides}
+    document = _document()
+    document['actuator'] = {k: {'value': v, 'unit': ACTUATOR_UNITS[k]}
+                            for k, v in values.items() if v is not None}
+    return document
+
+
+@pytest.mark.parametrize('name', SHIPPED)
+def test_shipped_profiles_carry_the_remus_100_fin(name: str) -> None:
+    profile = load_profile(name)
+    assert profile.actuator == REMUS_100_FIN
+    assert DivingPlaneModel.from_profile(profile).actuator == REMUS_100_FIN
+    assert profile.scaled({'Zw': 1.2, 'Muud': 0.5}).actuator == REMUS_100_FIN
+
+
+def test_a_profile_without_an_actuator_has_the_ideal_one(tmp_path: Path) -> None:
+    profile = load_profile(str(_write(tmp_path, _document())))
+    assert profile.actuator is IDEAL_ACTUATOR and profile.actuator.ideal
+    assert DivingPlaneModel.from_profile(profile).actuator.ideal
+
+
+def test_an_actuator_section_loads_with_its_bounds(tmp_path: Path) -> None:
+    profile = load_profile(str(_write(tmp_path, _actuator_document(
+        angle_limit=math.pi / 2, rate_limit=1e-9, time_constant=0))))
+    assert profile.actuator == ActuatorSpec(math.pi / 2, 1e-9, 0.0)
+    assert isinstance(profile.actuator.time_constant, float)
+
+
+def _set_actuator(key: str, field: str, value: Any):
+    def change(doc: dict[str, Any]) -> None:
+        doc['actuator'][key][field] = value
+    return change
+
+
+def _with_actuator(change):
+    def both(doc: dict[str, Any]) -> None:
+        doc.update(_actuator_document())
+        change(doc)
+    return both
+
+
+@pytest.mark.parametrize('change, message', [
+    pytest.param(lambda d: d['actuator'].update(slew={'value': 1, 'unit': 's'}),
+                 "unknown actuator key 'slew'", id='unknown-field'),
+    pytest.param(lambda d: d['actuator'].pop('rate_limit'), "missing actuator key 'rate_limit'",
+                 id='missing-field'),
+    pytest.param(_set_actuator('angle_limit', 'unit', 'deg'),
+                 "actuator key 'angle_limit' has unit 'deg'; expected 'rad'", id='wrong-unit'),
+    pytest.param(_set_actuator('time_constant', 'unit', 'ms'),
+                 "actuator key 'time_constant' has unit 'ms'; expected 's'", id='wrong-unit-tc'),
+    pytest.param(_set_actuator('rate_limit', 'value', float('inf')),
+                 "actuator key 'rate_limit' has non-numeric or non-finite", id='infinite-rate'),
+    pytest.param(_set_actuator('angle_limit', 'value', float('nan')),
+                 "actuator key 'angle_limit' has non-numeric or non-finite", id='nan-angle'),
+    pytest.param(_set_actuator('time_constant', 'value', '0.1'),
+                 "actuator key 'time_constant' has non-numeric", id='string-value'),
+    pytest.param(_set_actuator('rate_limit', 'value', True),
+                 "actuator key 'rate_limit' has non-numeric", id='bool-value'),
+    pytest.param(_set_actuator('angle_limit', 'value', 10 ** 400),
+                 "actuator key 'angle_limit' has non-numeric", id='integer-beyond-a-float'),
+    pytest.param(_set_actuator('angle_limit', 'value', 0.0),
+                 "actuator key 'angle_limit' = 0 rad: must be in (0, pi/2]", id='zero-angle'),
+    pytest.param(_set_actuator('angle_limit', 'value', -0.2374),
+                 "actuator key 'angle_limit' = -0.2374 rad: must be in (0, pi/2]",
+                 id='negative-angle'),
+    pytest.param(_set_actuator('angle_limit', 'value', math.pi / 2 + 1e-9),
+                 "actuator key 'angle_limit' = 1.5708 rad: must be in (0, pi/2]",
+                 id='angle-beyond-90-deg'),
+    pytest.param(_set_actuator('rate_limit', 'value', 0),
+                 "actuator key 'rate_limit' = 0 rad/s: must be > 0 rad/s", id='zero-rate'),
+    pytest.param(_set_actuator('time_constant', 'value', -0.1),
+                 "actuator key 'time_constant' = -0.1 s: must be >= 0 s",
+                 id='negative-time-constant'),
+    pytest.param(lambda d: d['actuator'].update(rate_limit=0.5),
+                 "actuator key 'rate_limit' must be {value: <number>, unit: 'rad/s'}",
+                 id='bare-number'),
+    pytest.param(lambda d: d['actuator']['angle_limit'].update(note='x'),
+                 "actuator key 'angle_limit' must be {value", id='extra-entry'),
+    pytest.param(lambda d: d.update(actuator=[0.2374, 0.5, 0.1]),
+                 'key actuator must be a mapping', id='not-a-mapping'),
+    pytest.param(lambda d: d.update(actuator=None), 'key actuator must be a mapping',
+                 id='null-section'),
+])
+def test_a_bad_actuator_section_names_the_key(tmp_path: Path, change, message: str) -> None:
+    with pytest.raises(ProfileError) as info:
+        load_profile(str(_write(tmp_path, _mutated(_with_actuator(change)))))
+    assert message in str(info.value), str(info.value)

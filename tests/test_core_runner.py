@@ -396,6 +396,123 @@ def test_a_gap_reinitialises_without_waiting_for_a_command(lockstep: bool) -> No
     assert runner.counters['reinitialised_after_gap'] == 1
 
 
+@pytest.mark.parametrize('imu_first', [False, True])
+@pytest.mark.parametrize('name', sorted(OBSERVERS))
+def test_a_reinitialised_observer_starts_from_the_measured_pitch_and_pitch_rate(
+        name: str, imu_first: bool) -> None:
+    """After a gap the observer starts from the depth and the imu of the sample after it,
+    whichever of the two arrives first (an observer without imu waits for that imu, so the
+    start does not depend on the order), with heave velocity 0 (not measured)."""
+    runner = runner_for(name, lockstep=False)
+    runner.on_depth(0, 1.0, 0, False)
+    runner.on_imu(0, 0.02, 0.01, 0, False)
+    after = MAX_GAP_NS + PERIOD_NS
+    if imu_first:
+        assert runner.on_imu(after, 0.1, 0.05, after, False).estimates == []
+        outcome = runner.on_depth(after, 3.0, after, False)
+    else:
+        assert runner.on_depth(after, 3.0, after, False).estimates == []   # waits for the imu
+        outcome = runner.on_imu(after, 0.1, 0.05, after, False)
+    assert outcome.notices == ('reinitialised_after_gap',)
+    (stamp, estimate), = outcome.estimates
+    assert stamp == after
+    np.testing.assert_allclose(estimate[[0, 1, 3]], [3.0, 0.1, 0.05], rtol=0, atol=1e-12)
+    # hgo_reduced reconstructs w from its depth rate (0 at the start) and the pitch.
+    assert abs(estimate[2]) < (1e-3 if OBSERVERS[name].uses_imu else 1e-12)
+
+
+@pytest.mark.parametrize('recent', [True, False])
+@pytest.mark.parametrize('name', ['luenberger', 'hgo_full'])
+def test_a_reinitialisation_without_its_own_imu_takes_the_newest_recent_one(
+        name: str, recent: bool) -> None:
+    """The sample after a gap lacks its imu and the next depth arrives: the observer starts
+    from the newest imu reading at most 1 s older than that sample (not from one older, nor
+    from one newer than the sample), and from pitch and pitch rate 0 when there is none."""
+    second = 10 ** 9
+    runner = runner_for(name, lockstep=False)
+    runner.on_depth(0, 1.0, 0, False)
+    runner.on_imu(0, 0.02, 0.01, 0, False)
+    runner.on_imu(second // 2, 0.3, 0.2, second // 2, False)     # 1.5 s before the sample
+    if recent:
+        runner.on_imu(3 * second // 2, 0.1, 0.05, 3 * second // 2, False)
+    now = 2 * second + 5 * PERIOD_NS
+    runner.on_imu(now, 0.4, 0.3, now, False)                      # newer than the sample
+    assert runner.on_depth(2 * second, 3.0, now, False).estimates == []
+    outcome = runner.on_depth(2 * second + PERIOD_NS, 3.0, now, False)
+    assert outcome.notices == ('reinitialised_after_gap',)
+    assert [s for s, _ in outcome.estimates] == [2 * second, 2 * second + PERIOD_NS]
+    start = [3.0, 0.1, 0.0, 0.05] if recent else [3.0, 0.0, 0.0, 0.0]
+    np.testing.assert_allclose(outcome.estimates[0][1], start, rtol=0, atol=1e-12)
+
+
+def test_a_new_timeline_starts_from_its_own_imu() -> None:
+    """A restarted lockstep sim: the sample at t = 0 waits for its own imu (the old
+    timeline's, stamped 3 s and later, is never a start)."""
+    runner = runner_for('luenberger')
+    offset = 3 * 10 ** 9
+    for stamp, depth, pitch, rate, command in samples()[:5]:
+        runner.on_depth(stamp + offset, depth, stamp + offset, True)
+        runner.on_imu(stamp + offset, pitch + 0.1, rate, stamp + offset, True)
+        runner.on_command(stamp + offset, STERN, [command], stamp + offset, True)
+    outcome = runner.on_depth(0, 2.0, 0, True)
+    assert (outcome.notices, outcome.estimates) == (('time_jumped_back',), [])
+    (stamp, estimate), = runner.on_imu(0, 0.1, 0.05, 0, True).estimates
+    assert stamp == 0
+    np.testing.assert_array_equal(estimate, [2.0, 0.1, 0.0, 0.05])
+    # Its imu lost: the next depth (after the sim's lockstep timeout) starts it from 0.
+    runner = runner_for('luenberger')
+    runner.on_depth(offset, 1.0, offset, True)
+    runner.on_imu(offset, 0.3, 0.2, offset, True)
+    assert runner.on_depth(0, 2.0, 0, True).estimates == []
+    (stamp, estimate), = runner.on_depth(PERIOD_NS, 2.0, PERIOD_NS, True).estimates
+    assert stamp == 0                                    # 10 ms waits for its command
+    np.testing.assert_array_equal(estimate, [2.0, 0.0, 0.0, 0.0])
+
+
+def test_after_a_diverged_estimate_the_observer_restarts_from_the_imu() -> None:
+    scripted = ScriptedObserver([[1.1, 0.0, 0.0, 0.0], [150.0, 0.0, 0.0, 0.0]])
+    runner = EstimatorRunner(scripted, BOUNDS)
+    for k in range(2):
+        stamp = k * PERIOD_NS
+        runner.on_depth(stamp, 1.0 + k, stamp, True)
+        runner.on_imu(stamp, 0.01, 0.02, stamp, True)
+        runner.on_command(stamp, STERN, [0.0], stamp, True)
+    outcome = runner.on_depth(2 * PERIOD_NS, 3.0, 2 * PERIOD_NS, True)
+    assert (outcome.notices, outcome.estimates) == (('estimate_implausible',), [])
+    assert runner.on_depth(3 * PERIOD_NS, 4.0, 3 * PERIOD_NS, True).estimates == []
+    (stamp, estimate), = runner.on_imu(3 * PERIOD_NS, 0.2, -0.1, 3 * PERIOD_NS,
+                                       True).estimates
+    assert stamp == 3 * PERIOD_NS
+    np.testing.assert_array_equal(estimate, [4.0, 0.2, 0.0, -0.1])
+    assert scripted.calls == ['reset', 'update', 'update', 'reset']
+
+
+@pytest.mark.parametrize('name', ['luenberger', 'hgo_full'])
+def test_without_gaps_the_imu_changes_nothing_for_an_observer_without_imu(name: str) -> None:
+    """The re-initialisation rule never acts in a run without gaps: its estimates are bit for
+    bit those of the same run without any imu message (from the measurement and from an
+    initial estimate)."""
+    for start in (None, initial_estimate(False, START)):
+        published = []
+        for with_imu in (True, False):
+            runner = EstimatorRunner(observer(name), BOUNDS, start)
+            estimates = {}
+            data = samples()
+            for k, (stamp, depth, pitch, rate, _) in enumerate(data):
+                if k:
+                    runner.on_command(data[k - 1][0], STERN, [data[k - 1][4]], stamp, True)
+                outcomes = [runner.on_depth(stamp, depth, stamp, True)]
+                if with_imu:
+                    outcomes.append(runner.on_imu(stamp, pitch, rate, stamp, True))
+                for outcome in outcomes:
+                    for s, estimate in outcome.estimates:
+                        estimates.setdefault(s, estimate.tolist())
+            assert sorted(estimates) == [k * PERIOD_NS for k in range(STEPS)]
+            assert runner.events() == {}
+            published.append(estimates)
+        assert published[0] == published[1]
+
+
 def test_an_implausible_estimate_is_never_returned_and_the_next_sample_reinitialises() -> None:
     scripted = ScriptedObserver([[1.1, 0.0, 0.0, 0.0], [150.0, 0.0, 0.0, 0.0],
                                  [1.2, math.nan, 0.0, 0.0], FloatingPointError('overflow'),
@@ -439,3 +556,48 @@ def test_observer_none_is_refused_while_someone_listens() -> None:
         'remap the controller to ground_truth first')
     assert 'while auv_controller, auv_monitor subscribe to it' in \
         observer_none_refusal(['auv_monitor', 'auv_controller'])
+
+
+@pytest.mark.parametrize('new_observer', ['luenberger', 'hgo_full', 'hgo_reduced'])
+def test_a_switch_is_bumpless_in_the_unmeasured_states(new_observer: str) -> None:
+    """A switch (here after 40 samples of luenberger, its heave estimate well away from 0)
+    starts the new observer from the current estimate, with depth and, when the imu is there,
+    pitch and pitch rate from the newest sample: a gain change does not zero the heave
+    estimate (the fuzz of issue 9 lost the vehicle to such kicks, once per gain change)."""
+    runner = runner_for('luenberger', START)
+    data = samples()
+    for stamp, depth, pitch, rate, command in data[:40]:
+        runner.on_depth(stamp, depth, stamp, True)
+        runner.on_imu(stamp, pitch, rate, stamp, True)
+        runner.on_command(stamp, STERN, [command], stamp, True)
+    stamp, before = runner.latest()
+    assert abs(before[2]) > 1e-2                   # a heave estimate a reset to 0 would lose
+    runner.replace_observer(observer(new_observer))
+    same_stamp, after = runner.latest()
+    _, depth, pitch, rate, _ = data[39]
+    assert same_stamp == stamp
+    np.testing.assert_allclose(after[[0, 1, 3]], [depth, pitch, rate], atol=1e-12)
+    if new_observer != 'hgo_reduced':             # hgo_reduced keeps w in its coordinates
+        assert after[2] == pytest.approx(before[2], abs=1e-12)
+    else:
+        assert after[2] == pytest.approx(before[2], rel=1e-6)
+
+
+def test_a_switch_that_waits_for_the_imu_carries_the_estimate_to_the_next_sample() -> None:
+    """hgo_reduced switched to before the newest sample's imu came, and that imu never
+    coming: it starts at the next sample, from the carried heave estimate, not from 0."""
+    runner = runner_for('luenberger', START)
+    data = samples()
+    for stamp, depth, pitch, rate, command in data[:40]:
+        runner.on_depth(stamp, depth, stamp, True)
+        if stamp != data[39][0]:
+            runner.on_imu(stamp, pitch, rate, stamp, True)
+        runner.on_command(stamp, STERN, [command], stamp, True)
+    _, before = runner.latest()
+    assert abs(before[2]) > 1e-2
+    runner.replace_observer(observer('hgo_reduced'))
+    stamp, depth, pitch, rate, _ = data[40]
+    runner.on_depth(stamp, depth, stamp, True)
+    (_, after), = runner.on_imu(stamp, pitch, rate, stamp, True).estimates
+    np.testing.assert_allclose(after[[0, 1, 3]], [depth, pitch, rate], atol=1e-12)
+    assert after[2] == pytest.approx(before[2], rel=1e-6)

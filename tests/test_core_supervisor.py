@@ -6,6 +6,7 @@ remus_thesis model. Times are stamps and clock readings in ns, passed in."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -20,7 +21,9 @@ from auv_controller_node.supervisor import (FRESH_SAMPLES, TIMELINE_RESTART_NS,
                                             depth_refusal, reference_refusal)
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.plausibility import future_tolerance_ns, plausible_range
-from auv_model.reference import Reference, ReferenceSpec
+from auv_model.actuator import IDEAL_ACTUATOR
+from auv_model.reference import (ACCELERATION_SHARE, Reference, ReferenceSpec,
+                                 fin_depth_acceleration)
 
 PROFILE = load_profile('remus_thesis')
 MODEL = DivingPlaneModel.from_profile(PROFILE)
@@ -636,6 +639,135 @@ def test_waypoints_are_bounded_in_value_and_count():
         spec.validate([0.0, 1e6], 'reference.waypoints')
 
 
+# --- the feasible reference (issue 10) -----------------------------------------------------
+FEASIBLE = ReferenceSpec(kind='feasible', depth=0.0, target_depth=10.0, start_time=2.0)
+
+
+def sampled(spec: ReferenceSpec, until: float, dt: float = 1e-3):
+    times = np.arange(0.0, until, dt)
+    refs = [spec.at(float(t)) for t in times]
+    return (times, np.array([r.depth for r in refs]), np.array([r.rate for r in refs]),
+            np.array([r.acceleration for r in refs]))
+
+
+def test_feasible_takes_speed_and_acceleration_from_the_vehicle():
+    spec = FEASIBLE.for_model(MODEL)
+    assert spec.speed == MODEL.u and spec.max_pitch == pytest.approx(math.radians(30.0))
+    assert spec.max_depth_rate == pytest.approx(MODEL.u * 0.5)            # u sin 30 deg
+    assert spec.max_acceleration == pytest.approx(
+        ACCELERATION_SHARE * fin_depth_acceleration(MODEL))
+    # fin_depth_acceleration: with the fin held at its limit in the steady pitching motion
+    # of rows 3-4 (w' = q' = 0), the depth acceleration of row 1 at zero pitch is u |q|.
+    limit = MODEL.actuator.angle_limit
+    assert 0.0 < limit < math.inf
+    block = np.array([[MODEL.A31, MODEL.A32], [MODEL.A41, MODEL.A42]])
+    w, q = np.linalg.solve(block, -limit * np.array([MODEL.B31, MODEL.B41]))
+    x = np.array([0.0, 0.0, w, q])
+    np.testing.assert_allclose(MODEL.f(x, limit)[2:], 0.0, atol=1e-12)
+    h = 1e-6
+    depth_acceleration = (MODEL.f(x + h * MODEL.f(x, limit), limit)[0]
+                          - MODEL.f(x, limit)[0]) / h
+    assert abs(depth_acceleration) == pytest.approx(fin_depth_acceleration(MODEL), rel=1e-4)
+    # Explicit values are kept; other kinds are unchanged.
+    explicit = dataclasses.replace(FEASIBLE, speed=1.5, max_acceleration=0.3)
+    assert explicit.for_model(MODEL) == explicit
+    assert ReferenceSpec(kind='step', target_depth=3.0).for_model(MODEL) == ReferenceSpec(
+        kind='step', target_depth=3.0)
+
+
+@pytest.mark.parametrize('target, acceleration', [
+    (10.0, 0.0), (-10.0, 0.0), (1.0, 0.0), (0.2, 0.0), (10.0, 0.5), (5.0, 2.0)])
+def test_feasible_bounds_rate_and_acceleration_and_reaches_the_target(target, acceleration):
+    spec = dataclasses.replace(FEASIBLE, target_depth=target,
+                               max_acceleration=acceleration).for_model(MODEL)
+    rate_bound, acc_bound = spec.max_depth_rate, spec.max_acceleration
+    times, depth, rate, acc = sampled(spec, 2.0 + 80.0)
+    assert np.all(np.abs(rate) <= rate_bound * (1.0 + 1e-12))
+    assert np.all(np.abs(acc) <= acc_bound * (1.0 + 1e-12))
+    assert np.all(depth[times < 2.0] == 0.0)
+    # Monotone towards the target, never beyond it, then held there exactly.
+    assert np.all(np.diff(depth) * math.copysign(1.0, target) >= 0.0)
+    assert np.all(np.abs(depth) <= abs(target))
+    held = (depth == target) & (rate == 0.0) & (acc == 0.0)
+    arrived = times[np.argmax(held)]
+    assert held[-1] and np.all(held[times >= arrived])
+    # No step can be faster than at the top rate throughout.
+    assert arrived - 2.0 >= abs(target) / rate_bound
+    # The bounds are reached where the step is long enough (not loose bounds).
+    top = min(rate_bound, math.sqrt(0.5 * acc_bound * abs(target)))
+    assert np.max(np.abs(rate)) == pytest.approx(top, rel=1e-4)
+    assert np.max(np.abs(acc)) == pytest.approx(acc_bound, rel=1e-4)
+
+
+def test_a_10_m_feasible_step_takes_at_least_10_over_u_sin_30():
+    minimum = 10.0 / (MODEL.u * math.sin(math.radians(30.0)))
+    for acceleration in (0.0, 1.0, 100.0):
+        spec = dataclasses.replace(FEASIBLE, max_acceleration=acceleration).for_model(MODEL)
+        assert spec.at(2.0 + minimum - 1e-6).depth < 10.0
+    # With a large acceleration it approaches that bound: D / V + 2 V / A.
+    fast = dataclasses.replace(FEASIBLE, max_acceleration=100.0).for_model(MODEL)
+    assert fast.at(2.0 + minimum + 2.0 * 1.0 / 100.0).depth == 10.0
+
+
+@pytest.mark.parametrize('target', [10.0, -3.0, 0.5])
+def test_feasible_depth_rate_and_acceleration_are_continuous(target):
+    spec = dataclasses.replace(FEASIBLE, target_depth=target).for_model(MODEL)
+    dt = 1e-3
+    times, depth, rate, acc = sampled(spec, 60.0, dt)
+    v, a = spec.max_depth_rate, spec.max_acceleration
+    pulse = 2.0 * min(v, math.sqrt(0.5 * a * abs(target))) / a
+    jerk = a * math.pi / pulse
+    # Lipschitz steps everywhere, including the start, the ends of the pulses and the arrival.
+    assert np.max(np.abs(np.diff(depth))) <= v * dt * (1.0 + 1e-9)
+    assert np.max(np.abs(np.diff(rate))) <= a * dt * (1.0 + 1e-9)
+    assert np.max(np.abs(np.diff(acc))) <= jerk * dt * (1.0 + 1e-9)
+    # And they are each other's derivatives (central differences).
+    np.testing.assert_allclose((depth[2:] - depth[:-2]) / (2 * dt), rate[1:-1],
+                               atol=1e-3 * a * dt + 1e-9)
+    np.testing.assert_allclose((rate[2:] - rate[:-2]) / (2 * dt), acc[1:-1],
+                               atol=2.0 * jerk * dt)
+
+
+def test_bad_feasible_parameters_are_refused_with_the_reason():
+    for kwargs, reason in (
+            ({'max_pitch': 0.0}, r'reference.max_pitch = 0 rad: must be in \(0, pi/2\)'),
+            ({'max_pitch': math.pi / 2}, 'reference.max_pitch = 1.5708 rad'),
+            ({'speed': -1.0}, 'reference.speed and reference.max_acceleration must be >= 0'),
+            ({'max_acceleration': -0.1}, 'must be >= 0'),
+            ({'max_acceleration': math.inf}, 'must be finite')):
+        with pytest.raises(ValueError, match=reason):
+            dataclasses.replace(FEASIBLE, **kwargs)
+    ideal = dataclasses.replace(MODEL, actuator=IDEAL_ACTUATOR)
+    with pytest.raises(ValueError, match='the vehicle\'s actuator has none'):
+        FEASIBLE.for_model(ideal)
+    assert dataclasses.replace(FEASIBLE, max_acceleration=0.2).for_model(ideal).speed == MODEL.u
+    with pytest.raises(ValueError, match='resolve it with ReferenceSpec.for_model'):
+        FEASIBLE.at(3.0)
+    # The parameter ranges refuse them before the spec is built.
+    specs = {s.name: s for s in REFERENCE_PARAMETERS}
+    assert {'max_pitch', 'speed', 'max_acceleration'} <= set(specs)
+    for name, value in (('max_pitch', 1.6), ('max_pitch', 0.0), ('speed', -1.0),
+                        ('max_acceleration', -1.0)):
+        with pytest.raises(ValueError, match=f'reference.{name}'):
+            specs[name].validate(value, f'reference.{name}')
+    # The declared defaults are the spec's and resolve on the model.
+    defaults = {name: spec.default for name, spec in specs.items()}
+    defaults['kind'] = 'feasible'
+    del defaults['type']
+    defaults['waypoints'] = tuple(defaults['waypoints'])
+    assert ReferenceSpec(**defaults).for_model(MODEL).max_acceleration > 0.0
+
+
+def test_the_supervisor_publishes_the_feasible_reference():
+    spec = FEASIBLE.for_model(MODEL)
+    sup = supervisor(law='lqr', reference=spec)
+    sup.on_state(X, T0, T0)
+    later = T0 + 500 * PERIOD_NS                          # 5 s: accelerating
+    decision = sup.on_state(X, later, later)
+    assert decision.reference == ReferenceSample(later, spec.at(5.0).depth)
+    assert 0.0 < decision.reference.depth < 10.0
+
+
 # --- rate limits --------------------------------------------------------------------------
 def test_a_rate_limit_lets_one_event_out_per_interval_and_counts_the_others():
     limit = RateLimit(1000)
@@ -689,3 +821,19 @@ def test_the_status_says_which_law_runs_and_why():
     sup.on_state((math.nan, 0.0, 0.0, 0.0), T0, T0)
     assert sup.status().values['rejected_inputs'] == {'state_not_finite': 1}
     assert status.values['rejected_inputs'] == {}         # a snapshot, not a live view
+
+
+def test_own_generated_references_queued_before_the_switch_back_are_not_setpoints():
+    """reference.type sine, then setpoint again at T0 + 1 s: a sine value this node published
+    at T0 + 0.99 s and read after the switch is refused; the next setpoint is taken."""
+    sup = supervisor(reference=ReferenceSpec(kind='sine'))
+    assert sup.on_setpoint(0.7, T0, T0) == Decision() and sup.depth_reference == 0.0
+    switch = T0 + 10 ** 9
+    sup.configure(make_law('lqr', MODEL), Envelope(), ReferenceSpec(), switch)
+    (event,) = sup.on_setpoint(0.7, switch - 10 ** 7, switch).events
+    assert event.kind is EventKind.SETPOINT_REJECTED and 'before reference.type' in event.text
+    assert sup.depth_reference == 0.0
+    assert sup.on_setpoint(0.4, switch, switch).events == () and sup.depth_reference == 0.4
+    # A configure that keeps the setpoint input does not move the boundary.
+    sup.configure(make_law('lqr', MODEL), Envelope(), ReferenceSpec(), switch + 10 ** 9)
+    assert sup.on_setpoint(0.3, switch + 10 ** 8, switch + 10 ** 9).events == ()

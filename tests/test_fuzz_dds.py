@@ -5,13 +5,15 @@ process sending 10^4 adversarial messages over every input topic and 2000 parame
 over the three nodes, once the loop has settled from its 1 m start. Then: no node exited, no
 traceback in any log, nothing non-finite or implausible (auv_model.plausibility bounds of the
 profile) on ground_truth or stern_plane, no invalid parameter accepted, every request
-answered, and the loop still runs afterwards (the controller answers new samples).
+answered, and the loop converges afterwards: the controller answers samples taken after the
+fuzz and the depth settles within DEPTH_TOLERANCE of its setpoint again.
 
-Not asserted, because it does not hold on this 2-core machine (docs/bad_input.md, section 7):
-that the depth converges again after the fuzz. With normal scheduling the fuzzer's own load
-starved the real-time loop and the vehicle was lost (3 of 3 runs; messages alone and
-parameters alone too). With the nodes under SCHED_FIFO it was not lost, but it did not settle
-within 5 cm in 134 s (last |z| 0.065 m), and FIFO nodes starve the other pytest worker.
+The convergence assertion was once left out, because the vehicle was lost or stayed off
+after the fuzz. Two bugs, not the load, were the cause (docs/bad_input.md, section 7): every
+accepted observer gain change re-initialised the estimate with pitch, heave and pitch rate 0,
+a kick to the controller each time (now a bumpless switch, EstimatorRunner.replace_observer),
+and an input uncertainty set back to 0 kept its last draw as a constant fin bias for good
+(0.85 m off; PlantSimulator.advance).
 
 Real time, not lockstep: the threat is a second node on a live vehicle's domain, whose
 messages race the real samples; in lockstep the fuzzer would not be a participant either (it
@@ -42,7 +44,7 @@ PARAMETER_SETS = 2_000
 RATE = 400.0                 # messages/s: 10^4 in 25 s
 SETTLE_TIMEOUT = 60.0        # s of wall time for the loop to settle before the fuzz
 FUZZ_TIMEOUT = 120.0         # s for the fuzzer to finish
-CONVERGE_TIMEOUT = 40.0      # s after the fuzzer for commands answering new samples
+CONVERGE_TIMEOUT = 90.0      # s after the fuzzer to settle again (measured: within 5 s)
 LOOP_RUNS_NS = 1_000_000_000     # answered samples at least this long after the fuzz ended
 # Converged: |depth - 0| below DEPTH_TOLERANCE on every ground_truth sample of the last
 # WINDOW s. Measured without a fuzzer on the 2-core VM at a load of 18 (eight other test
@@ -95,10 +97,12 @@ def test_adversarial_messages_and_parameters_neither_crash_nor_steer_the_loop(tm
         finally:
             fuzzer.stop()
         fuzz_end_ns = monitor.truth.newest_ns
-        # The loop still runs: the controller answers samples taken after the fuzz.
+        # The loop runs and converges again: the controller answers samples taken after the
+        # fuzz, and the depth settles on samples taken after it.
         running = fuzzed and run.wait(
-            lambda: monitor.command.newest_ns > fuzz_end_ns + LOOP_RUNS_NS,
-            CONVERGE_TIMEOUT, 'commands answering samples after the fuzz')
+            lambda: monitor.command.newest_ns > fuzz_end_ns + LOOP_RUNS_NS
+            and depth_settled(monitor.truth, fuzz_end_ns),
+            CONVERGE_TIMEOUT, 'the loop to settle again after the fuzz')
     logs = {p.name: p.output() for p in run.outcome.processes}
     fuzz_log = fuzzer.output()
     # No node exited (run.wait fails on the first that does) and none logged a traceback.

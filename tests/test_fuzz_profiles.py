@@ -16,8 +16,10 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from auv_model.profiles import (COEFFICIENT_UNITS, MAX_COEFFICIENT, MIN_EFFECTIVE_INERTIA,
-                                ProfileError, VehicleProfile, load_profile, parse_profile)
+from auv_model.actuator import ActuatorSpec
+from auv_model.profiles import (ACTUATOR_UNITS, COEFFICIENT_UNITS, MAX_COEFFICIENT,
+                                MIN_EFFECTIVE_INERTIA, ProfileError, VehicleProfile,
+                                load_profile, parse_profile)
 
 VALID = yaml.safe_load((Path(__file__).resolve().parent.parent / 'config' / 'vehicles'
                         / 'remus_thesis.yaml').read_text())
@@ -28,9 +30,11 @@ SCALARS = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([0.0, -0.0, 1e-300, 1e300, -1e300, 1e12, 1e13, MIN_EFFECTIVE_INERTIA]),
     st.text(max_size=40),
-    st.sampled_from(['kg', 'm', 'N/rad', 'value', 'unit', 'coefficients', '.nan']))
+    st.sampled_from(['kg', 'm', 'N/rad', 'value', 'unit', 'coefficients', '.nan',
+                     *ACTUATOR_UNITS.values()]))
 KEYS = st.one_of(st.sampled_from(['profile', 'description', 'coefficients', 'max_depth',
-                                  'value', 'unit', *COEFFICIENT_UNITS]),
+                                  'actuator', 'value', 'unit', *COEFFICIENT_UNITS,
+                                  *ACTUATOR_UNITS]),
                  st.text(max_size=12), st.integers(), st.booleans(), st.none())
 DOCUMENTS = st.recursive(
     SCALARS, lambda children: st.one_of(st.lists(children, max_size=5),
@@ -48,6 +52,12 @@ def check(result: VehicleProfile) -> None:
     assert values['m'] - values['Zwdot'] >= MIN_EFFECTIVE_INERTIA
     assert values['Iy'] - values['Mqdot'] >= MIN_EFFECTIVE_INERTIA
     assert 0.0 < result.max_depth < 12_000.0
+    actuator = result.actuator
+    assert isinstance(actuator, ActuatorSpec)
+    if not actuator.ideal:                    # a stated actuator section
+        assert 0.0 < actuator.angle_limit <= math.pi / 2
+        assert 0.0 < actuator.rate_limit < math.inf
+        assert 0.0 <= actuator.time_constant < math.inf
 
 
 def outcome(load, source) -> VehicleProfile | None:
@@ -95,11 +105,13 @@ def test_random_bytes_are_a_profile_error(profile_file: Path, content: bytes):
 
 
 def _paths(document: dict) -> list[tuple]:
-    """Every key path of the valid document: top keys, coefficients, value and unit entries."""
+    """Every key path of the valid document: top keys, coefficients and actuator fields, their
+    value and unit entries."""
     paths: list[tuple] = [(key,) for key in document]
-    paths += [('coefficients', key) for key in document['coefficients']]
-    paths += [('coefficients', key, field) for key in document['coefficients']
-              for field in ('value', 'unit')]
+    for section in ('coefficients', 'actuator'):
+        paths += [(section, key) for key in document[section]]
+        paths += [(section, key, field) for key in document[section]
+                  for field in ('value', 'unit')]
     paths += [('max_depth', 'value'), ('max_depth', 'unit')]
     return paths
 

@@ -65,10 +65,13 @@ def test_observer_parameters_are_validated_and_switching_reinitialises():
     error = np.abs(estimates[:, 0] - truth[:, 0])
     before, after = stamps <= last_old, stamps > last_old
     # Started at x_hat = 0 with a 1 m depth error and slow poles, the old observer was still far
-    # off (measured: 0.80 m at the switch, 2.6e-5 m one sample after); the
-    # rebuilt one restarted from the newest depth measurement.
+    # off (measured: 0.80 m at the switch). The rebuilt one started from the newest depth
+    # measurement and the old estimate of the unmeasured states (bumpless: luenberger
+    # measures only depth), so one sample later its depth error is 4.7e-3 m (measured; 2.6e-5
+    # m when a switch zeroed pitch, heave and pitch rate, near their true values 0.2 s after
+    # the start, but not during a manoeuvre: tests/test_core_runner.py).
     assert error[before][-1] > 0.2
-    assert error[after][0] < 1e-3
+    assert error[after][0] < 1e-2
 
 
 def test_callbacks_republish_duplicates_and_log_rejected_inputs(capfd):

@@ -30,6 +30,7 @@ IMPORTS = {
     'yaml': ('PyYAML', 'python3-yaml'),
     'matplotlib': ('matplotlib', 'python3-matplotlib'),
     'mcap': ('mcap', PIP),
+    'casadi': ('casadi', PIP),
     'rclpy': ('ros-rclpy', 'rclpy'),
     'ament_index_python': ('ros-ament-index-python', 'ament_index_python'),
     'builtin_interfaces': ('ros-builtin-interfaces', 'builtin_interfaces'),

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Mapping
 
 from auv_controller_node.laws.base import ControlLaw, LawConfigError
+from auv_controller_node.laws.cascade import CascadeLaw
 from auv_controller_node.laws.feedback_linearization import FeedbackLinearizationLaw
 from auv_controller_node.laws.feedback_linearization_smc import FeedbackLinearizationSmcLaw
 from auv_controller_node.laws.full_state_smc import FullStateSmcLaw
@@ -34,6 +35,7 @@ LAWS: dict[str, type[ControlLaw]] = {
     InverseOptimalLaw.name: InverseOptimalLaw,
     RobustOptimalTrackingLaw.name: RobustOptimalTrackingLaw,
     FullStateSmcLaw.name: FullStateSmcLaw,
+    CascadeLaw.name: CascadeLaw,
 }
 
 

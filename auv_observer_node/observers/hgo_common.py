@@ -49,7 +49,11 @@ from auv_observer_node.observers.base import ObserverConfigError, StateObserver
 
 PREDICTION_STEP = 0.001          # s, largest RK4 step of the model prediction
 _GAIN_KEY = 1e-6                 # s, gains are designed for dt rounded to this
-_MAX_CACHED = 64
+# Designs kept (~1 KB each). Real-time intervals jitter around the period, and each distinct
+# interval (to _GAIN_KEY) costs a design (expm, rank, Ackermann: 1-2 ms on the suite's VM): 2048
+# hold every interval within +-1 ms of the period. Each design depends on its key only, so the
+# cache size changes no number.
+_MAX_CACHED = 2048
 
 
 def hurwitz_roots(observer: str, name: str, coefficients: np.ndarray) -> np.ndarray:
@@ -137,7 +141,10 @@ class SampledHighGainObserver(StateObserver, ABC):
         key = round(dt / _GAIN_KEY)
         if key not in self._designs:
             if len(self._designs) >= _MAX_CACHED:
+                nominal = self._designs.get(round(self.sample_period / _GAIN_KEY))
                 self._designs.clear()
+                if nominal is not None:       # the period's design stays
+                    self._designs[round(self.sample_period / _GAIN_KEY)] = nominal
             design_dt = key * _GAIN_KEY if key > 0 else dt
             phi_x, gamma_x = zoh_discretize(self._a, self._b, design_dt)
             rest = Measurement(0.0, 0.0, 0.0)

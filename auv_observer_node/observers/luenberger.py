@@ -13,9 +13,11 @@ from auv_model.design import (FASTEST_POLE, DesignError, all_finite, is_hurwitz,
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import ObserverConfigError, StateObserver
+from auv_observer_node.observers.zoh import ZohDiscretization
 
 
 _JITTER = 0.1      # a sample interval within +-10 % of the period counts as one period
+_MAX_CACHED = 64   # discretisations for whole numbers of periods kept besides the nominal one
 
 
 class LuenbergerObserver(StateObserver):
@@ -40,7 +42,9 @@ class LuenbergerObserver(StateObserver):
         self._error_matrix = a - self.gain @ c
         # Inputs [d, y] enter x_hat' = (A - L C) x_hat + [B L] [d; y].
         self._input_matrix = np.hstack([b, self.gain])
+        self._period_ns = round(sample_period * 1e9)
         self._discrete: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._off_period = ZohDiscretization(self._error_matrix, self._input_matrix)
         phi, gamma = self._discretization(sample_period)
         radius = spectral_radius(phi) if all_finite(gamma) else math.inf
         if not is_hurwitz(self._error_matrix) or radius >= 1.0:
@@ -50,11 +54,22 @@ class LuenbergerObserver(StateObserver):
         self._x = np.zeros(4)
 
     def _discretization(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi, Gamma) over dt. A whole number of periods (to the ns: every interval of a
+        lockstep run) by expm, cached by the interval in ns, the nominal period's pair kept
+        for good; any other interval (real time: a late or early sample) from the
+        eigendecomposition computed once (zoh.py: the same to rounding, ~4x cheaper than an
+        expm; expm if ill-conditioned)."""
         key = round(dt * 1e9)
-        if key not in self._discrete:
-            if len(self._discrete) > 64:
-                self._discrete.clear()
-            self._discrete[key] = zoh_discretize(self._error_matrix, self._input_matrix, dt)
+        cached = self._discrete.get(key)
+        if cached is not None:
+            return cached
+        if self._period_ns > 0 and key % self._period_ns != 0:
+            return self._off_period(dt)
+        if len(self._discrete) > _MAX_CACHED:
+            nominal = self._discrete[self._period_ns]
+            self._discrete.clear()
+            self._discrete[self._period_ns] = nominal
+        self._discrete[key] = zoh_discretize(self._error_matrix, self._input_matrix, dt)
         return self._discrete[key]
 
     def reset(self, measurement: Measurement, initial_estimate: np.ndarray | None) -> None:

@@ -28,7 +28,10 @@
        rosdep/python.yaml has no key for them (no python3-mcap, python3-mcap-pip,
        python3-zstandard or python3-lz4 entry, checked at ros/rosdistro 8468e88, 2026-08-22), and
        an exec_depend on an unknown key makes `rosdep install` fail for the whole package.
-       pip: mcap zstandard lz4 -->
+       casadi (auv_model/min_time.py; its wheel bundles IPOPT) is pip-installed too: rosdistro's
+       key casadi-pip (ros/rosdistro 000730d) would install whatever version is newest, not the
+       pinned one.
+       pip: mcap zstandard lz4 casadi -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- Optional linters: only used when installed (ament_flake8, ament_pep257). -->

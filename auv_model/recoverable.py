@@ -1,0 +1,196 @@
+"""The recoverable region of the open-loop unstable mode under a bounded, lagging,
+rate-limited stern plane (issue 10, section 3).
+
+The linearisation of thesis eq. 3.2 (3.6/3.7) has the open-loop eigenvalues 0, 0, -2.64 and
+lambda = +0.81 1/s on both REMUS profiles (the [w, q] block of rows 3-4 has a negative
+determinant). With the left eigenvector ell (ell^T A = lambda ell^T) the modal coordinate
+xi = ell^T (x - x_eq) obeys
+
+    xi' = lambda xi + b (d - d_eq),        b = ell^T B,
+
+whatever the stable modes do. A bounded fin |d| <= D can hold it only if some admissible fin
+history d(t) keeps xi bounded, i.e. xi(0) = -b int_0^inf e^(-lambda s) (d(s) - d_eq) ds.
+With an instantaneous fin that gives the issue's bound |xi| < |b| D / lambda.
+
+With the actuator of the sim (rate-limited first-order lag toward the clipped command,
+delta' = sat_r((delta_c - delta) / tau), |delta_c| <= D) the fastest fin history towards -D
+(or +D) bounds that integral. The lag and the rate limit are monotone in the command, so
+the bang-bang command is best pointwise, and the recoverable set is the open interval
+
+    lo(delta0) < xi < hi(delta0),
+    hi = b ((D + d_eq) / lambda - E(delta0 + D)),  lo = -b ((D - d_eq) / lambda - E(D - delta0))
+
+(b > 0), where E(e0) = int_0^inf e^(-lambda s) e(s) ds is the cost of the fin's travel e0 from
+its current angle delta0 to the limit: it closes the distance e at rate r while e > r tau,
+then as the lag, e(t) = r tau exp(-t / tau). Without a rate limit E(e0) = e0 tau /
+(1 + lambda tau), which is the same as augmenting the fin as a state (delta' = (delta_c -
+delta) / tau): the augmented unstable mode keeps lambda and has the left eigenvector
+[ell, b tau / (1 + lambda tau)] and the bound |b| D / (lambda (1 + lambda tau)), sharper
+than |b| D / lambda by the factor 1 / (1 + lambda tau) (0.925 for tau = 0.1 s). The rate
+limit sharpens it further (x 0.825 of |b| D / lambda for the REMUS fin, docs/control_laws.md).
+
+`coordinate` returns xi less the centre of that interval (with no rate limit: the augmented
+coordinate ell^T x + b tau delta / (1 + lambda tau)), `bound_at(fin)` its half-width and
+`margin` = 1 - |coordinate| / bound_at(fin): 1 at the equilibrium with the fin at rest, 0 on
+the boundary, < 0 outside (then no admissible fin brings the vehicle back).
+
+Rows 3-4 of eq. 3.2 are exactly linear in (w, q, d) and ell has no depth or pitch component
+(the first two columns of A are 0 and [-u cos theta, 0, 0, 0]^T), so the bound is exact
+on the nonlinear model too, up to the sample-and-hold of the command.
+
+The ideal actuator (no angle limit) makes the region infinite: `bound` is inf and the margin
+is 1 everywhere. So is a model without an open-loop unstable mode. A model with more than one
+unstable eigenvalue or a complex pair is refused (ValueError): the region is then not an
+interval on one coordinate.
+
+Layer 1: no rclpy."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from auv_model.actuator import ActuatorSpec
+from auv_model.model import DivingPlaneModel
+
+# 1/s: eigenvalues with a real part above this are open-loop unstable (the double zero of
+# depth and pitch is not: a bounded fin holds an integrator from anywhere).
+UNSTABLE_TOLERANCE = 1e-9
+
+
+def travel_cost(e0: float, growth: float, rate_limit: float, time_constant: float) -> float:
+    """E(e0) = int_0^inf exp(-growth s) e(s) ds for the fin's distance e(s) to its target
+    when it starts e0 >= 0 away and moves as fast as the actuator lets it: at rate_limit
+    while e > rate_limit * time_constant, then as the first-order lag."""
+    if e0 <= 0.0:
+        return 0.0
+    lam, r, tau = growth, rate_limit, time_constant
+    if math.isinf(r) or e0 <= r * tau:
+        return e0 * tau / (1.0 + lam * tau)
+    t1 = (e0 - r * tau) / r                 # the rate-limited stretch
+    decay = math.exp(-lam * t1)
+    ramp = e0 * (1.0 - decay) / lam - r * (1.0 - decay * (1.0 + lam * t1)) / lam ** 2
+    return ramp + r * tau * decay * tau / (1.0 + lam * tau)
+
+
+@dataclass(frozen=True)
+class RecoverableRegion:
+    """Where the unstable mode of `model` can still be reversed by its fin (module
+    docstring). `eigenvalue` is lambda (None: no unstable mode), `left_eigenvector` ell
+    (unit norm, signed so that b = ell^T B > 0), `input_gain` b."""
+
+    model: DivingPlaneModel
+    eigenvalue: float | None
+    left_eigenvector: np.ndarray
+    input_gain: float
+
+    @classmethod
+    def from_model(cls, model: DivingPlaneModel) -> 'RecoverableRegion':
+        """The region of the linearisation at rest (thesis 3.6/3.7) with `model.actuator`."""
+        x_eq, d_eq = model.equilibrium(0.0)
+        a, b = model.linearize(x_eq, d_eq)
+        values, left = scipy.linalg.eig(a, left=True, right=False)
+        unstable = [k for k, v in enumerate(values) if v.real > UNSTABLE_TOLERANCE]
+        if not unstable:
+            return cls(model, None, np.zeros(a.shape[0]), 0.0)
+        if len(unstable) > 1 or abs(values[unstable[0]].imag) > UNSTABLE_TOLERANCE:
+            raise ValueError(f'open-loop unstable eigenvalues {values[unstable]}: the '
+                             'recoverable region is computed for one real unstable mode only')
+        k = unstable[0]
+        ell = np.real(left[:, k])
+        ell = ell / np.linalg.norm(ell)
+        gain = float(ell @ b[:, 0])
+        if abs(gain) < 1e-12:
+            raise ValueError(f'the unstable mode (eigenvalue {values[k].real:.4g}) is not '
+                             'controllable from the stern plane: nothing is recoverable')
+        if gain < 0.0:
+            ell, gain = -ell, -gain
+        return cls(model, float(values[k].real), ell, gain)
+
+    @property
+    def actuator(self) -> ActuatorSpec:
+        return self.model.actuator
+
+    @property
+    def infinite(self) -> bool:
+        """No unstable mode, or no angle limit: every state is recoverable."""
+        return self.eigenvalue is None or math.isinf(self.actuator.angle_limit)
+
+    @property
+    def instantaneous_bound(self) -> float:
+        """|b| D / lambda: the bound with an instantaneous fin (the issue's condition)."""
+        if self.infinite:
+            return math.inf
+        return self.input_gain * self.actuator.angle_limit / self.eigenvalue
+
+    def _fin_rest(self) -> float:
+        return self.model.equilibrium(0.0)[1]
+
+    def interval(self, fin: float | None = None) -> tuple[float, float]:
+        """(lo, hi): the modal coordinate ell^T (x - x_eq) is recoverable iff lo < it < hi,
+        with the fin at angle `fin` (rad; None: at rest, d_eq)."""
+        if self.infinite:
+            return -math.inf, math.inf
+        lam, act = self.eigenvalue, self.actuator
+        limit, rest = act.angle_limit, self._fin_rest()
+        delta = rest if fin is None else min(limit, max(-limit, float(fin)))
+        down, up = limit + rest, limit - rest          # fin travel from d_eq to -D and +D
+
+        def cost(e0: float) -> float:
+            return travel_cost(e0, lam, act.rate_limit, act.time_constant)
+
+        hi = self.input_gain * (down / lam - cost(delta + limit))
+        lo = -self.input_gain * (up / lam - cost(limit - delta))
+        return lo, hi
+
+    def modal(self, x: np.ndarray, depth_ref: float = 0.0) -> float:
+        """xi = ell^T (x - x_eq(depth_ref)): the plain unstable-mode coordinate."""
+        if self.eigenvalue is None:
+            return 0.0
+        x_eq, _ = self.model.equilibrium(depth_ref)
+        return float(self.left_eigenvector @ (np.asarray(x, dtype=float) - x_eq))
+
+    def coordinate(self, x: np.ndarray, depth_ref: float = 0.0,
+                   fin: float | None = None) -> float:
+        """The unstable-mode coordinate less the centre of its recoverable interval for the
+        fin at `fin` (None: at rest); without a rate limit the augmented coordinate
+        ell^T (x - x_eq) + b tau (fin - d_eq) / (1 + lambda tau)."""
+        xi = self.modal(x, depth_ref)
+        if self.infinite:
+            return xi
+        lo, hi = self.interval(fin)
+        return xi - 0.5 * (lo + hi)
+
+    def bound_at(self, fin: float | None = None) -> float:
+        """Half-width of the recoverable interval with the fin at `fin` (None: at rest)."""
+        lo, hi = self.interval(fin)
+        return 0.5 * (hi - lo)
+
+    @property
+    def bound(self) -> float:
+        """The bound on |coordinate| with the fin at rest: |b| D / (lambda (1 + lambda tau))
+        without a rate limit, less with one; inf for an infinite region."""
+        return self.bound_at(None)
+
+    def margin(self, x: np.ndarray, depth_ref: float = 0.0,
+               fin: float | None = None) -> float:
+        """1 - |coordinate| / bound_at(fin): 1 at the equilibrium (fin at rest), 0 on the
+        boundary, < 0 where no admissible fin can bring the vehicle back; 1 when infinite."""
+        if self.infinite:
+            return 1.0
+        bound = self.bound_at(fin)
+        if bound <= 0.0:
+            return -math.inf
+        return 1.0 - abs(self.coordinate(x, depth_ref, fin)) / bound
+
+    def recovering_fin(self, x: np.ndarray, depth_ref: float = 0.0,
+                       fin: float | None = None) -> float:
+        """The best-effort (bang-bang) command -D sign(b) sign(coordinate): it pushes the
+        unstable mode back as fast as the fin allows (0 when the region is infinite)."""
+        if self.infinite:
+            return 0.0
+        xi = self.coordinate(x, depth_ref, fin)
+        return -math.copysign(self.actuator.angle_limit, xi) if xi else 0.0
