@@ -154,6 +154,7 @@ def _play(options: argparse.Namespace, ros_args: list[str]) -> int:
         while not stop and not node.wait(0.1):
             pass
         node.stop()
+        node.drain()
         print(node.summary(), flush=True)
         if node.error is not None:
             print(f'auv_bag play: error: {node.error}', file=sys.stderr)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 import yaml
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -38,6 +39,7 @@ DEFAULT_DEPTH = 1000
 # would otherwise delay the messages after each chunk boundary.
 READ_AHEAD = 4096
 CLOCK_TOPIC = '/clock'
+DRAIN_TIMEOUT = 2.0       # s the CLI waits for the last messages to be acknowledged
 # rmw enum values, as older rosbag2 versions (and rosbags' v8 writer) store them.
 _RELIABILITY = {1: 'reliable', 2: 'best_effort'}
 _DURABILITY = {1: 'transient_local', 2: 'volatile'}
@@ -335,6 +337,17 @@ class BagPlayer(Node):
         self._stop.set()
         if self._thread is not None:
             self._thread.join()
+
+    def drain(self, timeout: float = DRAIN_TIMEOUT) -> bool:
+        """Wait up to `timeout` s in all for every reliable publisher's messages to be
+        acknowledged by their subscribers, so that the last messages are not lost when the
+        process exits right after publishing them (on a loaded machine they may still be in
+        flight); True if all were."""
+        deadline = time.monotonic() + timeout
+        publishers = [*self.publishers_by_topic.values(),
+                      *([self.clock_pub] if self.clock_pub is not None else [])]
+        return all(publisher.wait_for_all_acked(Duration(
+            seconds=max(0.0, deadline - time.monotonic()))) for publisher in publishers)
 
     def _publish_clock(self, bag_ns: int) -> None:
         bag_ns = max(bag_ns, self._last_clock)         # never backwards within a pass
