@@ -15,10 +15,12 @@ $(STAMP): requirements.lock pyproject.toml
 demo: $(STAMP)
 	$(PY) -m auv_tools.demo
 
-# Two workers (pytest-xdist; each on a ROS domain of its own): the suite's ~200 ROS tests take
-# ~10 min this way on the 2-core VM, ~19 min one at a time.
+# Two workers (pytest-xdist; each on a ROS domain of its own), then the `solo` tests one at a
+# time (their nodes run under SCHED_FIFO and would starve the other worker: tests/conftest.py).
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2
+	$(PY) -m pytest -q -n 2 -m "not solo"; parallel=$$?; \
+	$(PY) -m pytest -q -p no:xdist -m solo; solo=$$?; \
+	exit $$(( parallel || solo ))
 
 test-core: $(STAMP)
 	$(PY) -m pytest -q -m "not ros"
@@ -34,11 +36,15 @@ results: $(STAMP)
 	$(VENV)/bin/auv_bag campaign config/campaigns/thesis.yaml \
 		--output-dir runs/thesis-$$(date +%Y%m%d-%H%M%S) --report docs/results.md
 
-# Re-run the vehicle campaign (issue 10: 486 runs through the nodes with the real fin, ~2 h with
-# -j 2 on the idle 2-core machine) and write docs/vehicle_results.md.
+# Re-run the vehicle campaign (issue 10: 486 runs with the real fin) on the ROS-free core engine
+# (the nodes' own objects, bit-identical to the lockstep nodes), then 6 of its runs drawn with a
+# seed again through the nodes and compared bit for bit (`--check-nodes`, exit 1 on a
+# mismatch); writes docs/vehicle_results.md. About 70 min on the idle 2-core machine (estimate
+# from 45 runs, docs/bags.md).
 vehicle-results: $(STAMP)
-	$(VENV)/bin/auv_bag campaign config/campaigns/vehicle.yaml -j 2 \
-		--output-dir runs/vehicle-$$(date +%Y%m%d-%H%M%S) --report docs/vehicle_results.md
+	$(VENV)/bin/auv_bag campaign config/campaigns/vehicle.yaml --engine core -j 2 \
+		--check-nodes 6 --output-dir runs/vehicle-$$(date +%Y%m%d-%H%M%S) \
+		--report docs/vehicle_results.md
 
 # Re-resolve the pinned closure from requirements.in (needs the package registry).
 lock:

@@ -72,54 +72,78 @@ class BagData:
     notes: list[str] = field(default_factory=list)
 
 
+TOPICS = {'ground_truth': 'truth', 'state_estimate': 'estimate', 'stern_plane': 'fin',
+          'stern_plane_cmd': 'command', 'depth_setpoint': 'setpoint'}
+
+
+class Decoder:
+    """Builds a BagData from decoded messages, one `add` per message in log-time order: what
+    load_bag does with a bag's messages, and auv_bag.core_engine with the few message objects
+    (parameter events, diagnostics) of a run it analyses from its arrays."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.samples: dict[str, dict[int, tuple]] = {k: {} for k in TOPICS.values()}
+        self.data = BagData(Path(path), *(Signal(np.zeros(0), np.zeros((0, 1)))
+                                          for _ in range(5)))
+
+    @staticmethod
+    def wanted(topic: str) -> bool:
+        """Whether analyze uses the messages of `topic`."""
+        return (topic.rsplit('/', 1)[-1] in TOPICS
+                or topic in ('/parameter_events', '/diagnostics'))
+
+    def add(self, topic: str, msg, log_time: int) -> None:
+        """One decoded message of `topic` received at `log_time` (ns)."""
+        data, samples = self.data, self.samples
+        key = TOPICS.get(topic.rsplit('/', 1)[-1])
+        if key in ('truth', 'estimate'):
+            samples[key].setdefault(stamp_to_ns(msg.header.stamp), odometry_to_state(msg))
+        elif key in ('fin', 'command'):
+            stamp = stamp_to_ns(msg.header.stamp)
+            value = float(msg.position[0]) if len(msg.position) else math.nan
+            if key == 'command' and stamp not in samples[key]:
+                data.command_latency_ns.append(log_time - stamp)
+            samples[key].setdefault(stamp, (value,))
+        elif key == 'setpoint':
+            samples[key].setdefault(stamp_to_ns(msg.header.stamp), (msg.point.z,))
+        elif topic == '/parameter_events':
+            _parameter_event(data, msg)
+        elif topic == '/diagnostics':
+            for status in msg.status:
+                name = status.name.rsplit('/', 1)[-1]
+                data.diagnostics[name] = {kv.key: kv.value for kv in status.values}
+
+    def finish(self, samples: dict[str, dict[int, tuple]] | None = None) -> BagData:
+        """The BagData, its signals from the decoded samples, or from `samples` ({signal:
+        {stamp ns: row}}, the first row of a repeated stamp, as decoding keeps it) where
+        given."""
+        given = {**self.samples, **(samples or {})}
+        data = self.data
+        for key, width in (('truth', 4), ('estimate', 4), ('fin', 1), ('command', 1),
+                           ('setpoint', 1)):
+            setattr(data, key, Signal.build(given[key], width))
+        return data
+
+
 def load_bag(path: str | Path) -> BagData:
     """Decode the topics analyze uses from every .mcap file of a bag (salvaging, as info)."""
-    path = Path(path)
-    samples: dict[str, dict[int, tuple]] = {k: {} for k in (
-        'truth', 'estimate', 'fin', 'command', 'setpoint')}
-    data = BagData(path, *(Signal(np.zeros(0), np.zeros((0, 1))) for _ in range(5)))
-    topics = {'ground_truth': 'truth', 'state_estimate': 'estimate', 'stern_plane': 'fin',
-              'stern_plane_cmd': 'command', 'depth_setpoint': 'setpoint'}
+    decoder = Decoder(path)
     classes: dict[str, type] = {}
-    for file in mcap_files(path):
+    for file in mcap_files(Path(path)):
         result = ScanResult(file)
         for message in iter_messages(result):   # streamed; a channel precedes its messages
             channel = result.channels.get(message.channel_id)
             if channel is None:
                 continue
             schema = result.schemas.get(channel.schema_id)
-            if schema is None:
-                continue
-            base = channel.topic.rsplit('/', 1)[-1]
-            key = topics.get(base)
-            if key is None and channel.topic not in ('/parameter_events', '/diagnostics'):
+            if schema is None or not decoder.wanted(channel.topic):
                 continue
             if schema.name not in classes:
                 classes[schema.name] = message_class(schema.name)
-            msg = deserialize_message(message.data, classes[schema.name])
-            if key in ('truth', 'estimate'):
-                samples[key].setdefault(stamp_to_ns(msg.header.stamp), odometry_to_state(msg))
-            elif key in ('fin', 'command'):
-                stamp = stamp_to_ns(msg.header.stamp)
-                value = float(msg.position[0]) if len(msg.position) else math.nan
-                if key == 'command' and stamp not in samples[key]:
-                    data.command_latency_ns.append(message.log_time - stamp)
-                samples[key].setdefault(stamp, (value,))
-            elif key == 'setpoint':
-                samples[key].setdefault(stamp_to_ns(msg.header.stamp), (msg.point.z,))
-            elif channel.topic == '/parameter_events':
-                _parameter_event(data, msg)
-            else:
-                for status in msg.status:
-                    name = status.name.rsplit('/', 1)[-1]
-                    data.diagnostics[name] = {kv.key: kv.value for kv in status.values}
-        data.notes += [f'{file.name}: {p}' for p in result.problems]
-    data.truth = Signal.build(samples['truth'], 4)
-    data.estimate = Signal.build(samples['estimate'], 4)
-    data.fin = Signal.build(samples['fin'], 1)
-    data.command = Signal.build(samples['command'], 1)
-    data.setpoint = Signal.build(samples['setpoint'], 1)
-    return data
+            decoder.add(channel.topic, deserialize_message(message.data, classes[schema.name]),
+                        message.log_time)
+        decoder.data.notes += [f'{file.name}: {p}' for p in result.problems]
+    return decoder.finish()
 
 
 def _parameter_event(data: BagData, msg) -> None:
@@ -242,8 +266,13 @@ def plant_limit(data: BagData) -> float:
 
 def analyze(path: str | Path) -> Analysis:
     """Decode one bag and compute its row."""
-    data = load_bag(path)
-    result = Analysis(Path(path).name, data=data)
+    return analyze_data(load_bag(path))
+
+
+def analyze_data(data: BagData) -> Analysis:
+    """The row of a decoded run (load_bag's, or auv_bag.core_engine's from a core run's
+    arrays), named after data.path."""
+    result = Analysis(data.path.name, data=data)
     result.notes += data.notes
     _laws(data, result)
     _health(data, result)

@@ -1,13 +1,19 @@
 """The campaign file (`auv_bag campaign CONFIG.yaml`): its runs as RunSpecs and their outcomes
-as RunResults. The file format is described in `auv_bag.campaign` and docs/bags.md."""
+as RunResults (the file format is described in `auv_bag.campaign` and docs/bags.md); the run
+as auv_tools.run runs it (loop_spec) and the analysis of its bag or, for the core engine, its
+arrays (analyse_bag), shared by auv_bag.campaign and auv_bag.core_engine."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from auv_model.profiles import read_yaml_file
+
+if TYPE_CHECKING:
+    from auv_tools.run import LoopSpec
 
 DEFAULT_INITIAL_STATE = [1.0, 0.0, 0.0, 0.0]
 STEP_INITIAL_STATE = [0.0, 0.0, 0.0, 0.0]      # a `step` scenario starts at rest at 0 m
@@ -149,3 +155,59 @@ def load_campaign(path: str | Path) -> tuple[dict, list[RunSpec]]:
                         {**shared['observer'], **_parameters(scenario, 'observer', where),
                          **o_params}, step))
     return config, runs
+
+
+# --- the run as auv_tools.run runs it, and its analysis (auv_bag.campaign, core_engine) ---
+
+LATE_START = 0.025                    # s: a topic whose first stamp is later missed the start
+INCOMPLETE = 'the bag misses the start of the run'
+
+
+def loop_spec(spec: RunSpec, bag: Path | None = None, realtime: bool = False) -> LoopSpec:
+    """The run as auv_tools.run runs it: every node on the run's vehicle profile, in lockstep
+    (or with `realtime` at the sim's rates on the wall clock), recorded to `bag`."""
+    from auv_tools.run import LoopSpec
+
+    return LoopSpec(controller=spec.law, observer=spec.observer, profile=spec.profile,
+                    duration=spec.duration, lockstep=not realtime, sim=spec.sim,
+                    observer_params=spec.observer_params,
+                    controller_params=spec.controller_params, bag=bag)
+
+
+def published_topics(spec: RunSpec) -> list[str]:
+    """The topics the run's nodes publish at every step, besides ground_truth."""
+    return loop_spec(spec).topics()
+
+
+def check_complete(result: RunResult) -> None:
+    """Mark a run failed when its bag misses the start of a topic the loop publishes."""
+    data = result.analysis.data
+    decoded = {'ground_truth': data.truth, 'stern_plane': data.fin,
+               'stern_plane_cmd': data.command, 'state_estimate': data.estimate,
+               'depth_setpoint': data.setpoint}
+    signals = {topic: decoded[topic] for topic in ['ground_truth', *published_topics(result.spec)]
+               if topic in decoded}
+    late = [f'{topic} from t = {signal.t[0]:.3f} s' if len(signal) else f'no {topic}'
+            for topic, signal in signals.items()
+            if not len(signal) or signal.t[0] > LATE_START]
+    if late:
+        result.failed = f'{INCOMPLETE}: ' + ', '.join(late)
+
+
+def analyse_bag(result: RunResult, realtime: bool = False, data=None) -> None:
+    """result.analysis from result.bag, or from `data` (an auv_bag.analyze.BagData: a core
+    run's arrays, auv_bag.core_engine.run_data) where given; a missing or unreadable bag, or
+    in lockstep one that misses the start of the run, makes the run failed."""
+    from auv_bag.analyze import analyze, analyze_data
+
+    if data is None and not result.bag.exists():
+        result.failed = result.failed or 'no bag was written'
+        return
+    try:
+        result.analysis = analyze(result.bag) if data is None else analyze_data(data)
+        result.analysis.label = result.spec.label
+    except Exception as exc:
+        result.failed = (result.failed or '') + f' (bag unreadable: {exc})'
+    else:
+        if result.failed is None and not realtime:
+            check_complete(result)

@@ -13,8 +13,11 @@ after `fresh_samples` consecutive fresh estimates.
 Input: an estimate that is not plausible for the vehicle profile (auv_model.plausibility), or
 stamped further in the future than the tolerance, is rejected and counted; one more than 1 s
 older than the newest starts a new timeline (its source restarted). With use_sim_time the
-estimates come reliable and in full (lockstep); in real time best effort, newest only
-(`input_qos`). Setpoints and the depth parameters must lie within the profile's `max_depth`.
+estimates come reliable and in full (lockstep); in real time best effort, keep-last
+REALTIME_INPUT_DEPTH (`input_qos`), and an estimate older than the staleness window on arrival
+(stale_periods control periods, but not beyond 1 s: those are 'stamp_too_old') is dropped and
+counted ('stale_on_arrival'), so that a backlog after a stall is not answered. Setpoints and
+the depth parameters must lie within the profile's `max_depth`.
 Output: every command is finite, within the plausible command bound and within the angle
 limit of the `actuator` the laws design for (`ideal`, the default for now: the thesis's fin,
 no limit; `profile`: the vehicle profile's actuator section, as the sim's `actuator`).
@@ -63,7 +66,8 @@ from auv_model.reference import ReferenceSpec
 from auv_ros.log_throttle import KeyedThrottle
 from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, depth_message, diagnostic_array,
                               fill_depth, fill_stern_plane, input_events, input_qos,
-                              odometry_to_state, stamp_to_ns, stern_plane_template)
+                              odometry_to_state, stale_on_arrival, stamp_to_ns,
+                              stern_plane_template)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
                                 short_names, validate_proposed, validate_selection)
@@ -111,6 +115,7 @@ class ControllerNode(Node):
         if trigger not in ('input', 'timer'):
             raise ConfigurationError(f'trigger {trigger!r}: valid are input, timer')
         lockstep = bool(self.get_parameter('use_sim_time').value)
+        self.lockstep = lockstep
         event_driven = lockstep or trigger == 'input'
         self.supervisor = ControllerSupervisor(
             law, fallback, envelope, reference_spec, period_ns=period_ns,
@@ -233,9 +238,11 @@ class ControllerNode(Node):
 
     # --- inputs and the control tick ------------------------------------------------------
     def _on_state(self, msg: Odometry) -> None:
-        self._carry_out(self.supervisor.on_state(odometry_to_state(msg),
-                                                 stamp_to_ns(msg.header.stamp),
-                                                 self.get_clock().now().nanoseconds))
+        stamp, now = stamp_to_ns(msg.header.stamp), self.get_clock().now().nanoseconds
+        if not self.lockstep and stale_on_arrival(stamp, now, self.supervisor.stale_ns):
+            self.supervisor.rejected['stale_on_arrival'] += 1    # the tick goes neutral
+            return
+        self._carry_out(self.supervisor.on_state(odometry_to_state(msg), stamp, now))
 
     def _on_setpoint(self, msg: PointStamped) -> None:
         self._carry_out(self.supervisor.on_setpoint(msg.point.z, stamp_to_ns(msg.header.stamp),

@@ -17,6 +17,10 @@ from auv_model.reference import ACCELERATION_SHARE, REFERENCE_TYPES, ReferenceSp
 # 100: 100 m) is the tighter bound the node checks them and every depth setpoint against.
 DEPTH_LIMIT = 10_000.0
 MAX_WAYPOINTS = 1000
+DEFAULT_ACTUATOR = 'profile'            # the vehicle's real fin (issue 10, section 1)
+# The thesis's conditions for the controller: its laws designed for the ideal fin, commands
+# unbounded (with the sim's THESIS_SIM: the thesis campaign, config/thesis_conditions.yaml).
+THESIS_CONTROLLER: dict[str, object] = {'actuator': 'ideal'}
 
 _ENVELOPE = Envelope()        # the envelope's defaults are the parameters' defaults
 CONTROLLER_NODE_PARAMETERS = (
@@ -24,14 +28,15 @@ CONTROLLER_NODE_PARAMETERS = (
     ParamSpec('vehicle_profile', 'string', 'remus_thesis',
               'nominal vehicle model the gains are designed on (name or YAML path)',
               read_only=True),
-    # The default stays the thesis's ideal fin while the sim's `actuator` default is `ideal`
-    # (the suite's thesis conditions); both are to become `profile` together.
-    ParamSpec('actuator', 'string', 'ideal',
+    # The vehicle's real fin by default, as the sim's `actuator` (issue 10, section 1); the
+    # thesis's ideal fin is THESIS_CONTROLLER.
+    ParamSpec('actuator', 'string', DEFAULT_ACTUATOR,
               f'the fin the laws design for and every command is bounded by: one of '
-              f'{list(ACTUATOR_MODES)}, as the sim\'s actuator parameter; ideal = the '
-              'thesis\'s unlimited, instantaneous fin (no bound; an infinite recoverable '
-              'region); profile = the vehicle profile\'s actuator section (angle limit, rate '
-              'limit, lag), refused for a profile without one', read_only=True),
+              f'{list(ACTUATOR_MODES)}, as the sim\'s actuator parameter; profile (the '
+              'default) = the vehicle profile\'s actuator section (angle limit, rate limit, '
+              'lag), refused for a profile without one (set actuator: ideal for it); ideal = '
+              'the thesis\'s unlimited, instantaneous fin (no bound; an infinite recoverable '
+              'region)', read_only=True),
     ParamSpec('trigger', 'string', 'input',
               'input: answer each new state estimate at once (lowest latency; always so with '
               'use_sim_time); timer: compute from the latest estimate at control_rate',

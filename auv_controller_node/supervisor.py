@@ -52,6 +52,16 @@ FRESH_SAMPLES = 3
 # triggers it.
 MIN_RECOVERABLE_MARGIN = 0.3
 RELEASE_RECOVERABLE_MARGIN = 0.6
+# Through a stale spell in real time, with a bounded fin (a finite recoverable region), the
+# law keeps commanding on the state predicted from the newest estimate with the nominal model
+# (thesis eq. 3.2) and the fin estimated from the commands sent, for up to this long after
+# that estimate's stamp; then neutral. Neutral on the open-loop unstable vehicle (+0.81 1/s)
+# lets the unstable mode grow e^(0.81 t): 5x in 2 s. Measured (ROS-free, /tmp/h8, the
+# defaults: REMUS fin, sensor noise, luenberger, lqr at rest at 0 m, the observer silent for
+# 2 s, 4 seeds x 3 fault times): with neutral 6 of 12 lost (true margin already < 0 when the
+# estimates came back), with the prediction 2 of 12 (horizon 1 s: 6; 5 s: 2, as 3 s);
+# docs/bad_input.md section 6.
+PREDICTION_HORIZON_NS = 3_000_000_000
 # The controller's `actuator` parameter, as the sim's (auv_sim_node/parameters.py).
 ACTUATOR_MODES = ('ideal', 'profile')
 
@@ -274,7 +284,9 @@ class ControllerSupervisor:
     tick computes from the latest estimate, stamped with its stamp. An estimate is fresh while
     its age on the receiver's clock is within [-future tolerance, `stale_periods` periods].
     When the latest one is not (at a tick, or on arrival) the command is neutral (0 rad) until
-    `fresh_samples` consecutive fresh estimates have arrived (hysteresis); in event mode
+    `fresh_samples` consecutive fresh estimates have arrived (hysteresis) - in real time with a
+    bounded fin, for up to `prediction_ns` after the newest estimate's stamp, the law's command
+    on the state predicted from it instead (`_predicted`, PREDICTION_HORIZON_NS); in event mode
     nothing is sent before the first estimate. A tick's neutral is stamped with the tick's
     time in `lockstep` (the answer to the sample the sim waits for) and in real time with the
     newest estimate's stamp (the tick's time before any): the sim refuses a command older
@@ -303,7 +315,8 @@ class ControllerSupervisor:
                  event_driven: bool, depth_reference: float, plausible: PlausibleRange,
                  future_tolerance_ns: int, profile_name: str,
                  fresh_samples: int = FRESH_SAMPLES, lockstep: bool = False,
-                 model: DivingPlaneModel | None = None) -> None:
+                 model: DivingPlaneModel | None = None,
+                 prediction_ns: int = PREDICTION_HORIZON_NS) -> None:
         self.law = law                        # what runs
         self.selected = law                   # what the user chose
         self.fallback = fallback
@@ -349,6 +362,11 @@ class ControllerSupervisor:
         self.margin: float | None = None      # of the newest estimate; None: none (infinite)
         self.min_margin: float | None = None  # the smallest since start
         self.recovering = False
+        # The prediction through a stale spell (real time, finite region only): (the stamp
+        # of the estimate it starts from, the predicted state, the predicted fin, its time).
+        self.model = model
+        self.prediction_ns = prediction_ns
+        self._prediction: tuple[int, np.ndarray, float, int] | None = None
         self._recovering_lines = RateLimit(TRANSITION_LOG_INTERVAL_NS)
         self._recovered_lines = RateLimit(TRANSITION_LOG_INTERVAL_NS)
 
@@ -425,7 +443,9 @@ class ControllerSupervisor:
             self._count_fresh(now_ns, events)
         if not self.event_driven:
             return Decision(events=tuple(events))
-        return self._send(None if self.stale else self.law, stamp_ns, events)
+        if self.stale:
+            return self._send_stale(now_ns, stamp_ns, events)
+        return self._send(self.law, stamp_ns, events)
 
     def on_setpoint(self, depth: float, stamp_ns: int, now_ns: int) -> Decision:
         """A depth setpoint (m) stamped `stamp_ns`, received at `now_ns`: used when finite,
@@ -487,7 +507,7 @@ class ControllerSupervisor:
             if self.event_driven:
                 return _NOTHING               # each estimate has been answered
             if self.stale:
-                return self._send(None, self._neutral_stamp(now_ns), [])
+                return self._send_stale(now_ns, self._neutral_stamp(now_ns), [])
             return self._send(self.law, stamp, [])
         events: list[Event] = []
         self._enter_stale(now_ns, None if stamp is None else now_ns - stamp, events)
@@ -497,13 +517,66 @@ class ControllerSupervisor:
             # sim would run the vehicle open loop as fast as the CPU goes while the observer
             # is away (measured: lost within 3 s of wall time after an observer restart).
             return Decision(events=tuple(events))
-        return self._send(None, self._neutral_stamp(now_ns), events)
+        return self._send_stale(now_ns, self._neutral_stamp(now_ns), events)
 
     def _neutral_stamp(self, now_ns: int) -> int:
         """The stamp of a tick's neutral command (on_tick)."""
         if self.lockstep or self.state_stamp_ns is None:
             return now_ns
         return self.state_stamp_ns
+
+    # --- the prediction through a stale spell ----------------------------------------------
+    def predicts(self) -> bool:
+        """A stale spell is bridged by the prediction (PREDICTION_HORIZON_NS): real time, a
+        horizon > 0 and a finite recoverable region (a bounded fin on an unstable vehicle)."""
+        region = self.region
+        return (not self.lockstep and self.prediction_ns > 0 and self.model is not None
+                and region is not None and not region.infinite)
+
+    def _predicted(self, now_ns: int) -> np.ndarray | None:
+        """The state at `now_ns` predicted from the newest estimate with the nominal model
+        (thesis eq. 3.2, RK4 in steps of at most one period) and the fin model (`fin_after`)
+        under the commands sent since; the fin estimate and the recoverable margin follow it.
+        None (neutral) without an estimate, past the horizon, or when not predicting."""
+        stamp = self.state_stamp_ns
+        if not self.predicts() or stamp is None or self.state is None:
+            return None
+        if not 0 <= now_ns - stamp <= self.prediction_ns:
+            return None
+        if self._prediction is None or self._prediction[0] != stamp \
+                or self._prediction[3] > now_ns:
+            fin = self.fin_estimate
+            self._prediction = (stamp, np.array(self.state, dtype=float), fin, stamp)
+        _, x, fin, t_ns = self._prediction
+        model, command = self.model, self.held_command
+        while t_ns < now_ns:
+            step_ns = min(self.period_ns, now_ns - t_ns)
+            h = step_ns * 1e-9
+            fin_next = fin_after(fin, command, self.actuator, h)
+            d = 0.5 * (fin + fin_next)          # the fin over the step, to second order
+            k1 = model.f(x, d)
+            k2 = model.f(x + 0.5 * h * k1, d)
+            k3 = model.f(x + 0.5 * h * k2, d)
+            k4 = model.f(x + h * k3, d)
+            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            fin, t_ns = fin_next, t_ns + step_ns
+        if not np.all(np.isfinite(x)) or self.plausible.state_violation(x):
+            return None
+        self._prediction = (stamp, x, fin, t_ns)
+        self.fin_estimate, self.fin_estimate_ns = fin, max(t_ns, self.fin_estimate_ns or t_ns)
+        self.margin = self.region.margin(x, self.depth_reference, fin)
+        if self.min_margin is None or self.margin < self.min_margin:
+            self.min_margin = self.margin
+        return x
+
+    def _send_stale(self, now_ns: int, stamp_ns: int, events: list[Event]) -> Decision:
+        """The command while stale: the law on the predicted state within the horizon,
+        neutral otherwise (stamped `stamp_ns` either way)."""
+        predicted = self._predicted(now_ns)
+        if predicted is None:
+            return self._send(None, stamp_ns, events)
+        self.counts['predicted_commands'] += 1
+        return self._send(self.law, stamp_ns, events, predicted)
 
     # --- staleness ------------------------------------------------------------------------
     def _fresh(self, age_ns: int) -> bool:
@@ -526,7 +599,9 @@ class ControllerSupervisor:
         else:
             age = f'{age_ns * 1e-9:.3f} s old'
         count = self._stale_lines.allow(now_ns)
-        text = (f'state input stale ({age}); commanding neutral{_since_last_line(count)}'
+        what = ('commanding the law on the predicted state, then neutral' if self.predicts()
+                else 'commanding neutral')
+        text = (f'state input stale ({age}); {what}{_since_last_line(count)}'
                 if count else None)
         events.append(Event(EventKind.STALE, text, self.status()))
 
@@ -594,28 +669,31 @@ class ControllerSupervisor:
         return False
 
     # --- output ---------------------------------------------------------------------------
-    def _send(self, law: ControlLaw | None, stamp_ns: int, events: list[Event]) -> Decision:
-        """The command of `law` (None: neutral, 0 rad) stamped `stamp_ns`; a law that raises
-        or returns a non-finite value is answered with 0 rad, one beyond the command bound is
-        clamped to it; both are counted."""
+    def _send(self, law: ControlLaw | None, stamp_ns: int, events: list[Event],
+              state: np.ndarray | None = None) -> Decision:
+        """The command of `law` (None: neutral, 0 rad) on `state` (default: the newest
+        estimate) stamped `stamp_ns`; a law that raises or returns a non-finite value is
+        answered with 0 rad, one beyond the command bound is clamped to it; both are
+        counted."""
         reference: ReferenceSample | None = None
         command_events: list[Event] = []
+        state = self.state if state is None else state
         if law is None:
             value = 0.0
         else:
-            law = self._check_envelope(law, events)
+            law = self._check_envelope(law, events, state)
             recovering = self._check_recovery(law, stamp_ns, events)
             try:
                 target, reference = self._reference(stamp_ns)
                 if recovering:
-                    value = self.region.recovering_fin(self.state, target.depth,
+                    value = self.region.recovering_fin(state, target.depth,
                                                        self.fin_estimate)
                 else:
                     if law.stateful and self.fin_estimate_ns is not None:
                         # Its fin model follows the commands actually sent (overrides by
                         # the clamp or the recovering fin, another law before it).
                         law.reset(self.fin_estimate)
-                    value = float(law.command(self.state, target))
+                    value = float(law.command(state, target))
             except Exception as exc:          # any failure of a law is a neutral command
                 value = math.nan
                 command_events.append(Event(EventKind.LAW_FAILED,
@@ -665,12 +743,13 @@ class ControllerSupervisor:
         reference = self.reference_spec.at((stamp_ns - self.reference_origin_ns) * 1e-9)
         return reference, ReferenceSample(stamp_ns, reference.depth)
 
-    def _check_envelope(self, law: ControlLaw, events: list[Event]) -> ControlLaw:
-        """The law to use for this state: the running one, or the fallback (latched) when the
+    def _check_envelope(self, law: ControlLaw, events: list[Event],
+                        state: np.ndarray) -> ControlLaw:
+        """The law to use for `state`: the running one, or the fallback (latched) when the
         running one has left the envelope."""
         if law is self.fallback or law.name == self.fallback.name:
             return law                        # nothing else to fall back to
-        reason = self.envelope.violation(law, self.state)
+        reason = self.envelope.violation(law, state)
         if reason is None:
             return law
         self.fallback_reason = reason
@@ -690,6 +769,10 @@ class ControllerSupervisor:
         region, 'none yet' before the first estimate)."""
         if self.stale:
             level, message = Level.ERROR, 'state input stale: commanding neutral'
+            if self.predicts():
+                message = (f'state input stale: {self.law.name} on the predicted state for '
+                           f'up to {self.prediction_ns * 1e-9:g} s after the newest estimate, '
+                           'then neutral')
         elif self.recovering:
             level = Level.WARN
             message = (f'recovering the unstable mode instead of {self.law.name}: recoverable '
@@ -715,6 +798,7 @@ class ControllerSupervisor:
                        'recoverable_margin': self._margin_value(self.margin),
                        'recoverable_margin_min': self._margin_value(self.min_margin),
                        'recoveries': self.counts['recoveries'],
+                       'predicted_commands': self.counts['predicted_commands'],
                        'law_solver_fallbacks': self.law.solver_fallbacks()})
 
     def _margin_value(self, margin: float | None) -> str:

@@ -15,8 +15,11 @@ estimate's stamp is always the stamp of the newest measurement it incorporates.
 Every input is checked by EstimatorRunner (stamp ahead of this node's clock, plausibility
 against the vehicle profile, orientation a pure pitch); a rejected one is counted and logged
 (one warning per kind every 2 s) and reported on /diagnostics (1 Hz, steady clock). In real
-time the inputs are best effort keep-last 1 (auv_ros.messages.input_qos): after a stall the
-newest sample counts, and the gap rule re-initialises the observer from it. `observer: none`
+time the inputs are best effort keep-last REALTIME_INPUT_DEPTH (auv_ros.messages.input_qos,
+deep enough that another participant's messages do not displace the sim's samples), and a
+sample older than REALTIME_MAX_INPUT_AGE on arrival is dropped and counted
+('stale_on_arrival'): after a stall the node does not replay a backlog, and the gap rule
+re-initialises the observer from the newest sample. `observer: none`
 is refused at run time while a node subscribes to state_estimate.
 """
 
@@ -43,9 +46,10 @@ from auv_observer_node.runner import (APPLIED, NOTICES, EstimatorRunner, InputOu
                                       check_fin_input, initial_estimate,
                                       observer_none_refusal)
 from auv_ros.log_throttle import KeyedThrottle
-from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, diagnostic_array, fill_odometry,
-                              fill_odometry_covariance, input_events, input_qos,
-                              odometry_message, quaternion_to_pitch, stamp_to_ns)
+from auv_ros.messages import (OUTPUT_EVENTS, REALTIME_MAX_INPUT_AGE, SUITE_QOS,
+                              diagnostic_array, fill_odometry, fill_odometry_covariance,
+                              input_events, input_qos, odometry_message, quaternion_to_pitch,
+                              stale_on_arrival, stamp_to_ns)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
                                 validate_proposed, validate_selection)
@@ -90,6 +94,7 @@ class ObserverNode(Node):
                                       future_tolerance_ns(self.lockstep, self.period),
                                       self.fin_input)
         self.rejected = self.runner.counters
+        self.max_input_age_ns = round(REALTIME_MAX_INPUT_AGE * 1e9)
         self._candidate: tuple[str, StateObserver | None] | None = None
         self.estimate_pub = self.create_publisher(Odometry, 'state_estimate', SUITE_QOS,
                                                   event_callbacks=OUTPUT_EVENTS)
@@ -173,32 +178,48 @@ class ObserverNode(Node):
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
+    def _stale(self, stamp_ns: int, now_ns: int) -> bool:
+        """Real time: a sample older than REALTIME_MAX_INPUT_AGE on arrival, dropped and
+        counted (a backlog after a stall; auv_ros.messages.stale_on_arrival)."""
+        if self.lockstep or not stale_on_arrival(stamp_ns, now_ns, self.max_input_age_ns):
+            return False
+        self.rejected['stale_on_arrival'] += 1
+        return True
+
     def _on_depth(self, msg: PointStamped) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
-        outcome = self.runner.on_depth(stamp, msg.point.z, self._now_ns(), self.lockstep,
+        stamp, now = stamp_to_ns(msg.header.stamp), self._now_ns()
+        if self._stale(stamp, now):
+            return
+        outcome = self.runner.on_depth(stamp, msg.point.z, now, self.lockstep,
                                        self._estimating())
         self._handle(outcome, 'depth', stamp, msg.point.z)
 
     def _on_imu(self, msg: Imu) -> None:
+        stamp, now = stamp_to_ns(msg.header.stamp), self._now_ns()
+        if self._stale(stamp, now):
+            return
         q = msg.orientation
-        stamp = stamp_to_ns(msg.header.stamp)
         outcome = self.runner.on_imu(stamp, quaternion_to_pitch(q), msg.angular_velocity.y,
-                                     self._now_ns(), self.lockstep, self._estimating(),
+                                     now, self.lockstep, self._estimating(),
                                      orientation=(q.x, q.y, q.z, q.w))
         self._handle(outcome, 'imu', stamp, ((q.x, q.y, q.z, q.w), msg.angular_velocity.y))
 
     def _on_fin(self, msg: JointState) -> None:
         """stern_plane (fin_input applied): the angle held over the interval ending at its
         stamp."""
-        stamp = stamp_to_ns(msg.header.stamp)
-        outcome = self.runner.on_fin(stamp, msg.name, msg.position, self._now_ns(),
-                                     self.lockstep, self._estimating())
+        stamp, now = stamp_to_ns(msg.header.stamp), self._now_ns()
+        if self._stale(stamp, now):
+            return
+        outcome = self.runner.on_fin(stamp, msg.name, msg.position, now, self.lockstep,
+                                     self._estimating())
         self._handle(outcome, 'stern_plane', stamp, (list(msg.name), list(msg.position)))
 
     def _on_command(self, msg: JointState) -> None:
-        stamp = stamp_to_ns(msg.header.stamp)
-        outcome = self.runner.on_command(stamp, msg.name, msg.position, self._now_ns(),
-                                         self.lockstep, self._estimating())
+        stamp, now = stamp_to_ns(msg.header.stamp), self._now_ns()
+        if self._stale(stamp, now):
+            return
+        outcome = self.runner.on_command(stamp, msg.name, msg.position, now, self.lockstep,
+                                         self._estimating())
         self._handle(outcome, 'stern_plane_cmd', stamp, (list(msg.name), list(msg.position)))
 
     def _handle(self, outcome: InputOutcome, topic: str, stamp_ns: int, value) -> None:

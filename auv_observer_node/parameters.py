@@ -10,7 +10,10 @@ from auv_observer_node.observers import NO_OBSERVER, OBSERVERS
 from auv_observer_node.runner import APPLIED, FIN_INPUTS
 
 OBSERVER_NODE_PARAMETERS = (
-    ParamSpec('observer', 'string', 'luenberger',
+    # kalman by default: the sim's sensors are noisy by default (issue 10), and under that noise
+    # luenberger makes the default lqr chatter the fin at its limit at rest (docs/bad_input.md
+    # section 6); the thesis campaign names its observers.
+    ParamSpec('observer', 'string', 'kalman',
               f'state observer: one of {sorted([*OBSERVERS, NO_OBSERVER])} (none publishes '
               'nothing; remap the controller to ground_truth: at run time none is refused '
               'while a node subscribes to state_estimate)'),

@@ -17,6 +17,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from auv_model.frames import pitch_quaternion, quaternion_pitch
+from auv_model.plausibility import STAMP_MAX_AGE
 
 WORLD_FRAME = 'odom_ned'
 BODY_FRAME = 'base_link_fsd'
@@ -27,13 +28,33 @@ BODY_FRAME = 'base_link_fsd'
 SUITE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE)
 # The real-time control path's subscriptions (the observer's depth, imu and stern_plane or
-# stern_plane_cmd,
-# the controller's state_estimate, the sim's stern_plane_cmd): only the newest sample counts,
-# so after a stall the node acts on the present instead of replaying a backlog. Best effort
-# keep-last 1 matches the suite's reliable publishers, whose deep queues still serve lockstep
-# and the recorder.
-REALTIME_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+# stern_plane_cmd, the controller's state_estimate, the sim's stern_plane_cmd): best effort,
+# keep-last REALTIME_INPUT_DEPTH, matched by the suite's reliable publishers, whose deep queues
+# still serve lockstep and the recorder. Best effort: a reader that falls behind is never sent
+# the samples again, so after a stall there is no resent backlog. Keep-last 1 was too shallow
+# against a second participant on the domain: every message it publishes on an input topic,
+# refused or not, takes the queue's one place, and a valid sample that arrived before the node
+# took it is displaced (the observer estimated 58-65 % of the sim's samples during the DDS
+# fuzz, 100 % before: docs/bad_input.md, section 8). What is still queued after a stall is at
+# most REALTIME_INPUT_DEPTH samples, and the nodes drop, counted ('stale_on_arrival'), the
+# samples older than REALTIME_MAX_INPUT_AGE (the controller: its staleness window) instead of
+# acting on them; an older sample than the newest accepted is dropped as a reordering.
+REALTIME_INPUT_DEPTH = 10
+REALTIME_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=REALTIME_INPUT_DEPTH,
                                 reliability=ReliabilityPolicy.BEST_EFFORT)
+# The age (s, against the receiving node's clock) beyond which the observer drops a real-time
+# measurement on arrival: the controller's default staleness window (stale_periods 15 at
+# control_rate 100 Hz, tests/test_input_qos.py), since an estimate stamped with an older
+# measurement is stale to the controller on arrival.
+REALTIME_MAX_INPUT_AGE = 0.15
+
+
+def stale_on_arrival(stamp_ns: int, now_ns: int, max_age_ns: int) -> bool:
+    """A real-time sample stamped more than `max_age_ns` before `now_ns`, the receiver's clock:
+    a backlog sample, to drop. Not one older than STAMP_MAX_AGE: the input checks refuse
+    those as 'stamp_too_old' (a foreign or stale stamp), which keeps its own counter."""
+    age_ns = now_ns - stamp_ns
+    return max_age_ns < age_ns <= STAMP_MAX_AGE * 1e9
 
 
 def input_qos(lockstep: bool) -> QoSProfile:

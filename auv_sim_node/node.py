@@ -13,7 +13,11 @@ logs.
 
 A command is applied only if it comes from `command_source` (when set), its stamp is not in
 the future nor, in real time, older than the newest applied one, and it passes
-auv_model.command.check_command (finite, within the plausible command bound). A vehicle that
+auv_model.command.check_command (finite, within the plausible command bound). In real time
+the command subscription is best effort keep-last REALTIME_INPUT_DEPTH
+(auv_ros.messages.input_qos): another participant's messages on stern_plane_cmd do not
+displace the controller's, and a backlog after a stall is in stamp order, so the rule above
+applies its newest command last. A vehicle that
 leaves its plausible range (auv_model.plausibility) is lost: the plant freezes at its last
 plausible state and /diagnostics says ERROR 'vehicle lost: ...'.
 """

@@ -5,9 +5,10 @@ them. ROS-free."""
 from __future__ import annotations
 
 from auv_model.actuator import ActuatorSpec
-from auv_model.params import ParamSpec
+from auv_model.params import ParamSpec, defaults
 from auv_model.process import PROCESS_PARAMETERS
 from auv_model.profiles import HYDRODYNAMIC_COEFFICIENTS
+from auv_observer_node.observers.kalman import KalmanObserver
 from auv_sim_node.plant import PlantConfig, actuator_fields
 from auv_sim_node.watchdog import WATCHDOG_ACTIONS
 
@@ -18,13 +19,30 @@ PLANT_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'fin_rate_limit',
 # The plant tunables that make up the fin, and where `actuator` takes them from.
 ACTUATOR_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'fin_rate_limit')
 ACTUATOR_MODES = ('ideal', 'profile')
+# The sensor noise the sim adds by default (issue 10, section 1): the `kalman` observer's
+# defaults, the levels docs/observers.md ("Sensor noise levels") justifies for a pressure depth
+# sensor and an AHRS of the REMUS class. One place for the numbers: the filter that assumes
+# them and the sim that adds them cannot drift apart.
+NOISE_PARAMETERS = ('depth_noise_std', 'pitch_noise_std', 'pitch_rate_noise_std')
+SENSOR_NOISE: dict[str, float] = {
+    name: float(value) for name, value in defaults(KalmanObserver.parameters).items()
+    if name in NOISE_PARAMETERS}
+DEFAULT_ACTUATOR = 'profile'            # the vehicle's real fin (issue 10, section 1)
+# The thesis's conditions, one parameter set away from the defaults: its ideal actuator and
+# noise-free sensors (the thesis campaign, config/thesis_conditions.yaml, `make demo --thesis`
+# and every test of the thesis's behaviour pass these explicitly). The ROS-free PlantConfig's
+# defaults are these conditions already.
+NO_SENSOR_NOISE: dict[str, float] = dict.fromkeys(NOISE_PARAMETERS, 0.0)
+THESIS_SIM: dict[str, object] = {'actuator': 'ideal', **NO_SENSOR_NOISE}
 
 SCALE_PARAMETERS = tuple(
     ParamSpec(name, 'double', 1.0, f'factor on {name} of the simulated vehicle only',
               minimum=-10.0, maximum=10.0, read_only=True)
     for name in HYDRODYNAMIC_COEFFICIENTS)
 
-_PLANT = PlantConfig()      # the plant's defaults are the parameters' defaults
+# The plant's defaults (the thesis model the core tests use) are the parameters' defaults,
+# except the actuator and the sensor noise above (the thesis's values are THESIS_SIM).
+_PLANT = PlantConfig()
 SIM_PARAMETERS = (
     ParamSpec('vehicle_profile', 'string', 'remus_thesis',
               'vehicle profile name in config/vehicles (remus_thesis, remus_min_phase) or a '
@@ -46,25 +64,30 @@ SIM_PARAMETERS = (
     ParamSpec('fin_rate_limit', 'double', _PLANT.fin_rate_limit,
               'fin rate limit |d\'| <= limit (rad/s), on the lag\'s step; 0 = none',
               minimum=0.0, maximum=100.0),
-    ParamSpec('actuator', 'string', 'ideal',
-              'the fin the sim applies: ideal = stern_plane_limit, fin_time_constant and '
-              'fin_rate_limit as given (all 0: the thesis\'s ideal fin); profile = the vehicle '
-              'profile\'s actuator section (angle limit, rate limit, lag), refused for a '
-              'profile without one; with profile those three must stay 0 (a non-zero one is '
-              'refused, at start-up and at run time)', read_only=True),
+    ParamSpec('actuator', 'string', DEFAULT_ACTUATOR,
+              'the fin the sim applies: profile (the default) = the vehicle profile\'s '
+              'actuator section (angle limit, rate limit, lag: the REMUS 100\'s on the shipped '
+              'profiles), refused for a profile without one (set actuator: ideal for it); '
+              'with profile stern_plane_limit, fin_time_constant and fin_rate_limit must stay '
+              '0 (a non-zero one is refused, at start-up and at run time); ideal = those three '
+              'as given (all 0: the thesis\'s ideal fin)', read_only=True),
     ParamSpec('input_uncertainty', 'double', _PLANT.input_uncertainty,
               'amplitude (rad) of a uniform random input added to the command, redrawn each '
               'sensor period (thesis 4.5.2 uses 0.1)', minimum=0.0, maximum=1.0),
-    ParamSpec('depth_noise_std', 'double', _PLANT.depth_noise_std,
-              'depth sensor noise standard deviation (m)',
-              minimum=0.0, maximum=10.0),
-    ParamSpec('pitch_noise_std', 'double', _PLANT.pitch_noise_std,
-              'pitch noise standard deviation (rad)',
+    ParamSpec('depth_noise_std', 'double', SENSOR_NOISE['depth_noise_std'],
+              'depth sensor noise standard deviation (m); default: a pressure sensor of a '
+              '100 m rated vehicle (docs/observers.md, "Sensor noise levels"); 0 = none as in '
+              'the thesis', minimum=0.0, maximum=10.0),
+    ParamSpec('pitch_noise_std', 'double', SENSOR_NOISE['pitch_noise_std'],
+              'pitch noise standard deviation (rad); default: an AHRS\'s 0.2 deg RMS; 0 = '
+              'none as in the thesis', minimum=0.0, maximum=1.0),
+    ParamSpec('pitch_rate_noise_std', 'double', SENSOR_NOISE['pitch_rate_noise_std'],
+              'pitch-rate noise standard deviation (rad/s); default: a MEMS gyro\'s noise '
+              'density over the 50 Hz band of 100 Hz samples; 0 = none as in the thesis',
               minimum=0.0, maximum=1.0),
-    ParamSpec('pitch_rate_noise_std', 'double', _PLANT.pitch_rate_noise_std,
-              'pitch-rate noise standard deviation (rad/s)', minimum=0.0, maximum=1.0),
     ParamSpec('seed', 'integer', _PLANT.seed,
-              'seed of the noise and input-uncertainty generators',
+              'seed of the noise and input-uncertainty generators (the same seed gives the '
+              'same run in lockstep)',
               minimum=0, maximum=2 ** 31 - 1, read_only=True),
     ParamSpec('parameter_uncertainty_percent', 'double', 0.0,
               'draw every hydrodynamic coefficient of the simulated vehicle within +-X % of '

@@ -74,7 +74,10 @@ COMMAND_NAMES = (STERN_PLANE_JOINT,)     # the joint of stern_plane_cmd and ster
 
 
 class CoreLoopError(ValueError):
-    """Parameters the core loop cannot run with (the nodes would refuse them at start-up)."""
+    """Parameters the core loop cannot run with (the nodes would refuse them at start-up);
+    `node` names the node that refuses them (auv_sim, auv_observer or auv_controller)."""
+
+    node: str | None = None
 
 
 # --- the wire ---------------------------------------------------------------------------------
@@ -325,6 +328,17 @@ class CoreLoopRun:
     fin: Trace = field(default_factory=Trace)
     command: Trace = field(default_factory=Trace)
     reference: Trace = field(default_factory=Trace)
+    depth: Trace = field(default_factory=Trace)      # the depth sensor's reading (m)
+    # the imu's (pitch, pitch rate) readings and their variances, as fill_pitch_imu takes them
+    imu: Trace = field(default_factory=Trace)
+    # ground_truth and state_estimate as their publishers fill them (before the quaternion
+    # round trip of the wire that truth and estimate have been through)
+    truth_sent: Trace = field(default_factory=Trace)
+    estimate_sent: Trace = field(default_factory=Trace)
+    # the observer's error covariance with each estimate (EstimatorRunner.covariance_at)
+    covariance: dict[int, np.ndarray | None] = field(default_factory=dict)
+    # each node's final /diagnostics status: {node: (level, message, values)}, ROS-free
+    diagnostics: dict[str, tuple[int, str, dict]] = field(default_factory=dict)
     sim_misses: int = 0
     sim_rejected: dict[str, int] = field(default_factory=dict)
     vehicle_lost: str | None = None
@@ -347,13 +361,21 @@ def run_core_loop(end_time: float, sim: Mapping[str, object] | None = None,
     observer_given, controller_given = dict(observer or {}), dict(controller or {})
     observer_given.setdefault('observer', 'luenberger')
     controller_given.setdefault('controller', 'lqr')
-    sim_params = NodeParameters('auv_sim', SIM_GROUPS,
-                                {'lockstep': True, 'end_time': end_time, **(sim or {})})
-    observer_params = NodeParameters('auv_observer', OBSERVER_GROUPS, observer_given)
-    controller_params = NodeParameters('auv_controller', CONTROLLER_GROUPS, controller_given)
-    loop = _LockstepLoop(build_sim(sim_params), build_observer(observer_params),
-                         build_controller(controller_params))
-    return loop.run()
+    parts = [_built(node, groups, given, build) for node, groups, given, build in (
+        ('auv_sim', SIM_GROUPS, {'lockstep': True, 'end_time': end_time, **(sim or {})},
+         build_sim),
+        ('auv_observer', OBSERVER_GROUPS, observer_given, build_observer),
+        ('auv_controller', CONTROLLER_GROUPS, controller_given, build_controller))]
+    return _LockstepLoop(*parts).run()
+
+
+def _built(node: str, groups: ParamGroups, given: Mapping[str, object], build) -> Any:
+    """build(NodeParameters(node, groups, given)); a CoreLoopError names `node`."""
+    try:
+        return build(NodeParameters(node, groups, given))
+    except CoreLoopError as exc:
+        exc.node = exc.node or node
+        raise
 
 
 class _LockstepLoop:
@@ -388,7 +410,27 @@ class _LockstepLoop:
         result.sim_misses = schedule.misses
         result.sim_rejected = dict(self.sim.rejected)
         result.vehicle_lost = self.sim.plant.lost
+        result.diagnostics = self._diagnostics()
         return result
+
+    def _diagnostics(self) -> dict[str, tuple[int, str, dict]]:
+        """The nodes' final /diagnostics values that a lockstep run determines (the sim's,
+        the observer's and the controller's, as their _publish_diagnostics fill them; the
+        wall-time and graph entries of the sim are left out)."""
+        sim, schedule = self.sim, self.sim.schedule
+        statuses = {'auv_sim': (0, 'end_time reached', {
+            'time': f'{schedule.sample_time_ns() * 1e-9:.3f}', 'steps': schedule.step,
+            'lockstep': True, 'misses': schedule.misses, 'saturated': sim.saturated,
+            'stern_plane_limit': sim.plant.config.stern_plane_limit,
+            'rejected_commands': dict(sim.rejected), 'vehicle_lost': sim.plant.lost or ''})}
+        if self.estimator is not None:
+            runner = self.estimator.runner
+            statuses['auv_observer'] = (0, f'running {runner.observer.name}', {
+                'observer': runner.observer.name, 'fin_input': runner.fin_input,
+                'rejected_inputs': runner.rejections(), 'estimate_events': runner.events()})
+        status = self.supervisor.status()
+        statuses['auv_controller'] = (int(status.level), status.message, dict(status.values))
+        return statuses
 
     # --- the sim ------------------------------------------------------------------------
     def _publish_sample(self) -> None:
@@ -396,9 +438,15 @@ class _LockstepLoop:
         plant, stamp = self.sim.plant, self.sim.schedule.sample_time_ns()
         reading = plant.measure()
         self.now_ns = stamp
+        config = plant.config
+        self.result.depth.add(stamp, (float(reading.depth),))
+        self.result.imu.add(stamp, (float(reading.pitch), float(reading.pitch_rate),
+                                    config.pitch_noise_std ** 2,
+                                    config.pitch_rate_noise_std ** 2))
         self.queue.append(('depth', stamp, float(reading.depth)))
         self.queue.append(('imu', stamp, (pitch_quaternion(float(reading.pitch)),
                                           float(reading.pitch_rate))))
+        self.result.truth_sent.add(stamp, (float(v) for v in plant.state))
         self.queue.append(('ground_truth', stamp, wire_state(plant.state)))
         self.queue.append(('stern_plane', stamp, float(plant.fin_angle)))
         self.sim.schedule.on_sample_published(0.0)
@@ -440,6 +488,9 @@ class _LockstepLoop:
     def _estimates(self, outcome: InputOutcome | None) -> None:
         """ObserverNode._publish: each estimate on state_estimate."""
         for stamp, estimate in () if outcome is None else outcome.estimates:
+            self.result.covariance.setdefault(
+                stamp, self.estimator.runner.covariance_at(stamp))
+            self.result.estimate_sent.add(stamp, (float(v) for v in estimate))
             self.queue.append(('state_estimate', stamp, wire_state(estimate)))
 
     def _carry_out(self, decision: Decision) -> None:

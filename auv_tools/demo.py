@@ -15,7 +15,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
 from auv_model.metrics import peak_abs, settling_time, step_metrics
+from auv_sim_node.parameters import SENSOR_NOISE, THESIS_SIM
 from auv_tools.launching import isolate_this_process
 from auv_tools.monitor import LoopMonitor
 from auv_tools.run import LoopOutcome, LoopRun, LoopSpec
@@ -24,9 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 DIVE_DEPTH = 10.0                     # m, the demo's target depth (positive down)
 DIVE_PROFILE = 'remus_thesis'
 # The vehicle's actuator and sensor noise, seeded: a pressure depth sensor and an AHRS of the
-# REMUS class (docs/observers.md, "Sensor noise levels"; the `kalman` observer's defaults).
-SENSOR_NOISE = {'depth_noise_std': 0.02, 'pitch_noise_std': 0.0035,
-                'pitch_rate_noise_std': 0.0012}
+# REMUS class (docs/observers.md, "Sensor noise levels"; the `kalman` observer's defaults, the
+# sim's defaults too, stated here so that the demo runs the same whatever the defaults).
 VEHICLE_SIM = {'actuator': 'profile', 'initial_state': [0.0, 0.0, 0.0, 0.0], 'seed': 1,
                **SENSOR_NOISE}
 VEHICLE_CONTROLLER = {'actuator': 'profile', 'depth_setpoint': DIVE_DEPTH}
@@ -137,7 +138,8 @@ def thesis_demo(args: argparse.Namespace, log_dir: Path, bag: Path | None) -> in
           f'x0 = [1, 0, 0, 0] (remus_thesis, no noise, ideal fin as in the thesis); node logs '
           f'in {log_dir}', flush=True)
     monitor, outcome = run_closed_loop(args.controller, args.observer, args.duration,
-                                       log_dir, bag=bag)
+                                       log_dir, bag=bag, sim_parameters=THESIS_SIM,
+                                       controller_parameters=THESIS_CONTROLLER)
     if outcome.failed:
         print(f'demo failed: {outcome.failed}', file=sys.stderr)
         return 1

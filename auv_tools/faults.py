@@ -36,7 +36,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
+from auv_model.params import declared_parameters
 from auv_model.process import ProcessPolicy, apply_process_policy, thread_ids
+from auv_observer_node.parameters import PARAMETER_GROUPS as OBSERVER_GROUPS
 from auv_ros.messages import odometry_to_state, stamp_to_ns
 from auv_tools.launching import NodeProcess, spawn, start_node
 from auv_tools.monitor import LoopMonitor, Series
@@ -191,11 +193,17 @@ def assess(monitor: ArrivalMonitor, recovery: Recovery, realtime: bool) -> bool:
 class FaultyLoop:
     """A running loop, its monitor, and the faults."""
 
-    def __init__(self, lockstep: bool, log_dir: Path, realtime_priority: int = 0) -> None:
+    def __init__(self, lockstep: bool, log_dir: Path, realtime_priority: int = 0,
+                 observer: str | None = None) -> None:
         """`realtime_priority` > 0: the three nodes (and their replacements, started with the
-        same command line) under SCHED_FIFO at that priority, where the OS allows it."""
+        same command line) under SCHED_FIFO at that priority, where the OS allows it;
+        `observer`: the observer node's observer (None: the node's own default, the loop a
+        user starts; LoopSpec would pass its own)."""
+        if observer is None:
+            observer = str(declared_parameters(OBSERVER_GROUPS)['observer'].default)
         priority = {'realtime_priority': realtime_priority} if realtime_priority else {}
         self.run = LoopRun(LoopSpec(duration=None, lockstep=lockstep, sim=priority,
+                                    observer=observer,
                                     observer_params=priority, controller_params=priority),
                            log_dir)
         self.realtime_priority = realtime_priority

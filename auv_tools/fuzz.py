@@ -2,7 +2,9 @@
 absurd messages of every input type of the loop and sends random parameter sets to every node
 through the parameter services `ros2 param set` uses, then reports what happened.
 
-Messages (`depth`, `imu`, `stern_plane_cmd`, `state_estimate`, `depth_setpoint`): NaN, +-inf,
+Messages (`depth`, `imu`, `stern_plane` - the sim's applied fin angle, the observer's fin
+input by default (fin_input applied) -, `stern_plane_cmd`, `state_estimate`,
+`depth_setpoint`): NaN, +-inf,
 +-1e308, +-1e300, values just beyond the profile's plausibility bounds
 (auv_model.plausibility), -0.0, stamps at sec = 2**31 - 1 and -2**31, 0, an hour ahead and
 behind, nanosec beyond a second; wrong, repeated, empty and very long joint names; empty and
@@ -72,7 +74,8 @@ from auv_ros.ros_main import init_with_stop_flag
 from auv_sim_node.parameters import PARAMETER_GROUPS as SIM_GROUPS
 from auv_sim_node.parameters import PLANT_TUNABLES
 
-TOPICS = ('depth', 'imu', 'stern_plane_cmd', 'state_estimate', 'depth_setpoint')
+TOPICS = ('depth', 'imu', 'stern_plane', 'stern_plane_cmd', 'state_estimate',
+          'depth_setpoint')
 NODES = ('auv_sim', 'auv_observer', 'auv_controller')
 DECLARATIONS = {'auv_sim': SIM_GROUPS, 'auv_observer': OBSERVER_GROUPS,
                 'auv_controller': CONTROLLER_GROUPS}
@@ -250,6 +253,10 @@ class MessageFactory:
             msg.effort = [self.junk() for _ in range(int(self.rng.integers(0, 4)))]
         return msg, f'{case}@{stamp_case}'
 
+    def _stern_plane(self, now_ns: int):
+        """The applied angle (a JointState as the command; the observer checks it alike)."""
+        return self._stern_plane_cmd(now_ns)
+
     def _state_estimate(self, now_ns: int):
         case = self.choice(('depth_refused', 'heave_refused', 'pitch_rate_refused',
                             'quaternion_nan', 'quaternion_zero', 'quaternion_non_unit',
@@ -275,7 +282,8 @@ class MessageFactory:
         return msg, f'{case}@{stamp_case}'
 
 
-MESSAGE_TYPES = {'depth': PointStamped, 'imu': Imu, 'stern_plane_cmd': JointState,
+MESSAGE_TYPES = {'depth': PointStamped, 'imu': Imu, 'stern_plane': JointState,
+                 'stern_plane_cmd': JointState,
                  'state_estimate': Odometry, 'depth_setpoint': PointStamped}
 
 
@@ -389,7 +397,7 @@ class ParameterFactory:
         for target in targets:
             if target.kind != 'string' or target.read_only:
                 continue
-            for name in REGISTRY_NAMES:
+            for name in REGISTRY_NAMES if 'registry_name' not in self.excluded else ():
                 message = ParameterMsg(name=target.name, value=value_of('string', name))
                 requests.append(([Element(message, 'name', 'registry_name')], False))
             label, value = self._garbage_name(target)

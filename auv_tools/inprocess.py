@@ -58,17 +58,25 @@ def controller_node(harness: Loop, remap_state_to: str | None = None,
 
 
 def run_full_loop(duration: float, sim: dict | None = None, observer: dict | None = None,
-                  controller: dict | None = None) -> LoopMonitor:
-    """The three nodes plus a monitor in lockstep until t = duration (observer `none`: the
-    controller on ground_truth); returns the monitor, with the sim's misses and rejections."""
+                  controller: dict | None = None,
+                  monitor_type: type[LoopMonitor] = LoopMonitor,
+                  wall_timeout: float | None = None) -> LoopMonitor:
+    """The three nodes plus a monitor (a `monitor_type`) in lockstep until t = duration
+    (observer `none`: the controller on ground_truth); returns the monitor, with the sim's
+    misses and rejections (TimeoutError after `wall_timeout` s of wall time, default
+    max(60, 5 x duration)). Every parameter not given is the node's default: the vehicle's real
+    fin and noisy sensors (auv_sim_node.parameters.THESIS_SIM and auv_controller_node
+    .parameters.THESIS_CONTROLLER give the thesis's conditions)."""
     observer, controller = dict(observer or {}), dict(controller or {})
     spec = LoopSpec(controller=controller.pop('controller', 'lqr'),
                     observer=observer.pop('observer', 'luenberger'), duration=duration,
                     sim={'lockstep_timeout': TEST_LOCKSTEP_TIMEOUT, **(sim or {})},
                     observer_params=observer, controller_params=controller,
-                    in_process=frozenset(ROLES), wall_timeout=max(60.0, duration * 5.0))
+                    in_process=frozenset(ROLES),
+                    wall_timeout=wall_timeout if wall_timeout is not None
+                    else max(60.0, duration * 5.0))
     with LoopRun(spec) as run:
-        monitor = run.add(LoopMonitor)
+        monitor = run.add(monitor_type)
         if not (run.start() and run.wait_for_end()):
             raise TimeoutError(run.outcome.failed)
     sim_node = run.outcome.nodes['sim']

@@ -5,8 +5,9 @@ Both runs are in-process lockstep loops (auv_tools.inprocess.run_full_loop: the 
 the suite, the controller on ground truth) of the same vehicle time, `remus_thesis` with the
 profile's fin (`actuator: profile`) from rest at 0 m to a raw setpoint (default 10 m), in the
 same process, one after the other. The solve time is `MpcLaw.command` timed around each call
-(time.perf_counter) inside the controller node: the QP update, OSQP's solve and the fin-model
-step. The goal: p99 < 2 ms at 100 Hz on this machine.
+(time.perf_counter, wall; and time.thread_time, the CPU of the controller's thread, which the
+other processes' load does not inflate) inside the controller node: the QP update, the
+solver's solve and the fin-model step. The goal: p99 < 2 ms at 100 Hz on this machine.
 
     .venv/bin/python benchmarks/mpc_solve_time.py --duration 30 --setpoint 10
 """
@@ -24,15 +25,17 @@ from auv_tools.inprocess import run_full_loop
 from bench_common import print_machine_info
 
 SOLVE_TIMES: list[float] = []
+SOLVE_CPU: list[float] = []
 FALLBACKS: Counter[str] = Counter()
 _COMMAND = MpcLaw.command
 
 
 def _timed_command(self: MpcLaw, x: np.ndarray, reference: object) -> float:
     """MpcLaw.command, timed; the law's fallback counter copied after each call."""
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.thread_time()
     value = _COMMAND(self, x, reference)
     SOLVE_TIMES.append(time.perf_counter() - start)
+    SOLVE_CPU.append(time.thread_time() - cpu)
     FALLBACKS.clear()
     FALLBACKS.update(self.fallbacks)
     return value
@@ -60,10 +63,13 @@ def main() -> None:
     finally:
         MpcLaw.command = _COMMAND
     times = np.array(SOLVE_TIMES) * 1e3
+    cpu = np.array(SOLVE_CPU) * 1e3
     lqr_wall = run('lqr', args.duration, args.setpoint)
     print(f'mpc solve time per control step ({len(times)} steps): p50 '
           f'{np.percentile(times, 50):.3f} ms, p99 {np.percentile(times, 99):.3f} ms, max '
-          f'{times.max():.3f} ms; fallbacks {dict(FALLBACKS) or "none"}')
+          f'{times.max():.3f} ms (wall); CPU of the thread p50 {np.percentile(cpu, 50):.3f} ms, '
+          f'p99 {np.percentile(cpu, 99):.3f} ms, max {cpu.max():.3f} ms; fallbacks '
+          f'{dict(FALLBACKS) or "none"}')
     print(f'lockstep wall time, {args.duration:g} s of vehicle time: mpc {mpc_wall:.2f} s, '
           f'lqr {lqr_wall:.2f} s, ratio {mpc_wall / lqr_wall:.2f}')
 

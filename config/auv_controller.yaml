@@ -10,11 +10,11 @@
     # nominal vehicle model the gains are designed on (name or YAML path) [read-only]
     vehicle_profile: remus_thesis
     # the fin the laws design for and every command is bounded by: one of ['ideal',
-    #   'profile'], as the sim's actuator parameter; ideal = the thesis's unlimited,
-    #   instantaneous fin (no bound; an infinite recoverable region); profile = the vehicle
+    #   'profile'], as the sim's actuator parameter; profile (the default) = the vehicle
     #   profile's actuator section (angle limit, rate limit, lag), refused for a profile
-    #   without one [read-only]
-    actuator: ideal
+    #   without one (set actuator: ideal for it); ideal = the thesis's unlimited,
+    #   instantaneous fin (no bound; an infinite recoverable region) [read-only]
+    actuator: profile
     # input: answer each new state estimate at once (lowest latency; always so with
     #   use_sim_time); timer: compute from the latest estimate at control_rate [read-only]
     trigger: input
@@ -221,7 +221,7 @@
       # prediction steps N (the horizon is N prediction_step s)
       horizon: 40
       # prediction step h (s), the fin rate held over each
-      prediction_step: 0.2
+      prediction_step: 0.4
       # period (s) between two calls of the law (the node's 1 / control_rate): the law
       #   propagates its fin model over it
       command_period: 0.01
@@ -245,7 +245,14 @@
       # weight of the recoverable band's slack (linear and quadratic): an exact penalty, so
       #   the QP stays feasible when the estimate leaves the band
       recoverable_slack_weight: 100000.0
-      # OSQP time limit per step (s; 0: none); beyond it the law falls back
+      # solver time limit per step (s; 0: none; qpOASES: its CPUtime, OSQP: its
+      #   time_limit); beyond it the law falls back
       time_limit: 0.005
-      # OSQP iteration limit per step
+      # solver iteration limit per step (qpOASES: working-set changes)
       max_iterations: 4000
+      # QP back end: qpoases (the condensed QP in the fin-rate moves, active set, hot-
+      #   started) or osqp (the sparse QP in states and inputs, ADMM)
+      solver: qpoases
+      # distinct fin-rate moves over the horizon (move blocking; the horizon at most;
+      #   qpoases only): the first moves // 2 last one prediction step
+      moves: 20

@@ -6,7 +6,7 @@
     # state observer: one of ['hgo_full', 'hgo_reduced', 'kalman', 'luenberger', 'none']
     #   (none publishes nothing; remap the controller to ground_truth: at run time none is
     #   refused while a node subscribes to state_estimate)
-    observer: luenberger
+    observer: kalman
     # nominal vehicle model the observer uses (name or YAML path) [read-only]
     vehicle_profile: remus_thesis
     # input: estimate each sample as it arrives (the sensor rate; lowest latency; always so
@@ -39,6 +39,10 @@
       #   refused unless the computed A - L C is Hurwitz and its discretisation at the node
       #   rate has spectral radius < 1
       poles: [-1.5, -2.5, -3.5, -4.5]
+      # standard deviation of the depth measurement (m, white, per sample) assumed by the
+      #   published error covariance (steady state of the linearised error dynamics;
+      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      depth_noise_std: 0.02
     hgo_reduced:
       # high-gain parameter eps (s): h1 = 2/eps, h2 = 1/eps^2, observer poles -1/eps
       #   (thesis 4.95; the thesis uses 0.001..0.05)
@@ -46,6 +50,18 @@
       # bounds on |depth| (m) and |depth rate| (m/s) of the estimate the controller sees,
       #   against peaking (thesis 4.8): 2 numbers > 0
       saturation: [1000.0, 5.0]
+      # standard deviation of the depth measurement (m, white, per sample) assumed by the
+      #   published error covariance (steady state of the linearised error dynamics;
+      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      depth_noise_std: 0.02
+      # standard deviation of the pitch measurement (rad, white, per sample) assumed by the
+      #   published error covariance (steady state of the linearised error dynamics;
+      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      pitch_noise_std: 0.0035
+      # standard deviation of the pitch-rate measurement (rad/s, white, per sample) assumed
+      #   by the published error covariance (steady state of the linearised error dynamics;
+      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      pitch_rate_noise_std: 0.0012
     hgo_full:
       # high-gain parameter eps (s): alpha_i = a_i / eps^i, observer poles = roots(a) / eps
       #   (thesis 4.97); below ~0.03 convergence is only local and depth noise is amplified
@@ -57,6 +73,10 @@
       # bounds on |depth| (m), |pitch| (rad, < pi/2), |heave velocity| (m/s), |pitch rate|
       #   (rad/s) of the estimate the controller sees, against peaking (thesis 4.8)
       saturation: [1000.0, 1.0, 2.0, 2.0]
+      # standard deviation of the depth measurement (m, white, per sample) assumed by the
+      #   published error covariance (steady state of the linearised error dynamics;
+      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      depth_noise_std: 0.02
     kalman:
       # standard deviation of the depth measurement (m), R(1, 1) = std^2
       depth_noise_std: 0.02

@@ -19,22 +19,27 @@
     fin_time_constant: 0.0
     # fin rate limit |d'| <= limit (rad/s), on the lag's step; 0 = none
     fin_rate_limit: 0.0
-    # the fin the sim applies: ideal = stern_plane_limit, fin_time_constant and
-    #   fin_rate_limit as given (all 0: the thesis's ideal fin); profile = the vehicle
-    #   profile's actuator section (angle limit, rate limit, lag), refused for a profile
-    #   without one; with profile those three must stay 0 (a non-zero one is refused, at
-    #   start-up and at run time) [read-only]
-    actuator: ideal
+    # the fin the sim applies: profile (the default) = the vehicle profile's actuator section
+    #   (angle limit, rate limit, lag: the REMUS 100's on the shipped profiles), refused for
+    #   a profile without one (set actuator: ideal for it); with profile stern_plane_limit,
+    #   fin_time_constant and fin_rate_limit must stay 0 (a non-zero one is refused, at
+    #   start-up and at run time); ideal = those three as given (all 0: the thesis's ideal
+    #   fin) [read-only]
+    actuator: profile
     # amplitude (rad) of a uniform random input added to the command, redrawn each sensor
     #   period (thesis 4.5.2 uses 0.1)
     input_uncertainty: 0.0
-    # depth sensor noise standard deviation (m)
-    depth_noise_std: 0.0
-    # pitch noise standard deviation (rad)
-    pitch_noise_std: 0.0
-    # pitch-rate noise standard deviation (rad/s)
-    pitch_rate_noise_std: 0.0
-    # seed of the noise and input-uncertainty generators [read-only]
+    # depth sensor noise standard deviation (m); default: a pressure sensor of a 100 m rated
+    #   vehicle (docs/observers.md, "Sensor noise levels"); 0 = none as in the thesis
+    depth_noise_std: 0.02
+    # pitch noise standard deviation (rad); default: an AHRS's 0.2 deg RMS; 0 = none as in
+    #   the thesis
+    pitch_noise_std: 0.0035
+    # pitch-rate noise standard deviation (rad/s); default: a MEMS gyro's noise density over
+    #   the 50 Hz band of 100 Hz samples; 0 = none as in the thesis
+    pitch_rate_noise_std: 0.0012
+    # seed of the noise and input-uncertainty generators (the same seed gives the same run in
+    #   lockstep) [read-only]
     seed: 0
     # draw every hydrodynamic coefficient of the simulated vehicle within +-X % of its
     #   (scaled) value, from seed; the observer and controller keep the nominal model [read-

@@ -32,11 +32,19 @@ settings.load_profile('suite')
 PROFILES = ('remus_thesis', 'remus_min_phase')
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """The `solo` marker: tests that run their nodes under SCHED_FIFO (test_faults,
+    test_fuzz_dds) starve whatever else runs on the cores, so `make test` runs them after the
+    parallel part, one at a time (`-m solo -p no:xdist`)."""
+    config.addinivalue_line('markers', 'solo: runs alone, after the parallel part of make test')
+
+
 @lru_cache(maxsize=None)
 def _model(profile: str) -> DivingPlaneModel:
     """A DivingPlaneModel (frozen) per profile, built once, with the thesis's ideal actuator:
-    the controller's default (`actuator: ideal`) and the conditions the thesis's laws and
-    observers are checked under. `vehicle_model_of` has the profile's own fin."""
+    the conditions the thesis's laws and observers are checked under (the controller's
+    `actuator: ideal`, THESIS_CONTROLLER; its default is `profile`). `vehicle_model_of` has
+    the profile's own fin."""
     return dataclasses.replace(vehicle_model(profile), actuator=IDEAL_ACTUATOR)
 
 

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_bag import cli
 from auv_model import metrics
 
@@ -105,9 +107,9 @@ def lockstep_bag(tmp_path_factory, written_stamps):
         recorder = harness.add(BagRecorder, output=bag)
         written = written_stamps(recorder)
         monitor = harness.add(LoopMonitor)
-        lockstep_sim(harness, 3.0, lockstep_min_subscribers=2, stern_plane_limit=0.3)
+        lockstep_sim(harness, 3.0, **THESIS_SIM, lockstep_min_subscribers=2, stern_plane_limit=0.3)
         observer_node(harness, observer='luenberger')
-        controller_node(harness, controller='lqr')
+        controller_node(harness, **THESIS_CONTROLLER, controller='lqr')
         # Until the run is over and the recorder has written all the monitor heard.
         harness.spin_until(lambda: written.complete(3.0, monitor))
         recorder.close()

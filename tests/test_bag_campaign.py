@@ -139,7 +139,7 @@ def test_a_run_whose_nodes_refuse_their_configuration_is_reported_not_raised(tmp
     spec = RunSpec(0, 'g', 'x0', 'lqr', 'lqr', 'luenberger', 'luenberger', 'remus_9000', 1.0)
     result = attempt_run(spec, tmp_path, allocate_domain_id())
     # The recorder started (a bag directory), then the first node found dead, with its log.
-    assert ' exited 2: ' in result.failed and 'unknown vehicle profile' in result.failed
+    assert ' cannot start: ' in result.failed and 'unknown vehicle profile' in result.failed
     assert result.bag == tmp_path / 'bags' / spec.name
     assert (tmp_path / 'logs' / spec.name / 'auv_sim_node.log').is_file()
 

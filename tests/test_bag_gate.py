@@ -11,6 +11,8 @@ import pytest
 from geometry_msgs.msg import PointStamped
 from sensor_msgs.msg import JointState
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_bag.bagfile import BagError
 from auv_bag.recorder import BagRecorder
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
@@ -74,9 +76,10 @@ def test_gated_lockstep_bag_starts_at_t0_on_every_topic(tmp_path, written_stamps
         recorder = harness.add(BagRecorder, output=bag, gate=[
             'depth', 'imu', 'stern_plane', '/clock', 'stern_plane_cmd', 'state_estimate'])
         written = written_stamps(recorder)
-        lockstep_sim(harness, 1.0, lockstep_min_subscribers=1, lockstep_start_delay=0.1)
+        lockstep_sim(harness, 1.0, **THESIS_SIM, lockstep_min_subscribers=1,
+                     lockstep_start_delay=0.1)
         observer_node(harness, observer='luenberger')
-        controller_node(harness, controller='lqr')
+        controller_node(harness, **THESIS_CONTROLLER, controller='lqr')
         # Until every loop topic has its sample at end_time (1 s) in the bag.
         harness.spin_until(lambda: written.complete(1.0))
         recorder.close()

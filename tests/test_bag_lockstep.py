@@ -12,6 +12,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_bag.bag_info import info_text, load
 from auv_bag.definitions import SUITE_TOPICS, type_hash
 from auv_bag.recorder import BagRecorder
@@ -33,9 +35,9 @@ def recorded(tmp_path_factory, written_stamps):
                                parameter_overrides=[])
         written = written_stamps(recorder)
         monitor = harness.add(LoopMonitor)
-        lockstep_sim(harness, DURATION, lockstep_min_subscribers=2)
-        observer_node(harness)
-        controller_node(harness)
+        lockstep_sim(harness, DURATION, **THESIS_SIM, lockstep_min_subscribers=2)
+        observer_node(harness, observer='luenberger')
+        controller_node(harness, **THESIS_CONTROLLER)
         # Until the run is over (the command answering the sample at end_time included) and
         # the recorder has written everything the monitor heard, and the sim's final counters.
         harness.spin_until(lambda: written.complete(DURATION, monitor))

@@ -14,6 +14,8 @@ import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_bag.bagfile import BagError
 from auv_bag.recorder import BagRecorder
 from auv_bag.reestimate import parse_assignments, reestimate
@@ -34,9 +36,9 @@ def record(bag, observer: str, profile: str | None, watch: Callable) -> LoopMoni
         recorder = harness.add(BagRecorder, output=bag, parameter_overrides=[])
         written = watch(recorder)
         monitor = harness.add(LoopMonitor)
-        lockstep_sim(harness, DURATION, lockstep_min_subscribers=2, **common)
+        lockstep_sim(harness, DURATION, **THESIS_SIM, lockstep_min_subscribers=2, **common)
         observer_node(harness, observer=observer, **common)
-        controller_node(harness, **common)
+        controller_node(harness, **THESIS_CONTROLLER, **common)
         # Until the run is over and the recorder has written all the monitor heard.
         harness.spin_until(lambda: written.complete(DURATION, monitor))
         recorder.close()

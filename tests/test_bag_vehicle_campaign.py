@@ -26,6 +26,7 @@ from auv_controller_node.supervisor import guard_refusal
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.metrics import settling_time
 from auv_observer_node.observers import OBSERVERS
+from auv_sim_node.parameters import NOISE_PARAMETERS
 
 ROOT = Path(__file__).resolve().parent.parent
 VEHICLE = ROOT / 'config' / 'campaigns' / 'vehicle.yaml'
@@ -104,8 +105,11 @@ def test_the_vehicle_campaign_covers_every_allowed_law_observer_step_and_noise()
         allowed = guard_allowed(profile)
         assert allowed <= laws and laws - allowed <= PENDING_LAWS - set(LAWS), profile
         for step in (1.0, 5.0, 10.0):
-            quiet = [r for r in mine if r.step == step and 'depth_noise_std' not in r.sim]
-            noisy = [r for r in mine if r.step == step and 'depth_noise_std' in r.sim]
+            # every run states its noise (the sim's default is noisy): 0 or the x-noise block
+            assert all(set(NOISE_PARAMETERS) <= set(r.sim) for r in mine if r.step == step)
+            quiet = [r for r in mine if r.step == step
+                     and all(r.sim[k] == 0.0 for k in NOISE_PARAMETERS)]
+            noisy = [r for r in mine if r.step == step and r.sim['depth_noise_std'] > 0.0]
             # every law x every observer without noise; with noise output feedback only (the
             # controller under state feedback reads the exact ground_truth)
             assert {(r.law, r.observer) for r in quiet} == {
@@ -241,7 +245,7 @@ def test_a_vehicle_campaign_end_to_end(tmp_path):
     path = write(tmp_path, """
 title: Vehicle end to end
 duration: 15.0
-sim: {actuator: profile}
+sim: {actuator: profile, depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_noise_std: 0.0}
 controller: {actuator: profile}
 groups:
   - name: remus_thesis, 1 m step

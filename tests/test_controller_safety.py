@@ -15,6 +15,8 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import ReliabilityPolicy
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_controller_node.laws import LAWS, make_law
 from auv_controller_node.node import ControllerNode
 from auv_controller_node.supervisor import with_actuator
@@ -22,7 +24,8 @@ from auv_model import DivingPlaneModel, load_profile
 from auv_model.actuator import IDEAL_ACTUATOR
 from auv_model.plausibility import COMMAND_BOUND
 from auv_model.reference import Reference
-from auv_ros.messages import SUITE_QOS, odometry_to_state, stamp_to_ns, state_to_odometry
+from auv_ros.messages import (REALTIME_INPUT_DEPTH, SUITE_QOS, odometry_to_state, stamp_to_ns,
+                              state_to_odometry)
 from auv_tools.monitor import LoopMonitor
 from auv_ros.ros_params import ConfigurationError
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, overrides
@@ -51,8 +54,8 @@ class DiagnosticsMonitor(LoopMonitor):
 def test_the_guard_refuses_every_normal_form_law_on_the_non_minimum_phase_vehicle():
     assert len(NORMAL_FORM_LAWS) == 8
     with loop() as harness:
-        lockstep_sim(harness, 1.0)
-        controller = controller_node(harness, remap_state_to='ground_truth')
+        lockstep_sim(harness, 1.0, **THESIS_SIM)
+        controller = controller_node(harness, **THESIS_CONTROLLER, remap_state_to='ground_truth')
         client = AsyncParameterClient(harness.add(LoopMonitor, name='client'),
                                       'auv_controller')
         assert client.wait_for_services(timeout_sec=10.0)
@@ -74,8 +77,8 @@ def test_the_guard_refuses_every_normal_form_law_on_the_non_minimum_phase_vehicl
 def test_the_envelope_switches_to_the_fallback_before_pitch_reaches_90_degrees():
     with loop() as harness:
         monitor = harness.add(DiagnosticsMonitor)
-        lockstep_sim(harness, 5.0)
-        controller = controller_node(harness, remap_state_to='ground_truth',
+        lockstep_sim(harness, 5.0, **THESIS_SIM)
+        controller = controller_node(harness, **THESIS_CONTROLLER, remap_state_to='ground_truth',
                                      controller='feedback_linearization',
                                      allow_unstable_zero_dynamics=True)
         harness.spin_until(lambda: monitor.latest_truth_time() >= 5.0, wall_timeout=600.0)
@@ -101,8 +104,9 @@ def test_the_envelope_switches_to_the_fallback_before_pitch_reaches_90_degrees()
 def test_diagnostics_report_the_running_law_and_staleness():
     with loop() as harness:
         monitor = harness.add(DiagnosticsMonitor)
-        lockstep_sim(harness, 3.0)
-        controller_node(harness, remap_state_to='ground_truth', controller='pole_placement')
+        lockstep_sim(harness, 3.0, **THESIS_SIM)
+        controller_node(harness, **THESIS_CONTROLLER, remap_state_to='ground_truth',
+                        controller='pole_placement')
         harness.spin_until(lambda: monitor.latest_truth_time() >= 3.0)
         harness.spin_until(lambda: len(monitor.statuses) >= 2, wall_timeout=10.0)
     levels = {s.level for _, s in monitor.statuses}
@@ -131,7 +135,7 @@ def test_the_actuator_and_the_recovery_envelope_parameters_are_validated():
         assert controller.supervisor.law.model.actuator == fin
         assert controller.supervisor.region.bound > 0.0
         ideal = harness.add(ControllerNode, parameter_overrides=overrides(
-            {'use_sim_time': True}), namespace='ideal')
+            {'use_sim_time': True, **THESIS_CONTROLLER}), namespace='ideal')
         assert ideal.model.actuator.ideal and ideal.supervisor.law.model.actuator.ideal
         for values, reason in (({'actuator': 'real'}, "actuator = 'real': must be ideal or "
                                                       'profile'),
@@ -167,8 +171,9 @@ def test_the_reference_generator_publishes_a_sine_that_lqr_follows():
     amplitude, period = 0.5, 20.0
     with loop() as harness:
         monitor = harness.add(DiagnosticsMonitor)
-        lockstep_sim(harness, 30.0, initial_state=[0.0, 0.0, 0.0, 0.0])
-        controller_node(harness, remap_state_to='ground_truth', controller='lqr',
+        lockstep_sim(harness, 30.0, **THESIS_SIM, initial_state=[0.0, 0.0, 0.0, 0.0])
+        controller_node(harness, **THESIS_CONTROLLER, remap_state_to='ground_truth',
+                        controller='lqr',
                         **{'reference.type': 'sine', 'reference.amplitude': amplitude,
                            'reference.period': period})
         harness.spin_until(lambda: monitor.latest_truth_time() >= 30.0, wall_timeout=600.0)
@@ -212,8 +217,8 @@ class BadEstimates(LoopMonitor):
 def test_bad_estimates_neither_freeze_the_loop_nor_reach_the_fin():
     with loop() as harness:
         script = harness.add(BadEstimates)
-        sim = lockstep_sim(harness, 2.0, lockstep_timeout=5.0)
-        controller = controller_node(harness, controller='lqr')
+        sim = lockstep_sim(harness, 2.0, **THESIS_SIM, lockstep_timeout=5.0)
+        controller = controller_node(harness, **THESIS_CONTROLLER, controller='lqr')
         harness.spin_until(lambda: script.command.newest_ns >= 2 * 10 ** 9, wall_timeout=600.0)
         rejected = dict(controller.supervisor.rejected)
         misses = sim.schedule.misses
@@ -239,7 +244,7 @@ def test_bad_estimates_neither_freeze_the_loop_nor_reach_the_fin():
 
 def test_depths_beyond_the_rated_depth_and_malformed_values_are_refused_with_the_reason():
     with loop() as harness:
-        controller = controller_node(harness)
+        controller = controller_node(harness, **THESIS_CONTROLLER)
         client = AsyncParameterClient(harness.add(LoopMonitor, name='client'),
                                       'auv_controller')
         assert client.wait_for_services(timeout_sec=10.0)
@@ -286,7 +291,8 @@ def test_depths_beyond_the_rated_depth_and_malformed_values_are_refused_with_the
 
 
 @pytest.mark.parametrize('lockstep, reliability, depth', [
-    (True, ReliabilityPolicy.RELIABLE, 1000), (False, ReliabilityPolicy.BEST_EFFORT, 1)])
+    (True, ReliabilityPolicy.RELIABLE, 1000),
+    (False, ReliabilityPolicy.BEST_EFFORT, REALTIME_INPUT_DEPTH)])
 def test_the_state_estimate_subscription_keeps_every_sample_only_in_lockstep(
         lockstep, reliability, depth):
     with loop() as harness:

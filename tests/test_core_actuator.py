@@ -144,7 +144,9 @@ def test_the_rate_limit_is_a_plant_tunable_with_a_parameter() -> None:
     assert 'fin_rate_limit' in PLANT_TUNABLES and PlantConfig().fin_rate_limit == 0.0
     specs = {spec.name: spec for spec in SIM_PARAMETERS}
     assert specs['fin_rate_limit'].default == 0.0 and not specs['fin_rate_limit'].read_only
-    assert specs['actuator'].default == 'ideal' and specs['actuator'].read_only
+    # The vehicle's real fin by default (issue 10, section 1); the explicit fin values stay 0
+    # (with `profile` a non-zero one is refused), `ideal` is the thesis's fin.
+    assert specs['actuator'].default == 'profile' and specs['actuator'].read_only
 
 
 # --- the sim's `actuator` parameter, ROS-free --------------------------------------------------

@@ -173,8 +173,8 @@ def test_normalised_estimation_error_squared_is_within_the_chi_square_bounds(
 def test_covariance_is_symmetric_positive_definite_even_on_jumping_samples(
         thesis_vehicle: DivingPlaneModel) -> None:
     """Every sample a jump anywhere in a wide range (the fuzz tests' worst case), the
-    covariance stays exactly symmetric with every eigenvalue > 0, and 4x4 with the fin state;
-    other observers report no covariance."""
+    covariance stays exactly symmetric with every eigenvalue > 0, and 4x4 with the fin state
+    (the other observers' steady-state covariance: tests/test_core_observer_covariance.py)."""
     rng = np.random.default_rng(7)
     for params in ({}, {'fin_state': True}):
         observer = make_observer('kalman', thesis_vehicle, PERIOD, params)
@@ -191,8 +191,6 @@ def test_covariance_is_symmetric_positive_definite_even_on_jumping_samples(
             assert observer.covariance().shape == (4, 4)
             assert np.all(np.isfinite(observer.estimate()))
     assert OBSERVERS['kalman'] is KalmanObserver
-    for name in sorted(set(OBSERVERS) - {'kalman'}):
-        assert make_observer(name, thesis_vehicle, PERIOD).covariance() is None
 
 
 def test_refuses_non_finite_input_and_updates_without_a_missing_imu(

@@ -14,7 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
 from auv_observer_node.observers import OBSERVERS
+from auv_sim_node.parameters import THESIS_SIM
 from auv_tools.core_loop import CoreLoopError, run_core_loop, wire_pitch
 from auv_tools.inprocess import run_full_loop
 
@@ -26,31 +28,36 @@ NOISE = {'depth_noise_std': 0.05, 'pitch_noise_std': 0.01, 'pitch_rate_noise_std
          'seed': 7}
 NOISY_OBSERVER = 'kalman' if 'kalman' in OBSERVERS else 'hgo_reduced'
 UNCERTAIN = {'input_uncertainty': 0.1, 'parameter_uncertainty_percent': 20.0, 'seed': 3}
-# (end time s, sim, observer, controller): run_full_loop's parameter dicts.
+# (end time s, sim, observer, controller): run_full_loop's parameter dicts; the thesis's ideal
+# fin and noise-free sensors explicitly except in actuator_profile+cascade_feasible (the
+# nodes' defaults: the profile's fin and sensor noise).
 CASES = {
-    'lqr+luenberger': (4.0, THESIS, {'observer': 'luenberger', **THESIS},
-                       {'controller': 'lqr', **THESIS}),
-    'full_state_smc+hgo_full': (4.0, THESIS, {'observer': 'hgo_full', **THESIS},
-                                {'controller': 'full_state_smc', **THESIS}),
+    'lqr+luenberger': (4.0, {**THESIS, **THESIS_SIM}, {'observer': 'luenberger', **THESIS},
+                       {'controller': 'lqr', **THESIS, **THESIS_CONTROLLER}),
+    'full_state_smc+hgo_full': (4.0, {**THESIS, **THESIS_SIM}, {'observer': 'hgo_full', **THESIS},
+                                {'controller': 'full_state_smc', **THESIS, **THESIS_CONTROLLER}),
     'feedback_linearization+hgo_reduced': (
-        4.0, MIN_PHASE, {'observer': 'hgo_reduced', **MIN_PHASE},
-        {'controller': 'feedback_linearization', **MIN_PHASE}),
-    'smc+none': (4.0, MIN_PHASE, {'observer': 'none'}, {'controller': 'smc', **MIN_PHASE}),
-    f'noise+{NOISY_OBSERVER}': (4.0, {**THESIS, **NOISE},
+        4.0, {**MIN_PHASE, **THESIS_SIM}, {'observer': 'hgo_reduced', **MIN_PHASE},
+        {'controller': 'feedback_linearization', **MIN_PHASE, **THESIS_CONTROLLER}),
+    'smc+none': (4.0, {**MIN_PHASE, **THESIS_SIM}, {'observer': 'none'},
+                 {'controller': 'smc', **MIN_PHASE, **THESIS_CONTROLLER}),
+    f'noise+{NOISY_OBSERVER}': (4.0, {**THESIS, **THESIS_SIM, **NOISE},
                                 {'observer': NOISY_OBSERVER, **THESIS},
-                                {'controller': 'lqr', **THESIS}),
-    'input_uncertainty+optimal_smc': (4.0, {**MIN_PHASE, **UNCERTAIN},
+                                {'controller': 'lqr', **THESIS, **THESIS_CONTROLLER}),
+    'input_uncertainty+optimal_smc': (4.0, {**MIN_PHASE, **THESIS_SIM, **UNCERTAIN},
                                       {'observer': 'luenberger', **MIN_PHASE},
-                                      {'controller': 'optimal_smc', **MIN_PHASE}),
+                                      {'controller': 'optimal_smc', **MIN_PHASE,
+                                       **THESIS_CONTROLLER}),
     'actuator_profile+cascade_feasible': (
         5.0, {'actuator': 'profile', 'initial_state': [0.0, 0.0, 0.0, 0.0]},
         {'observer': 'luenberger'},
         {'controller': 'cascade', 'actuator': 'profile', 'reference.type': 'feasible',
          'reference.target_depth': 5.0}),
     'fin_input_command+sine': (
-        3.0, {**MIN_PHASE, 'input_uncertainty': 0.05, 'seed': 11},
+        3.0, {**MIN_PHASE, **THESIS_SIM, 'input_uncertainty': 0.05, 'seed': 11},
         {'observer': 'hgo_full', 'fin_input': 'command', **MIN_PHASE},
-        {'controller': 'robust_optimal_tracking', 'reference.type': 'sine', **MIN_PHASE}),
+        {'controller': 'robust_optimal_tracking', 'reference.type': 'sine', **MIN_PHASE,
+         **THESIS_CONTROLLER}),
 }
 TOPICS = ('truth', 'estimate', 'command', 'fin')
 
@@ -113,7 +120,7 @@ def test_the_pitch_crosses_the_wire_as_a_subscriber_reads_it() -> None:
     ({}, {'observer': 'no_such_observer'}, {}),
     ({}, {}, {'controller': 'smc'}),                 # non-minimum phase: the guard refuses
     ({'stern_plane_limit': 2.0}, {}, {}),            # beyond the spec's range
-    ({}, {}, {'reference.type': 'feasible'}),        # no fin limit to take it from (ideal)
+    ({}, {}, {**THESIS_CONTROLLER, 'reference.type': 'feasible'}),   # ideal: no fin limit
 ])
 def test_the_core_loop_refuses_what_a_node_refuses(sim, observer, controller) -> None:
     with pytest.raises(CoreLoopError):

@@ -23,7 +23,9 @@ import numpy as np
 import pytest
 
 from auv_controller_node.laws import LAWS
+from auv_controller_node.parameters import THESIS_CONTROLLER
 from auv_observer_node.observers import NO_OBSERVER, OBSERVERS
+from auv_sim_node.parameters import THESIS_SIM
 from auv_tools.core_loop import run_core_loop
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,8 +47,9 @@ def test_the_matrix_covers_the_registries() -> None:
 def test_depth_converges(law: str, observer: str) -> None:
     profile = 'remus_min_phase' if LAWS[law].cancels_zero_dynamics else 'remus_thesis'
     common = {'vehicle_profile': profile}
-    run = run_core_loop(DURATION, sim=common, observer={'observer': observer, **common},
-                        controller={'controller': law, **common})
+    run = run_core_loop(DURATION, sim={**common, **THESIS_SIM},
+                        observer={'observer': observer, **common},
+                        controller={'controller': law, **common, **THESIS_CONTROLLER})
     stamps, truth = run.truth.arrays()
     t = stamps * 1e-9
     assert len(stamps) == round(DURATION * 100) + 1 and run.sim_misses == 0

@@ -1,20 +1,19 @@
-"""The `mpc` law (issue 10, section 3) ROS-free: designed from the model, in closed loop on the
-NONLINEAR plant with each profile's own stern-plane actuator (config/vehicles: 0.2374 rad,
-0.5 rad/s, 0.1 s lag) applied by the sim's PlantSimulator, the law seeing the true state every
-10 ms (100 Hz zero-order hold, 1 ms RK4 steps), from rest at 0 m to a raw setpoint (a constant
+"""The `mpc` law (issue 10, section 3) ROS-free, with its default back end (the condensed QP
+in 20 fin-rate moves, qpOASES hot-started; the sparse OSQP QP is `solver: osqp`): designed
+from the model, in closed loop on the NONLINEAR plant with each profile's own stern-plane
+actuator (config/vehicles: 0.2374 rad, 0.5 rad/s, 0.1 s lag) applied by the sim's
+PlantSimulator, the law seeing the true state every 10 ms (100 Hz zero-order hold, 1 ms RK4
+steps), from rest at 0 m to a raw setpoint (a constant
 reference). T* is the minimum-time manoeuvre of auv_model/min_time.py on 50 intervals,
 computed here.
 
-OSQP's time limit is off in these loops (time_limit 0; the iteration limit stays): a time
-limit makes the command depend on the machine's load, and these tests assert behaviour, not
-timing (benchmarks/mpc_solve_time.py measures the time).
+The solver's time limit is off in these loops (time_limit 0; the iteration limit stays): a
+time limit makes the command depend on the machine's load, and these tests assert behaviour,
+not timing (benchmarks/mpc_solve_time.py measures the time).
 
-Measured with the defaults (2026-12-16), 2 % settling / T* / ratio / overshoot / peak |pitch|:
-    remus_thesis     1 m   8.47 s   6.97 s  1.215  0.04 %   8.9 deg
-    remus_thesis    10 m  15.80 s  16.97 s  0.931  1.65 %  30.1 deg
-    remus_min_phase  1 m   9.26 s   9.65 s  0.960  0.33 %   7.0 deg
-    remus_min_phase 10 m  37.52 s  24.37 s  1.540 15.70 %  23.4 deg  (misses the 1.5 goal)
-Peak applied fin 0.2348-0.2360 rad (limit 0.2374), peak fin rate 0.476 rad/s (limit 0.5)."""
+The ratios asserted are the measured settling / T* of this loop with the defaults (h = 0.4 s,
+N = 40, 20 moves, Q = diag(1, 10, 0, 0), R = 0.1), 2026-12-16; docs/mpc.md has the sweep
+through the lockstep loop (benchmarks/mpc_sweep.py)."""
 
 from __future__ import annotations
 
@@ -30,7 +29,8 @@ import pytest
 import fin_loop
 
 from auv_controller_node.laws import LAWS, LawConfigError, make_law
-from auv_controller_node.laws.mpc import MpcLaw
+from auv_controller_node.laws import mpc as mpc_module
+from auv_controller_node.laws.mpc import MpcLaw, move_blocks
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.actuator import IDEAL_ACTUATOR, lagged_fin
 from auv_model.metrics import settling_time
@@ -42,13 +42,12 @@ from auv_sim_node.plant import PlantConfig, PlantSimulator, actuator_fields
 
 PERIOD = 0.01                                   # s, 100 Hz command rate
 DETERMINISTIC = {'time_limit': 0.0}
-# (profile, setpoint m) -> the measured settling time / T* (module docstring); asserted with
-# a margin of 0.1. The goal is 1.5: remus_min_phase 10 m misses it (docs/mpc.md).
-RATIO = {('remus_thesis', 1.0): 1.215, ('remus_thesis', 10.0): 0.931,
-         ('remus_min_phase', 1.0): 0.960, ('remus_min_phase', 10.0): 1.540}
-# Fallbacks per 40 s run (all at OSQP's iteration limit): measured 7, 31, 2 and 27 (remus_thesis
-# 1 m, 10 m, remus_min_phase 1 m, 10 m).
-FALLBACKS = 60
+# (profile, setpoint m) -> the measured settling time / T* of this loop (module docstring),
+# asserted with a margin of 0.1; the goal is 1.5 (docs/mpc.md).
+RATIO = {('remus_thesis', 1.0): 1.267, ('remus_thesis', 10.0): 0.948,
+         ('remus_min_phase', 1.0): 1.020, ('remus_min_phase', 10.0): 1.286}
+# Fallbacks per run: measured 0 in all four (qpOASES never reached its iteration limit).
+FALLBACKS = 0
 MAX_PITCH = math.radians(30.0)
 
 
@@ -85,8 +84,7 @@ def test_a_setpoint_step_settles_within_1_5_t_star(profile: str, setpoint: float
     assert np.max(np.abs(fins)) <= actuator.angle_limit
     assert np.max(np.abs(np.diff(fins))) <= actuator.rate_limit * PERIOD + 1e-12
     assert np.max(np.abs(x[:, 1])) <= MAX_PITCH + math.radians(1.0)        # soft limit
-    assert set(law.fallbacks) <= {'max_iterations'}, law.fallbacks
-    assert sum(law.fallbacks.values()) <= FALLBACKS
+    assert sum(law.fallbacks.values()) <= FALLBACKS, law.fallbacks
 
 
 def test_the_fin_model_is_the_sims_fin() -> None:
@@ -161,7 +159,45 @@ def test_after_a_failure_the_law_solves_again(monkeypatch: pytest.MonkeyPatch,
     law.command(x, Reference(1.0))
     monkeypatch.setattr(law.solver, 'solve', solve)
     law.command(x, Reference(1.0))
-    assert law.fallbacks == {'time_limit': 1} and law.last_status == 'solved'
+    assert law.fallbacks == {'time_limit': 1} and law.last_status == 'Successful return.'
+
+
+def test_the_condensed_qp_is_the_sparse_qp(monkeypatch: pytest.MonkeyPatch,
+                                           any_vehicle: DivingPlaneModel) -> None:
+    """With one move per prediction step (moves = horizon) the condensed qpOASES QP and the
+    sparse OSQP QP (eps 1e-9, polished) give the same first move, where the soft constraints
+    are inactive (there the two slack formulations coincide). Measured: equal to 1e-12 where
+    the fin is at a limit, within 0.9 % (relative) elsewhere (docs/mpc.md, "Not done")."""
+    monkeypatch.setitem(mpc_module.OSQP_SETTINGS, 'eps_abs', 1e-9)
+    monkeypatch.setitem(mpc_module.OSQP_SETTINGS, 'eps_rel', 1e-9)
+    monkeypatch.setitem(mpc_module.OSQP_SETTINGS, 'polishing', True)
+    condensed = make_law('mpc', any_vehicle, {**DETERMINISTIC, 'moves': 40})
+    sparse = make_law('mpc', any_vehicle, {**DETERMINISTIC, 'solver': 'osqp',
+                                           'max_iterations': 100000})
+    rng = np.random.default_rng(11)
+    starts = [np.array([-1.0, 0.0, 0.0, 0.0, 0.0]), np.array([-0.5, 0.1, 0.05, -0.02, 0.03])]
+    starts += [rng.uniform(-1.0, 1.0, 5) * [0.1, 0.02, 0.02, 0.01, 0.01] for _ in range(4)]
+    for k, start in enumerate(starts):
+        rate = 0.5 if k == 1 else 0.0
+        first = condensed._solve(start, rate)
+        assert first is not None
+        assert first == pytest.approx(sparse._solve(start, rate), rel=0.02, abs=1e-6)
+    assert not condensed.fallbacks and not sparse.fallbacks
+
+
+def test_the_moves_block_the_horizon() -> None:
+    assert move_blocks(40, 20) == [1] * 10 + [3] * 10
+    assert move_blocks(40, 7) == [1, 1, 1, 9, 9, 9, 10]
+    assert move_blocks(10, 40) == [1] * 10
+    for horizon, moves in ((40, 1), (33, 5), (200, 17)):
+        assert sum(move_blocks(horizon, moves)) == horizon
+
+
+def test_it_prints_nothing_on_creation(capfd: pytest.CaptureFixture,
+                                       thesis_vehicle: DivingPlaneModel) -> None:
+    """qpOASES's licence banner (printf on creation) does not reach the node's stdout."""
+    make_law('mpc', thesis_vehicle)
+    assert capfd.readouterr().out == ''
 
 
 def test_outside_the_recoverable_region_it_falls_back_to_the_recovering_fin(
@@ -199,6 +235,8 @@ def test_with_the_ideal_actuator_it_is_an_unbounded_rate_penalised_mpc(
     ({'max_pitch': math.nan}, 'mpc.max_pitch'),
     ({'recoverable_margin': 1.0}, 'mpc.recoverable_margin'),
     ({'time_limit': -0.001}, 'mpc.time_limit'),
+    ({'solver': 'cplex'}, 'mpc.solver'),
+    ({'moves': 0}, 'mpc.moves'),
 ])
 def test_bad_parameters_are_refused_naming_what_is_valid(params: dict, named: str,
                                                          thesis_vehicle: DivingPlaneModel) -> None:

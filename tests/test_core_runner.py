@@ -739,7 +739,7 @@ def test_the_covariance_of_each_estimate_is_kept_with_its_stamp() -> None:
         runner.on_depth(k * PERIOD_NS, 1.0, k * PERIOD_NS, True)
     assert [runner.covariance_at(k * PERIOD_NS)[0, 0] for k in range(3)] == [2.0, 3.0, 4.0]
     assert runner.covariance_at(3 * PERIOD_NS) is None
-    plain = runner_for('luenberger', fin_input=APPLIED)
+    plain = EstimatorRunner(ScriptedObserver([]), BOUNDS)    # base class: no covariance
     plain.on_depth(0, 1.0, 0, True)
     assert plain.latest() is not None and plain.covariance_at(0) is None
 

@@ -821,7 +821,8 @@ def test_the_status_says_which_law_runs_and_why():
                              # the thesis's ideal actuator: no limit, an infinite region
                              'actuator': 'ideal', 'actuator_clamped': 0,
                              'recoverable_margin': 'inf', 'recoverable_margin_min': 'inf',
-                             'recoveries': 0, 'law_solver_fallbacks': 0}
+                             'recoveries': 0, 'predicted_commands': 0,
+                             'law_solver_fallbacks': 0}
     sup.on_state((math.nan, 0.0, 0.0, 0.0), T0, T0)
     assert sup.status().values['rejected_inputs'] == {'state_not_finite': 1}
     assert status.values['rejected_inputs'] == {}         # a snapshot, not a live view

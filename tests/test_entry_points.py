@@ -18,6 +18,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.node import Node
 
+from auv_model import load_profile
 from auv_ros.ros_main import CallbackGuard, answer_every_request, spin_guarded
 from auv_tools.launching import start_node
 from auv_tools.monitor import LoopMonitor
@@ -46,16 +47,21 @@ def test_real_time_loop_closes_at_100_hz(tmp_path):
     command_stamps, commands = monitor.command.arrays()
     fin_stamps, applied = monitor.fin.arrays()
     assert np.abs(commands).max() > 0.1               # the law acted on the estimates
-    # The loop is closed: what the sim applied is what the controller commanded (no
-    # convergence threshold: on a loaded machine real time may lag; lockstep tests that).
-    # The monitor is not part of the loop and may match the controller's publisher later
-    # than the sim's, so compare from 0.1 s after the first command it saw; and it may miss a
-    # message on a loaded machine, hence 95 %.
-    commanded = set(commands[:, 0])
+    # The loop is closed through the vehicle's real fin (the params files' default `actuator:
+    # profile`, REMUS 100: angle and rate limit, 0.1 s lag): the applied angle is never beyond
+    # the angle limit, and it moves with the law's commands (no convergence threshold: on a
+    # loaded machine real time may lag; lockstep tests that, and the fin's rate limit and lag:
+    # tests/test_core_actuator.py, tests/test_default_conditions.py). In real time the sim
+    # integrates the time since its last tick and a command may arrive after its period began,
+    # so the applied angle is not a function of the commands the monitor saw: measured on a
+    # loaded machine, only 29 % of the steps went towards the command answering the sample
+    # before. The monitor may match the controller's publisher later than the sim's, so
+    # compare from 0.1 s after the first command it saw.
+    limit = load_profile('remus_thesis').actuator.angle_limit
     recent = fin_stamps > command_stamps[0] + 100_000_000
-    applied_nonzero = [a for a in applied[recent, 0] if a != 0.0]
-    matched = sum(a in commanded for a in applied_nonzero)
-    assert len(applied_nonzero) > 500 and matched >= 0.95 * len(applied_nonzero)
+    assert np.abs(applied).max() <= limit
+    assert np.abs(applied[recent, 0]).max() > 0.1              # the law's commands moved it
+    assert np.count_nonzero(applied[recent, 0]) > 500
     est_stamps, _ = monitor.estimate.arrays()
     # Estimates carry the stamps of measurements (from the first ground_truth the monitor
     # received: it may match the sim's publisher after the observer's; up to the last one it

@@ -9,7 +9,8 @@ sections 6 and 7), so its settling is a timing of the load, not of the recovery,
 lockstep loop runs as slowly as the load lets it (a killed controller's replacement took 29 s
 to answer at a load of 30). Where the OS refuses SCHED_FIFO (no root, no CAP_SYS_NICE) the
 nodes keep normal scheduling: the lockstep bounds are asserted all the same, the real-time
-settling is printed, not asserted.
+settling is printed, not asserted. The observer is the observer node's default
+(auv_tools.faults.FaultyLoop), the other parameters the nodes' defaults too.
 
 One loop per mode (a module-scoped fixture), the faults one after another, each from a settled
 loop. The faults and how recovery is timed (resumed, settled) are auv_tools.faults, which
@@ -23,7 +24,7 @@ import pytest
 
 from auv_tools.faults import FAULTS, FaultyLoop, realtime_scheduling
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.solo]    # SCHED_FIFO: alone (conftest.py)
 REALTIME_PRIORITY = 10        # SCHED_FIFO priority of the loop's nodes and of the monitor
 
 
@@ -84,8 +85,19 @@ def test_no_node_logged_a_traceback_through_the_faults(faulty_loop: FaultyLoop):
 # for a kill, above that start-up; FAULT_TIMEOUT is above them. With normal scheduling the
 # real-time times were a timing of the load (up to 62 s and "never" beside the other pytest
 # worker): docs/bad_input.md, section 6.
+# With the new defaults (REMUS fin, sensor noise; the observer node's default observer,
+# luenberger) and the supervisor's prediction through a stale spell, real time, SCHED_FIFO 10,
+# load 6-8, `-k realtime-stop`, three runs (2026-12-16 14:28-14:37): stop controller 3.87
+# 9.27 never | stop observer 6.75 never 8.61 | stop sim 15.44 0.08 15.94 (settled s). "never":
+# the vehicle lost, the luenberger estimate's noise chatters lqr's fin at its limit at rest
+# (docs/bad_input.md, section 6: the fix left is the observer default, kalman); with kalman
+# (/tmp/h8/rt_kalman.py) stop controller 10.36 0.10, stop observer 0.09 0.09. A whole run of
+# this file (load 14-15): luenberger 12 of 14 passed (stop controller 33.11 s, kill sim
+# never); kalman (FaultyLoop observer='kalman') 14 of 14, real time 9.77 0.10 0.08 2.32 2.16
+# 7.77, lockstep 0.52 0.23 0.08 2.09 1.95 7.72 (FAULTS order). The real-time stop bound is
+# twice the worst settled time of a loop that was not lost (15.94 s).
 RECOVERY_BOUNDS = {
-    'realtime': {**{('stop', role): 15.0 for role in ('controller', 'observer', 'sim')},
+    'realtime': {**{('stop', role): 32.0 for role in ('controller', 'observer', 'sim')},
                  **{('kill', role): 30.0 for role in ('controller', 'observer', 'sim')}},
     'lockstep': {**{('stop', role): 15.0 for role in ('controller', 'observer', 'sim')},
                  **{('kill', role): 25.0 for role in ('controller', 'observer', 'sim')}},

@@ -88,8 +88,8 @@ def check_command(sup: ControllerSupervisor, decision: Decision) -> None:
     assert math.isfinite(command.value) and abs(command.value) <= sup.plausible.command
     assert abs(command.value) <= sup.actuator.angle_limit
     assert sup.margin is None or math.isfinite(sup.margin)
-    if sup.stale:
-        assert command.value == 0.0, 'stale means neutral'
+    if sup.stale and not sup.predicts():
+        assert command.value == 0.0, 'stale means neutral (unless predicting through the gap)'
 
 
 def expected_command(sup: ControllerSupervisor, x, stamp_ns: int) -> float:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_tools.inprocess import run_full_loop
 
 pytestmark = pytest.mark.ros
@@ -21,10 +23,10 @@ def test_robust_laws_converge_with_input_and_parametric_uncertainty(law):
     # Measured (seed 3): max |z| over 13-14 s is 6.2e-3 (smc), 6.7e-3 (optimal_smc) and
     # 1.6e-4 m (lyapunov_redesign).
     common = {'vehicle_profile': 'remus_min_phase'}
-    sim = {**common, 'input_uncertainty': 0.1, 'parameter_uncertainty_percent': 20.0,
+    sim = {**common, **THESIS_SIM, 'input_uncertainty': 0.1, 'parameter_uncertainty_percent': 20.0,
            'seed': 3}
     monitor = run_full_loop(14.0, sim=sim, observer={'observer': 'none'},
-                            controller={'controller': law, **common})
+                            controller={'controller': law, **common, **THESIS_CONTROLLER})
     stamps, truth = monitor.truth.arrays()
     assert np.abs(truth[stamps * 1e-9 >= 13.0, 0]).max() < 0.02
     _, fin = monitor.fin.arrays()
@@ -39,9 +41,9 @@ def test_robust_optimal_tracking_follows_a_sine_through_the_nodes():
     amplitude, period = 1.0, 20.0
     common = {'vehicle_profile': 'remus_min_phase'}
     monitor = run_full_loop(
-        30.0, sim={**common, 'initial_state': [0.0, 0.0, 0.0, 0.0]},
+        30.0, sim={**common, **THESIS_SIM, 'initial_state': [0.0, 0.0, 0.0, 0.0]},
         observer={'observer': 'none'},
-        controller={'controller': 'robust_optimal_tracking', **common,
+        controller={'controller': 'robust_optimal_tracking', **common, **THESIS_CONTROLLER,
                     'reference.type': 'sine', 'reference.amplitude': amplitude,
                     'reference.period': period})
     stamps, truth = monitor.truth.arrays()

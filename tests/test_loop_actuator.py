@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 
+from auv_sim_node.parameters import NO_SENSOR_NOISE
 from auv_model.profiles import load_profile
 from auv_tools.inprocess import run_full_loop
 
@@ -30,10 +31,12 @@ MAX_PITCH = math.radians(32.0)
 def test_cascade_dives_to_10_m_with_the_real_fin_and_an_observer() -> None:
     actuator = load_profile('remus_thesis').actuator
     monitor = run_full_loop(
-        DURATION, sim={'actuator': 'profile', 'initial_state': [0.0, 0.0, 0.0, 0.0]},
+        DURATION, sim={'actuator': 'profile', **NO_SENSOR_NOISE,
+                       'initial_state': [0.0, 0.0, 0.0, 0.0]},
         observer={'observer': 'luenberger'},
         controller={'controller': 'cascade', 'actuator': 'profile',
-                    'reference.type': 'feasible', 'reference.target_depth': TARGET})
+                    'reference.type': 'feasible', 'reference.target_depth': TARGET},
+        wall_timeout=900.0)          # about behaviour, not speed: the machine may be loaded
     stamps, truth = monitor.truth.arrays()
     _, fin = monitor.fin.arrays()
     t = (stamps - stamps[0]) * 1e-9

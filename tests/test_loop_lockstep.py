@@ -16,6 +16,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 from geometry_msgs.msg import PointStamped
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_ros.messages import SUITE_QOS, stamp_to_ns, stern_plane_message
 from auv_tools.monitor import LoopMonitor
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node, run_full_loop
@@ -31,8 +33,8 @@ def after(monitor: LoopMonitor, t0: float) -> np.ndarray:
 def test_lqr_with_luenberger_converges_from_1m_error():
     # Observer deliberately started at x_hat = 0 (1 m estimate error) so it has work to do.
     # Measured: max |z| after 20 s = 1.8e-3 m; |x - x_hat| at 25 s <= 6.1e-7.
-    monitor = run_full_loop(25.0, observer={'initialize_from_measurement': False},
-                            controller={'controller': 'lqr'})
+    monitor = run_full_loop(25.0, sim=THESIS_SIM, observer={'initialize_from_measurement': False},
+                            controller={'controller': 'lqr', **THESIS_CONTROLLER})
     assert monitor.sim_misses == 0
     assert np.abs(after(monitor, 20.0)[:, 0]).max() < 5e-3
     _, error = monitor.estimate_error()
@@ -43,19 +45,19 @@ def test_lqr_with_luenberger_converges_from_1m_error():
 
 def test_pole_placement_on_ground_truth_converges():
     # Measured: max |z| after 10 s = 1.1e-4 m; peak stern plane 11.02 rad (= F1 for 1 m).
-    monitor = run_full_loop(15.0, observer={'observer': 'none'},
-                            controller={'controller': 'pole_placement'})
+    monitor = run_full_loop(15.0, sim=THESIS_SIM, observer={'observer': 'none'},
+                            controller={'controller': 'pole_placement', **THESIS_CONTROLLER})
     assert np.abs(after(monitor, 10.0)[:, 0]).max() < 1e-3
     _, fin = monitor.fin.arrays()
     assert 10.0 < np.abs(fin).max() < 12.0
 
 
 def test_two_lockstep_runs_with_the_same_seed_are_identical():
-    sim = {'depth_noise_std': 0.01, 'pitch_noise_std': 0.001, 'input_uncertainty': 0.1,
-           'seed': 7}
-    first = run_full_loop(5.0, sim=sim)
-    second = run_full_loop(5.0, sim=sim)
-    other_seed = run_full_loop(5.0, sim={**sim, 'seed': 8})
+    sim = {**THESIS_SIM, 'depth_noise_std': 0.01, 'pitch_noise_std': 0.001,
+           'input_uncertainty': 0.1, 'seed': 7}
+    first = run_full_loop(5.0, sim=sim, controller=THESIS_CONTROLLER)
+    second = run_full_loop(5.0, sim=sim, controller=THESIS_CONTROLLER)
+    other_seed = run_full_loop(5.0, sim={**sim, 'seed': 8}, controller=THESIS_CONTROLLER)
     for a, b in ((first.truth, second.truth), (first.estimate, second.estimate),
                  (first.command, second.command), (first.fin, second.fin)):
         assert a.values == b.values                     # bit for bit, stamps included
@@ -65,9 +67,9 @@ def test_two_lockstep_runs_with_the_same_seed_are_identical():
 def test_live_switch_from_neutral_to_lqr_changes_the_command_stream():
     with loop() as harness:
         monitor = harness.add(LoopMonitor)
-        lockstep_sim(harness, 20.0)
-        observer_node(harness)
-        controller = controller_node(harness, controller='neutral')
+        lockstep_sim(harness, 20.0, **THESIS_SIM)
+        observer_node(harness, observer='luenberger')
+        controller = controller_node(harness, **THESIS_CONTROLLER, controller='neutral')
         harness.spin_until(lambda: monitor.latest_truth_time() >= 2.0)
         client = AsyncParameterClient(monitor, 'auv_controller')
         assert client.wait_for_services(timeout_sec=10.0)
@@ -88,9 +90,9 @@ def test_live_switch_from_neutral_to_lqr_changes_the_command_stream():
 
 def test_rejected_parameters_leave_the_law_unchanged_and_say_why():
     with loop() as harness:
-        lockstep_sim(harness, 1.0)
-        observer_node(harness)
-        controller = controller_node(harness, controller='lqr')
+        lockstep_sim(harness, 1.0, **THESIS_SIM)
+        observer_node(harness, observer='luenberger')
+        controller = controller_node(harness, **THESIS_CONTROLLER, controller='lqr')
         client_node = harness.add(LoopMonitor, name='param_client')
         client = AsyncParameterClient(client_node, 'auv_controller')
         assert client.wait_for_services(timeout_sec=10.0)
@@ -164,7 +166,7 @@ def test_bad_commands_never_reach_the_plant():
 
     with loop() as harness:
         script_node = harness.add(CommandScript, script=script)
-        sim = lockstep_sim(harness, 0.3, stern_plane_limit=0.2374)
+        sim = lockstep_sim(harness, 0.3, **THESIS_SIM, stern_plane_limit=0.2374)
         harness.spin_until(lambda: sim.schedule.finished)
         harness.spin_until(lambda: script_node.latest_truth_time() >= 0.3)
     assert dict(sim.rejected) == {'not_finite': 2, 'wrong_joint_name': 1, 'no_position': 1}
@@ -201,8 +203,9 @@ def test_stale_state_input_in_lockstep_holds_the_fin_and_the_law_resumes():
     # run the vehicle open loop as fast as the CPU goes). The law resumes after the gap.
     with loop() as harness:
         script = harness.add(EstimateScript, gap=(1.0, 1.3))
-        sim = lockstep_sim(harness, 2.0, lockstep_timeout=0.05)
-        controller = controller_node(harness, controller='lqr', stale_periods=5)
+        sim = lockstep_sim(harness, 2.0, **THESIS_SIM, lockstep_timeout=0.05)
+        controller = controller_node(harness, **THESIS_CONTROLLER, controller='lqr',
+                                     stale_periods=5)
         harness.spin_until(lambda: script.latest_truth_time() >= 2.0)
         misses = sim.schedule.misses
         assert not controller.supervisor.stale
@@ -222,9 +225,9 @@ def test_stale_state_input_in_lockstep_holds_the_fin_and_the_law_resumes():
 
 def test_nodes_survive_malformed_input():
     with loop() as harness:
-        sim = lockstep_sim(harness, 1.0)
-        observer = observer_node(harness)
-        controller = controller_node(harness)
+        sim = lockstep_sim(harness, 1.0, **THESIS_SIM)
+        observer = observer_node(harness, observer='luenberger')
+        controller = controller_node(harness, **THESIS_CONTROLLER)
         junk = harness.add(LoopMonitor, name='junk')
         pubs = {name: junk.create_publisher(kind, name, SUITE_QOS) for name, kind in (
             ('depth', PointStamped), ('state_estimate', Odometry),

@@ -10,12 +10,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_tools.inprocess import run_full_loop
 
 pytestmark = pytest.mark.ros
 
 DURATION = 3.0
-SIM = {'input_uncertainty': 0.1, 'seed': 3}
+SIM = {**THESIS_SIM, 'input_uncertainty': 0.1, 'seed': 3}
 PERIOD_NS = 10_000_000
 
 
@@ -23,7 +25,7 @@ def estimate_error(fin_input: str) -> tuple[np.ndarray, float]:
     """max |truth - estimate| per state [z, theta, w, q] over the run, and the largest
     difference between the applied angle of a sample and the command answering the one before
     (what the command misses)."""
-    monitor = run_full_loop(DURATION, sim=dict(SIM),
+    monitor = run_full_loop(DURATION, sim=dict(SIM), controller=THESIS_CONTROLLER,
                             observer={'observer': 'hgo_full', 'fin_input': fin_input})
     stamps = sorted(monitor.estimate.values)
     assert stamps == list(range(0, round(DURATION * 1e9) + 1, PERIOD_NS))

@@ -20,8 +20,11 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
-from auv_ros.messages import (UNESTIMATED_VARIANCE, ns_to_stamp, odometry_covariance,
-                              pitch_to_quaternion, stamp_to_ns, stern_plane_message)
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
+from auv_ros.messages import (REALTIME_INPUT_DEPTH, UNESTIMATED_VARIANCE, ns_to_stamp,
+                              odometry_covariance, pitch_to_quaternion, stamp_to_ns,
+                              stern_plane_message)
 from auv_ros.ros_params import ConfigurationError
 from auv_tools.monitor import LoopMonitor
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
@@ -32,10 +35,10 @@ pytestmark = pytest.mark.ros
 def test_observer_parameters_are_validated_and_switching_reinitialises():
     with loop() as harness:
         monitor = harness.add(LoopMonitor)
-        lockstep_sim(harness, 6.0)
-        observer = observer_node(harness, initialize_from_measurement=False,
+        lockstep_sim(harness, 6.0, **THESIS_SIM)
+        observer = observer_node(harness, observer='luenberger', initialize_from_measurement=False,
                                  **{'luenberger.poles': [-0.5, -0.6, -0.7, -0.8]})
-        controller_node(harness)
+        controller_node(harness, **THESIS_CONTROLLER)
         client = AsyncParameterClient(monitor, 'auv_observer')
         assert client.wait_for_services(timeout_sec=10.0)
 
@@ -186,6 +189,7 @@ def test_the_observer_covariance_is_published_in_state_estimate():
         node.estimate_pub = SimpleNamespace(publish=sent.append)
         depth = PointStamped()
         depth.point.z = 1.0
+        node.runner.observer.covariance = lambda: None     # an observer without one
         node._on_depth(depth)
         assert not np.any(sent[-1].pose.covariance) and not np.any(sent[-1].twist.covariance)
         node.runner.observer.covariance = lambda: p
@@ -206,11 +210,11 @@ def test_the_observer_covariance_is_published_in_state_estimate():
 
 @pytest.mark.parametrize('fin_input', ['applied', 'command'])
 @pytest.mark.parametrize('lockstep', [True, False])
-def test_inputs_are_best_effort_keep_last_1_in_real_time(lockstep: bool, fin_input: str):
+def test_inputs_are_best_effort_keep_last_n_in_real_time(lockstep: bool, fin_input: str):
     """Real time: depth, imu and the fin angle (stern_plane, or stern_plane_cmd with fin_input
-    command) keep only the newest sample, so after a stall the observer estimates the present
-    instead of replaying a backlog; lockstep keeps every sample (the suite's reliable
-    keep-last 1000)."""
+    command) are keep-last REALTIME_INPUT_DEPTH, samples stale on arrival dropped, so after a
+    stall the observer estimates the present instead of replaying a backlog; lockstep keeps
+    every sample (the suite's reliable keep-last 1000)."""
     with loop() as harness:
         node = observer_node(harness, use_sim_time=lockstep, fin_input=fin_input)
         qos = {s.topic_name: (s.qos_profile.reliability, s.qos_profile.depth)
@@ -218,7 +222,7 @@ def test_inputs_are_best_effort_keep_last_1_in_real_time(lockstep: bool, fin_inp
         timers = [t for t in node.timers if t.callback == node._publish_diagnostics]
         assert [t.clock.clock_type for t in timers] == [ClockType.STEADY_TIME]
     expected = (ReliabilityPolicy.RELIABLE, 1000) if lockstep else \
-        (ReliabilityPolicy.BEST_EFFORT, 1)
+        (ReliabilityPolicy.BEST_EFFORT, REALTIME_INPUT_DEPTH)
     fin, other = ('/stern_plane', '/stern_plane_cmd') if fin_input == 'applied' else \
         ('/stern_plane_cmd', '/stern_plane')
     for topic in ('/depth', '/imu', fin):
@@ -231,8 +235,8 @@ def test_observer_none_is_refused_while_a_node_subscribes_to_the_estimate():
     while auv_controller subscribes to state_estimate, accepted once nobody does. At start-up
     it stays allowed (a loop whose controller runs on ground_truth)."""
     with loop() as harness:
-        observer = observer_node(harness)
-        controller = controller_node(harness)
+        observer = observer_node(harness, observer='luenberger')
+        controller = controller_node(harness, **THESIS_CONTROLLER)
         probe = harness.add(Node, node_name='observer_probe')
         client = AsyncParameterClient(probe, 'auv_observer')
         assert client.wait_for_services(timeout_sec=10.0)
@@ -254,5 +258,5 @@ def test_observer_none_is_refused_while_a_node_subscribes_to_the_estimate():
         assert set_observer('none').successful
         assert observer.observer_name == 'none'
     with loop() as harness:
-        controller_node(harness)
+        controller_node(harness, **THESIS_CONTROLLER)
         assert observer_node(harness, observer='none').observer_name == 'none'

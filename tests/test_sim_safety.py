@@ -15,6 +15,8 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 
+from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_sim_node.parameters import THESIS_SIM
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.plausibility import plausible_range
 from auv_ros.messages import SUITE_QOS, stamp_to_ns, stern_plane_message
@@ -81,7 +83,7 @@ def test_absurd_commands_and_a_second_commander_never_reach_the_plant():
     with loop() as harness:
         script_node = harness.add(Commander, script=script)
         intruder = harness.add(Commander, script=intruder_script, name='intruder')
-        sim = lockstep_sim(harness, 0.3)
+        sim = lockstep_sim(harness, 0.3, **THESIS_SIM)
         final_ns = 30 * 10 ** 7
         harness.spin_until(lambda: sim.schedule.finished and script_node.statuses
                            and intruder.newest_depth_ns == final_ns
@@ -115,7 +117,7 @@ def test_with_a_command_source_a_second_publisher_is_never_applied():
     with loop() as harness:
         script_node = harness.add(Commander, script=script)
         intruder = harness.add(Commander, script=hijack, name='intruder')
-        sim = lockstep_sim(harness, 1.0, command_source='command_script')
+        sim = lockstep_sim(harness, 1.0, **THESIS_SIM, command_source='command_script')
         # With another publisher on the topic no command can be attributed: all are refused,
         # so the loop does not close and the sim stays at t = 0 (re-sending the sample).
         harness.spin_until(lambda: sim.rejected['foreign_publisher'] >= 10)
@@ -142,7 +144,7 @@ def test_a_vehicle_driven_out_of_its_range_is_lost_and_the_run_still_ends(
     with loop() as harness:
         script_node = harness.add(Commander, script=lambda step, stamp:
                                   stern_plane_message(900.0, stamp))
-        sim = lockstep_sim(harness, 0.5)
+        sim = lockstep_sim(harness, 0.5, **THESIS_SIM)
         harness.spin_until(lambda: sim.schedule.finished and script_node.statuses)
         harness.spin_until(lambda: script_node.latest_truth_time() >= 0.5)
     assert sim.plant.lost == plant.lost               # (measured: pitch, in the 10th period)
@@ -160,8 +162,9 @@ def test_the_watchdog_goes_neutral_when_the_controller_stops_and_recovers():
     with loop() as harness:
         monitor = harness.add(Commander, script=lambda step, stamp: None, name='monitor')
         sim = harness.add(SimNode, parameter_overrides=overrides(
-            {'lockstep': False, 'command_timeout': 0.2}))
-        controller = controller_node(harness, remap_state_to='ground_truth', use_sim_time=False)
+            {**THESIS_SIM, 'lockstep': False, 'command_timeout': 0.2}))
+        controller = controller_node(harness, **THESIS_CONTROLLER,
+                                     remap_state_to='ground_truth', use_sim_time=False)
 
         def fin_after(stamp_ns: int, condition) -> bool:
             return any(s > stamp_ns and condition(v[0]) for s, v in monitor.fin.values.items())
@@ -176,7 +179,8 @@ def test_the_watchdog_goes_neutral_when_the_controller_stops_and_recovers():
             s.level == DiagnosticStatus.ERROR and 'no valid stern_plane_cmd' in s.message
             and 'fin neutral' in s.message for s in monitor.statuses), wall_timeout=30.0)
         assert values(monitor.statuses[-1])['command_watchdog'] == 'fired'
-        controller_node(harness, remap_state_to='ground_truth', use_sim_time=False)
+        controller_node(harness, **THESIS_CONTROLLER, remap_state_to='ground_truth',
+                        use_sim_time=False)
         harness.spin_until(lambda: not sim.watchdog.fired, wall_timeout=30.0)
         back_at = sim.get_clock().now().nanoseconds
         harness.spin_until(lambda: fin_after(back_at, lambda v: v != 0.0), wall_timeout=30.0)

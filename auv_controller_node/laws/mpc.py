@@ -1,5 +1,7 @@
 """mpc: linear model-predictive depth control with the stern plane's actuator in the model
-(issue 10, section 3), one sparse QP per control step solved by OSQP, warm-started.
+(issue 10, section 3), one QP per control step: by default condensed to the fin-rate moves
+(move blocking) and solved by qpOASES through CasADi, hot-started (CondensedQp); `solver:
+osqp` solves the sparse QP below with OSQP, warm-started. docs/mpc.md has the measurements.
 
 Prediction model: the linearisation of thesis eq. 3.2 about the equilibrium at the reference
 depth (3.6/3.7; A does not depend on the depth, so one model serves every reference), with the
@@ -53,14 +55,21 @@ the recoverable region is infinite (no rows), so the law is a rate-penalised MPC
 pitch limit. A vehicle whose unstable modes are not one real eigenvalue (RecoverableRegion
 refuses it) gets no recoverable-region rows either; describe() says so.
 
-Layer: ROS-free (numpy, scipy, osqp)."""
+Layer: ROS-free (numpy, scipy, casadi, osqp)."""
 
 from __future__ import annotations
 
+import ctypes
+import io
 import math
+import os
+import sys
 from collections import Counter
-from typing import Mapping
+from contextlib import contextmanager, redirect_stdout
+from types import SimpleNamespace
+from typing import Iterator, Mapping
 
+import casadi as ca
 import numpy as np
 import osqp
 import scipy.linalg
@@ -83,6 +92,15 @@ OSQP_SETTINGS = {'verbose': False, 'warm_starting': True, 'polishing': False,
 # Quadratic slack weight per unit of the linear (exact-penalty) one.
 SLACK_QUADRATIC = 1.0
 _SOLVED = {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
+SOLVERS = ('qpoases', 'osqp')
+QPOASES_INFINITY = 1e20                          # qpOASES's "no bound"
+# CasADi's unified status of a conic -> the OSQP status code the law reads (one status space
+# for both back ends). SOLVER_RET_LIMITED: qpOASES's working-set or CPU-time limit.
+_UNIFIED = {
+    'SOLVER_RET_SUCCESS': int(osqp.SolverStatus.OSQP_SOLVED),
+    'SOLVER_RET_INFEASIBLE': int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE),
+    'SOLVER_RET_LIMITED': int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED),
+}
 _REASONS = {
     int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED): 'time_limit',
     int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED): 'max_iterations',
@@ -105,6 +123,93 @@ def discretise(model: DivingPlaneModel, step: float) -> tuple[np.ndarray, np.nda
     return exact[:NX, :NX], exact[:NX, NX]
 
 
+def move_blocks(horizon: int, moves: int) -> list[int]:
+    """Lengths (in prediction steps) of the `moves` fin-rate moves over `horizon` steps: the
+    first moves // 2 are one step each, the rest of the horizon is shared as evenly as possible
+    among the other moves, the shorter first (N = 40, 20 moves: 10 x 1, then 10 x 3)."""
+    moves = max(1, min(moves, horizon))
+    single = moves // 2
+    rest, blocks = horizon - single, moves - single
+    base, extra = divmod(rest, blocks)
+    return [1] * single + [base] * (blocks - extra) + [base + 1] * extra
+
+
+@contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """sys.stdout to a discarded buffer and file descriptor 1 to /dev/null, C's stdio buffer
+    flushed before it is restored (qpOASES prints its licence banner when its solver is
+    created, through CasADi's output stream or printf)."""
+    libc = ctypes.CDLL(None)
+    try:
+        sys.stdout.flush()
+        libc.fflush(None)
+        saved = os.dup(1)
+    except (OSError, ValueError):
+        yield
+        return
+    try:
+        with open(os.devnull, 'w') as null:
+            os.dup2(null.fileno(), 1)
+            with redirect_stdout(io.StringIO()):
+                yield
+            libc.fflush(None)
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+class CondensedQp:
+    """The QP of the module docstring condensed to the fin-rate moves (the states eliminated
+    with s_k = Phi_k s_0 + G_k rho) and two slacks, solved by qpOASES (the online active-set
+    solver, hot-started from the previous step's working set) through CasADi. One CasADi
+    function maps p = [s_0, reference rate] to the first move: the QP's matrices are
+    constants in it, only the linear cost and the bounds depend on p.
+
+    `update(p)` then `solve()` returns an OSQP-shaped result (info.status_val in OSQP's codes,
+    info.status, info.iter, x with x[0] = rho_0) so that the law reads both back ends alike."""
+
+    def __init__(self, hessian: np.ndarray, cost: np.ndarray, cost_p: np.ndarray,
+                 rows: np.ndarray, lower: np.ndarray, upper: np.ndarray, rows_p: np.ndarray,
+                 var_lower: np.ndarray, var_upper: np.ndarray, time_limit: float,
+                 max_iterations: int) -> None:
+        def finite(v: np.ndarray) -> np.ndarray:
+            return np.clip(v, -QPOASES_INFINITY, QPOASES_INFINITY)
+
+        options: dict[str, object] = {'error_on_fail': False, 'printLevel': 'none',
+                                      'sparse': False, 'hessian_type': 'posdef',
+                                      'nWSR': int(max_iterations)}
+        if time_limit > 0.0:
+            options['CPUtime'] = float(time_limit)
+        self.time_limit = time_limit
+        h, a = ca.DM(hessian), ca.DM(rows)
+        with _quiet_stdout():
+            conic = ca.conic('mpc_qp', 'qpoases', {'h': h.sparsity(), 'a': a.sparsity()},
+                             options)
+        p = ca.MX.sym('p', cost_p.shape[1])
+        offset = ca.mtimes(ca.DM(rows_p), p)
+        answer = conic(h=h, g=ca.DM(cost) + ca.mtimes(ca.DM(cost_p), p), a=a,
+                       lba=ca.DM(finite(lower)) - offset, uba=ca.DM(finite(upper)) - offset,
+                       lbx=ca.DM(finite(var_lower)), ubx=ca.DM(finite(var_upper)))
+        self.function = ca.Function('mpc_first_move', [p], [answer['x'][0]])
+        self._p = np.zeros(cost_p.shape[1])
+        with _quiet_stdout():                     # qpOASES's cold start, here
+            self.solve()
+
+    def update(self, p: np.ndarray) -> None:
+        self._p = np.asarray(p, dtype=float)
+
+    def solve(self, raise_error: bool = False) -> SimpleNamespace:
+        rho = float(self.function(ca.DM(self._p)))
+        stats = self.function.stats()
+        status = _UNIFIED.get(str(stats.get('unified_return_status')), -100)
+        if status == int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED) and self.time_limit > 0.0 \
+                and float(stats.get('t_wall_solver', 0.0)) >= 0.95 * self.time_limit:
+            status = int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED)
+        info = SimpleNamespace(status_val=status, status=str(stats.get('return_status')),
+                               iter=int(stats.get('iter_count', 0)))
+        return SimpleNamespace(info=info, x=np.array([rho]), y=None)
+
+
 class MpcLaw(ControlLaw):
     name = 'mpc'
     stateful = True
@@ -114,7 +219,7 @@ class MpcLaw(ControlLaw):
         ParamSpec('horizon', 'integer', 40,
                   'prediction steps N (the horizon is N prediction_step s)',
                   minimum=2, maximum=200),
-        ParamSpec('prediction_step', 'double', 0.2,
+        ParamSpec('prediction_step', 'double', 0.4,
                   'prediction step h (s), the fin rate held over each',
                   minimum=0.01, maximum=1.0),
         ParamSpec('command_period', 'double', 0.01,
@@ -145,10 +250,18 @@ class MpcLaw(ControlLaw):
                   'penalty, so the QP stays feasible when the estimate leaves the band',
                   minimum=1e-3, maximum=1e9),
         ParamSpec('time_limit', 'double', 0.005,
-                  'OSQP time limit per step (s; 0: none); beyond it the law falls back',
-                  minimum=0.0, maximum=1.0),
-        ParamSpec('max_iterations', 'integer', 4000, 'OSQP iteration limit per step',
+                  'solver time limit per step (s; 0: none; qpOASES: its CPUtime, OSQP: its '
+                  'time_limit); beyond it the law falls back', minimum=0.0, maximum=1.0),
+        ParamSpec('max_iterations', 'integer', 4000,
+                  'solver iteration limit per step (qpOASES: working-set changes)',
                   minimum=10, maximum=100000),
+        ParamSpec('solver', 'string', 'qpoases',
+                  'QP back end: qpoases (the condensed QP in the fin-rate moves, active set, '
+                  'hot-started) or osqp (the sparse QP in states and inputs, ADMM)'),
+        ParamSpec('moves', 'integer', 20,
+                  'distinct fin-rate moves over the horizon (move blocking; the horizon '
+                  'at most; qpoases only): the first moves // 2 last one prediction step',
+                  minimum=1, maximum=200),
     )
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue]) -> None:
@@ -187,6 +300,12 @@ class MpcLaw(ControlLaw):
             raise LawConfigError(f'mpc: the weights give no stabilising terminal LQR (closed-'
                                  f'loop |eigenvalues| up to {np.max(closed):.4g}); choose '
                                  'another depth_weight / fin_rate_weight')
+        self.backend = str(params['solver'])
+        if self.backend not in SOLVERS:
+            raise LawConfigError(f'mpc.solver must be one of {", ".join(SOLVERS)}, not '
+                                 f'{self.backend!r:.40}')
+        self.blocks = move_blocks(n, int(params['moves'])) if self.backend == 'qpoases' \
+            else [1] * n
         self.region, self.region_note = self._region(model)
         self.chords = self._chords()          # (u0, u1, l0, l1) or None
         self.fallbacks: Counter[str] = Counter()
@@ -195,9 +314,13 @@ class MpcLaw(ControlLaw):
         self._fin_before = self.fin           # ... before the last command (`applied`)
         self.last_iterations = 0
         self.last_status = 'not run'
-        self._build_qp(n, q, r, float(params['pitch_slack_weight']),
-                       float(params['recoverable_slack_weight']), float(params['time_limit']),
-                       int(params['max_iterations']))
+        weights = (q, r, float(params['pitch_slack_weight']),
+                   float(params['recoverable_slack_weight']), float(params['time_limit']),
+                   int(params['max_iterations']))
+        if self.backend == 'osqp':
+            self._build_qp(n, *weights)
+        else:
+            self._build_condensed(n, *weights)
 
     # --- design -----------------------------------------------------------------------------
     def _region(self, model: DivingPlaneModel) -> tuple[RecoverableRegion | None, str]:
@@ -229,6 +352,82 @@ class MpcLaw(ControlLaw):
         u1 = (upper_p - upper_m) / (2.0 * limit)
         l1 = (lower_p - lower_m) / (2.0 * limit)
         return upper_m + u1 * limit, u1, lower_m + l1 * limit, l1
+
+    def _build_condensed(self, n: int, q: np.ndarray, r: float, slack: float,
+                         recoverable_slack: float, time_limit: float,
+                         max_iterations: int) -> None:
+        """The QP of the module docstring in the moves v (rho = T v, T the move blocking) and
+        one slack per soft constraint (pitch, recoverable band: the largest violation over the
+        horizon, an exact penalty as the per-step slacks of the sparse QP), the states
+        eliminated; p = [s_0, reference rate]."""
+        moves = len(self.blocks)
+        blocking = np.zeros((n, moves))
+        first = np.cumsum([0] + self.blocks[:-1])
+        for j, (start, length) in enumerate(zip(first, self.blocks)):
+            blocking[start:start + length, j] = 1.0
+        recoverable = 1 if self.chords is not None else 0
+        size = moves + 1 + recoverable
+        pitch_slack, band_slack = moves, moves + 1
+        # s_k = phi[k] s_0 + gain[k] v (prediction of the module docstring).
+        phi, gain = [np.eye(NX)], [np.zeros((NX, n))]
+        for k in range(n):
+            phi.append(self.ad @ phi[-1])
+            step = self.ad @ gain[-1]
+            step[:, k] += self.bd
+            gain.append(step)
+        gain = [np.hstack([g @ blocking, np.zeros((NX, size - moves))]) for g in gain]
+        hessian = np.zeros((size, size))
+        hessian[:moves, :moves] = r * blocking.T @ blocking
+        cost = np.zeros(size)
+        cost_p = np.zeros((size, NX + 1))
+        for k in range(1, n + 1):
+            weight = self.terminal if k == n else q
+            ref = np.array([k * self.prediction_step, -1.0 / self.model.u, 0.0, 0.0, 0.0])
+            hessian += gain[k].T @ weight @ gain[k]
+            cost_p[:, :NX] += gain[k].T @ weight @ phi[k]
+            cost_p[:, NX] -= gain[k].T @ weight @ ref
+        hessian[pitch_slack, pitch_slack] = slack * SLACK_QUADRATIC
+        cost[pitch_slack] = slack
+        if recoverable:
+            hessian[band_slack, band_slack] = recoverable_slack * SLACK_QUADRATIC
+            cost[band_slack] = recoverable_slack
+        rows, rows_p, lower, upper = [], [], [], []
+
+        def row(a: np.ndarray, a_s0: np.ndarray, lo: float, hi: float) -> None:
+            rows.append(a)
+            rows_p.append(np.append(a_s0, 0.0))
+            lower.append(lo)
+            upper.append(hi)
+
+        if self.angle_limit is not None:
+            low, high = -self.angle_limit - self.d_eq, self.angle_limit - self.d_eq
+            tau = self.time_constant
+            lead = np.zeros((n, size))
+            lead[:, :moves] = tau * blocking
+            for k in range(n):
+                for end in (k, k + 1):
+                    row(gain[end][4] + lead[k], phi[end][4], low, high)
+        unit = np.eye(size)
+        for k in range(1, n + 1):
+            row(gain[k][1] - unit[pitch_slack], phi[k][1], -math.inf, self.max_pitch)
+            row(gain[k][1] + unit[pitch_slack], phi[k][1], -self.max_pitch, math.inf)
+        if self.chords is not None:
+            u0, u1, l0, l1 = self.chords
+            ell = np.append(self.region.left_eigenvector, 0.0)
+            upper_row, lower_row = ell - u1 * np.eye(NX)[4], ell - l1 * np.eye(NX)[4]
+            for k in range(1, n + 1):
+                row(upper_row @ gain[k] - unit[band_slack], upper_row @ phi[k], -math.inf,
+                    u0 + u1 * self.d_eq)
+                row(lower_row @ gain[k] + unit[band_slack], lower_row @ phi[k],
+                    l0 + l1 * self.d_eq, math.inf)
+        rate = self.rate_limit if self.rate_limit is not None else math.inf
+        var_lower = np.concatenate([np.full(moves, -rate), np.zeros(size - moves)])
+        var_upper = np.concatenate([np.full(moves, rate), np.full(size - moves, math.inf)])
+        self._inputs = 0
+        self.solver = CondensedQp(hessian, cost, cost_p, np.array(rows), np.array(lower),
+                                  np.array(upper), np.array(rows_p), var_lower, var_upper,
+                                  time_limit, max_iterations)
+        self._good = None
 
     def _build_qp(self, n: int, q: np.ndarray, r: float, slack: float,
                   recoverable_slack: float, time_limit: float, max_iterations: int) -> None:
@@ -341,10 +540,13 @@ class MpcLaw(ControlLaw):
 
     def _solve(self, start: np.ndarray, rate: float) -> float | None:
         """rho_0 of the QP, or None (the reason counted in `fallbacks`)."""
-        lower, upper = self._lower.copy(), self._upper.copy()
-        lower[:NX] = upper[:NX] = start
         try:
-            self.solver.update(q=self._q_base + rate * self._q_unit, l=lower, u=upper)
+            if self.backend == 'osqp':
+                lower, upper = self._lower.copy(), self._upper.copy()
+                lower[:NX] = upper[:NX] = start
+                self.solver.update(q=self._q_base + rate * self._q_unit, l=lower, u=upper)
+            else:
+                self.solver.update(np.append(start, rate))
             result = self.solver.solve(raise_error=False)
         except Exception as exc:          # noqa: BLE001 - any solver failure is a fallback
             self.last_status = f'error: {type(exc).__name__}'
@@ -365,7 +567,8 @@ class MpcLaw(ControlLaw):
             return None
         if status != int(osqp.SolverStatus.OSQP_SOLVED):
             self.solver_notes['solved_inaccurate'] += 1
-        self._good = (result.x.copy(), result.y.copy())
+        if self.backend == 'osqp':
+            self._good = (result.x.copy(), result.y.copy())
         return rho
 
     def _restore(self) -> None:
@@ -414,7 +617,8 @@ class MpcLaw(ControlLaw):
     def describe(self) -> str:
         fin = 'unlimited' if self.angle_limit is None else f'+-{self.angle_limit:.4g} rad'
         rate = 'unlimited' if self.rate_limit is None else f'+-{self.rate_limit:.4g} rad/s'
-        return (f'{self.name}: N = {self.horizon} x {self.prediction_step:g} s, Q = '
+        solver = f'{self.backend}, {len(self.blocks)} moves'
+        return (f'{self.name}: {solver}, N = {self.horizon} x {self.prediction_step:g} s, Q = '
                 f'{np.array2string(self.q_weights[:4], precision=4)}, R = '
                 f'{self.params["fin_rate_weight"]:g}, fin {fin}, rate {rate}, lag '
                 f'{self.time_constant:g} s, soft pitch limit {self.max_pitch:.4g} rad, '

@@ -19,6 +19,19 @@ The prediction has no high gain in it (RK4 on thesis 3.2 with steps <= 1 ms), so
 stable for every eps > 0 at any rate; as eps -> 0 it tends to the deadbeat observer (a
 finite-difference reconstruction from the last samples).
 
+Error covariance (covariance()). Linearised at the origin, with the true state in the same
+coordinates s_t and v = [depth, pitch, pitch rate] noise: the prediction starts from
+x_start = Lambda_s s + Lambda_m [pitch, pitch rate] of the previous sample (_linear_state;
+Lambda_m = 0 for hgo_full), so e = s_t - s obeys
+
+    e_(k+1) = (I - L C) Phi e_k - (I - L C) from_x Phi_x Lambda_m [v_pitch, v_rate]_k
+              - L v_depth,(k+1)
+    x - x_hat = Lambda_s e_k - Lambda_m [v_pitch, v_rate]_k
+
+whose steady state for v ~ N(0, diag(noise_std)^2) is base.steady_error_covariance (the
+measured pitch and pitch rate passed through: their sensor variance). The prediction is the
+vehicle model itself, so with the fin input applied the plant adds no error of its own.
+
 Peaking (thesis 4.8). The internal state s is never saturated: clipping it would change the
 designed error dynamics. estimate(), what the controller sees, is s mapped to x and clipped to
 the `saturation` bounds. While s lies outside the bounds (a peaking transient) the prediction
@@ -45,7 +58,8 @@ from auv_model.design import (all_finite, format_eigenvalues, observer_ackermann
 from auv_model.integrate import rk4_integrate
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamValue
-from auv_observer_node.observers.base import ObserverConfigError, StateObserver
+from auv_observer_node.observers.base import (NOISE_CHANNELS, ObserverConfigError,
+                                              StateObserver, steady_error_covariance)
 
 PREDICTION_STEP = 0.001          # s, largest RK4 step of the model prediction
 _GAIN_KEY = 1e-6                 # s, gains are designed for dt rounded to this
@@ -98,6 +112,7 @@ class SampledHighGainObserver(StateObserver, ABC):
     _from_x: np.ndarray
     _state: np.ndarray
     _measurement: Measurement
+    _covariance: np.ndarray | None
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
                  sample_period: float) -> None:
@@ -184,6 +199,41 @@ class SampledHighGainObserver(StateObserver, ABC):
               command: float, dt: float) -> np.ndarray:
         predicted = self._predict(state, previous, command, dt)
         return predicted + self.gain(dt) * (measurement.depth - predicted[self.output_index])
+
+    def noise_variance(self) -> np.ndarray:
+        """[depth, pitch, pitch rate] noise variances the covariance assumes (0 for a
+        measurement the observer does not use)."""
+        return np.array([float(self.params.get(f'{channel}_noise_std', 0.0)) ** 2
+                         for channel in NOISE_CHANNELS])
+
+    def error_maps(self, dt: float) -> tuple[np.ndarray, ...]:
+        """(F, G_p, G_n, M, N) of the linearised sampled error dynamics (module docstring;
+        base.steady_error_covariance) for the interval dt."""
+        phi_x, _, phi, gain = self._design(dt)
+        n = self.state_size
+        rest = Measurement(0.0, 0.0, 0.0)
+        to_x = np.column_stack([self._linear_state(column, rest) for column in np.eye(n)])
+        imu = np.column_stack([self._linear_state(np.zeros(n), Measurement(0.0, 1.0, 0.0)),
+                               self._linear_state(np.zeros(n), Measurement(0.0, 0.0, 1.0))])
+        correction = np.eye(n) - np.outer(gain, self._output_row())
+        previous = np.zeros((n, 3))
+        previous[:, 1:] = -correction @ self._from_x @ phi_x @ imu
+        new = np.zeros((n, 3))
+        new[:, 0] = -gain
+        to_state = np.zeros((4, 3))
+        to_state[:, 1:] = -imu
+        return correction @ phi, previous, new, to_x, to_state
+
+    def steady_covariance(self) -> np.ndarray | None:
+        """The steady-state error covariance at the nominal period (module docstring); None
+        where it cannot be computed reliably (base.steady_error_covariance)."""
+        return steady_error_covariance(*self.error_maps(self.sample_period),
+                                       self.noise_variance())
+
+    def covariance(self) -> np.ndarray | None:
+        """4 x 4 on [z, theta, w, q], computed when the observer was built (None: see
+        steady_covariance)."""
+        return None if self._covariance is None else self._covariance.copy()
 
     def one_step_jacobian(self, dt: float, step: float = 1e-6) -> np.ndarray:
         """Central-difference Jacobian of the implemented update at the origin (x = 0,

@@ -35,8 +35,9 @@ from auv_model.design import ackermann_polynomial
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.normal_form import from_normal_form, to_normal_form
 from auv_model.params import ParamSpec, ParamValue
-from auv_observer_node.observers.base import ObserverConfigError
+from auv_observer_node.observers.base import ObserverConfigError, noise_parameter
 from auv_observer_node.observers.hgo_common import SampledHighGainObserver, hurwitz_roots
+from auv_observer_node.observers.kalman import DEPTH_NOISE_STD
 
 
 class FullHighGainObserver(SampledHighGainObserver):
@@ -56,6 +57,7 @@ class FullHighGainObserver(SampledHighGainObserver):
                   'bounds on |depth| (m), |pitch| (rad, < pi/2), |heave velocity| (m/s), '
                   '|pitch rate| (rad/s) of the estimate the controller sees, against peaking '
                   '(thesis 4.8)', minimum=1e-6, length=4),
+        noise_parameter('depth', DEPTH_NOISE_STD),
     )
     uses_imu = False
     state_size = 4
@@ -84,6 +86,7 @@ class FullHighGainObserver(SampledHighGainObserver):
         self._from_x, self._to_x = t, np.linalg.inv(t)
         self.normal_form_matrix = t @ a @ self._to_x
         self.spectral_radius = self.check_discretisation(sample_period)
+        self._covariance = self.steady_covariance()
         self._state = np.zeros(4)
         self._measurement = Measurement(0.0, 0.0, 0.0)
 

@@ -21,8 +21,10 @@ import numpy as np
 
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
-from auv_observer_node.observers.base import ObserverConfigError
+from auv_observer_node.observers.base import ObserverConfigError, noise_parameter
 from auv_observer_node.observers.hgo_common import SampledHighGainObserver
+from auv_observer_node.observers.kalman import (DEPTH_NOISE_STD, PITCH_NOISE_STD,
+                                                PITCH_RATE_NOISE_STD)
 
 # |cos(pitch)| used in w = (xi2 + u sin theta) / cos theta is kept >= this (pitch beyond
 # ~84 deg): there the depth rate no longer carries the heave velocity.
@@ -42,6 +44,9 @@ class ReducedHighGainObserver(SampledHighGainObserver):
                   'bounds on |depth| (m) and |depth rate| (m/s) of the estimate the controller '
                   'sees, against peaking (thesis 4.8): 2 numbers > 0', minimum=1e-6,
                   length=2),
+        noise_parameter('depth', DEPTH_NOISE_STD),
+        noise_parameter('pitch', PITCH_NOISE_STD),
+        noise_parameter('pitch_rate', PITCH_RATE_NOISE_STD),
     )
     uses_imu = True
     state_size = 2
@@ -57,6 +62,7 @@ class ReducedHighGainObserver(SampledHighGainObserver):
         # xi = [x1, x3 - u x2] linearised at the origin (4.11).
         self._from_x = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, -model.u, 1.0, 0.0]])
         self.spectral_radius = self.check_discretisation(sample_period)
+        self._covariance = self.steady_covariance()
         self._state = np.zeros(2)
         self._measurement = Measurement(0.0, 0.0, 0.0)
 

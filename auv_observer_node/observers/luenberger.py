@@ -1,5 +1,11 @@
 """luenberger: full-order observer on the linearised model, y = depth (thesis 3.21-3.23),
-discretised exactly (zero-order hold on u and y over the sample period)."""
+discretised exactly (zero-order hold on u and y over the sample period).
+
+Error covariance: with y_(k+1) = z_(k+1) + v_(k+1) and the plant the linear model with the
+same held input, e = x - x_hat obeys e_(k+1) = Phi e_k - Gamma_y v_(k+1) (Phi, Gamma_y of the
+nominal period); covariance() is its steady state for v ~ N(0, depth_noise_std^2)
+(base.steady_error_covariance). Not in it: the plant's nonlinearity and the O(dt^2) mismatch
+of holding the end-of-interval depth (docs/observers.md)."""
 
 from __future__ import annotations
 
@@ -12,7 +18,9 @@ from auv_model.design import (FASTEST_POLE, DesignError, all_finite, is_hurwitz,
                               luenberger_gain, spectral_radius, zoh_discretize)
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
-from auv_observer_node.observers.base import ObserverConfigError, StateObserver
+from auv_observer_node.observers.base import (ObserverConfigError, StateObserver,
+                                              noise_parameter, steady_error_covariance)
+from auv_observer_node.observers.kalman import DEPTH_NOISE_STD
 from auv_observer_node.observers.zoh import ZohDiscretization
 
 
@@ -28,6 +36,7 @@ class LuenbergerObserver(StateObserver):
                   'observer poles, eig(A - L C) (1/s): 4 real numbers in [-1000, 0) (thesis '
                   '3.6.1); refused unless the computed A - L C is Hurwitz and its discretisation '
                   'at the node rate has spectral radius < 1', minimum=FASTEST_POLE, length=4),
+        noise_parameter('depth', DEPTH_NOISE_STD),
     )
 
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
@@ -51,7 +60,15 @@ class LuenbergerObserver(StateObserver):
             raise ObserverConfigError(
                 f'luenberger.poles {list(params["poles"])} give a discrete observer with '
                 f'spectral radius {radius:.4f} >= 1 at {1.0 / sample_period:g} Hz')
+        self._covariance = self.steady_covariance(phi, gamma)
         self._x = np.zeros(4)
+
+    def steady_covariance(self, phi: np.ndarray, gamma: np.ndarray) -> np.ndarray | None:
+        """P = Phi P Phi^T + Gamma_y sigma^2 Gamma_y^T (module docstring), Gamma_y the depth
+        column of Gamma: the noise of the depth that ends the interval."""
+        return steady_error_covariance(phi, np.zeros((4, 1)), -gamma[:, 1:2], np.eye(4),
+                                       np.zeros((4, 1)),
+                                       np.array([self.params['depth_noise_std'] ** 2]))
 
     def _discretization(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """(Phi, Gamma) over dt. A whole number of periods (to the ns: every interval of a
@@ -92,6 +109,11 @@ class LuenbergerObserver(StateObserver):
 
     def estimate(self) -> np.ndarray:
         return self._x.copy()
+
+    def covariance(self) -> np.ndarray | None:
+        """The steady-state error covariance at the nominal period (module docstring); None
+        where it cannot be computed reliably (base.steady_error_covariance)."""
+        return None if self._covariance is None else self._covariance.copy()
 
     def describe(self) -> str:
         return (f'luenberger: L = {np.array2string(self.gain[:, 0], precision=4)}, '

@@ -1,7 +1,9 @@
 # The thesis's comparisons as a campaign: every run through the nodes' entry points in
 # lockstep, recorded and analysed. It writes docs/results.md and docs/results_figures/:
 #   make results        # = auv_bag campaign config/campaigns/thesis.yaml --report docs/results.md
-# Defaults: x0 = [1 m, 0, 0, 0], 100 Hz, 1 ms RK4 step, no noise, no fin limit.
+# Conditions: x0 = [1 m, 0, 0, 0], 100 Hz, 1 ms RK4 step, and the thesis's ideal fin and
+# noise-free sensors, set below for every run (`sim`, `controller`: the nodes' defaults are the
+# vehicle's real fin and noisy sensors; config/thesis_conditions.yaml holds the same values).
 # Per group: `claims` put the thesis's words beside the runs they match (by controller label,
 # observer label and scenario; a missing key matches any), `findings` is the text under the
 # table, `tracking_after` adds the max tracking error after that time.
@@ -11,10 +13,17 @@ intro: >-
   Conditions, unless a section says otherwise: x0 = [1 m, 0, 0, 0], sensors and control at
   100 Hz, a 1 ms RK4 step, no noise and no fin limit (the thesis states none of these, so its
   figures cannot be reproduced exactly; differences are explained under each table). The
+  thesis's ideal stern plane and noise-free sensors are set explicitly for every run (sim and
+  controller `actuator: ideal`, the three sensor noise standard deviations 0): the nodes'
+  defaults are the vehicle's real fin and noisy sensors. The
   thesis's claims are quoted beside the runs they refer to. `true state` means the controller
   reads ground_truth (no observer). The vehicle profiles are described in docs/model.md, the
   laws and their errata in docs/control_laws.md, the observers in docs/observers.md.
 duration: 30.0
+# The thesis's conditions (auv_sim_node.parameters.THESIS_SIM, auv_controller_node.parameters
+# .THESIS_CONTROLLER; tests/test_campaign_conditions.py checks them against these).
+sim: {actuator: ideal, depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_noise_std: 0.0}
+controller: {actuator: ideal}
 groups:
   - name: Figures 3.10 / 3.11 - linear designs, state feedback and with the Luenberger observer
     profile: remus_thesis

@@ -33,7 +33,7 @@ intro: >-
   refuses them on the non-minimum-phase `remus_thesis`). Each law and observer at its
   defaults.
 duration: 60.0
-sim: {actuator: profile}
+sim: {actuator: profile, lockstep_timeout: 60.0}  # --check-nodes runs: no miss under load
 controller: {actuator: profile}
 
 # The sensor noise of the noisy scenarios, in one place (the sim's standard deviations: m,
@@ -44,6 +44,8 @@ x-noise: &noise
   pitch_noise_std: 0.0035
   pitch_rate_noise_std: 0.0012
   seed: 1
+# The noise-free scenarios' sensors, stated (the sim's default is the noise above).
+x-no-noise: &no_noise {depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_noise_std: 0.0}
 # The laws the guard allows: on remus_thesis those that do not cancel the zero dynamics, on
 # remus_min_phase every law (tests/test_bag_vehicle_campaign.py checks both against the
 # controller's registry).
@@ -61,7 +63,7 @@ groups:
     profile: remus_thesis
     controllers: *laws_any_vehicle
     observers: *all_observers
-    scenarios: [{name: 1 m, step: 1.0}]
+    scenarios: [{name: 1 m, step: 1.0, sim: *no_noise}]
   - name: remus_thesis, 1 m step, noisy sensors
     columns: vehicle
     profile: remus_thesis
@@ -73,7 +75,7 @@ groups:
     profile: remus_thesis
     controllers: *laws_any_vehicle
     observers: *all_observers
-    scenarios: [{name: 5 m, step: 5.0}]
+    scenarios: [{name: 5 m, step: 5.0, sim: *no_noise}]
   - name: remus_thesis, 5 m step, noisy sensors
     columns: vehicle
     profile: remus_thesis
@@ -85,7 +87,7 @@ groups:
     profile: remus_thesis
     controllers: *laws_any_vehicle
     observers: *all_observers
-    scenarios: [{name: 10 m, step: 10.0}]
+    scenarios: [{name: 10 m, step: 10.0, sim: *no_noise}]
   - name: remus_thesis, 10 m step, noisy sensors
     columns: vehicle
     profile: remus_thesis
@@ -97,7 +99,7 @@ groups:
     profile: remus_min_phase
     controllers: *laws_minimum_phase
     observers: *all_observers
-    scenarios: [{name: 1 m, step: 1.0}]
+    scenarios: [{name: 1 m, step: 1.0, sim: *no_noise}]
   - name: remus_min_phase, 1 m step, noisy sensors
     columns: vehicle
     profile: remus_min_phase
@@ -109,7 +111,7 @@ groups:
     profile: remus_min_phase
     controllers: *laws_minimum_phase
     observers: *all_observers
-    scenarios: [{name: 5 m, step: 5.0}]
+    scenarios: [{name: 5 m, step: 5.0, sim: *no_noise}]
   - name: remus_min_phase, 5 m step, noisy sensors
     columns: vehicle
     profile: remus_min_phase
@@ -121,7 +123,7 @@ groups:
     profile: remus_min_phase
     controllers: *laws_minimum_phase
     observers: *all_observers
-    scenarios: [{name: 10 m, step: 10.0}]
+    scenarios: [{name: 10 m, step: 10.0, sim: *no_noise}]
   - name: remus_min_phase, 10 m step, noisy sensors
     columns: vehicle
     profile: remus_min_phase
