@@ -239,9 +239,9 @@ groups:
 
 @pytest.mark.ros
 def test_a_vehicle_campaign_end_to_end(tmp_path):
-    """A 1 m step of 15 s with the REMUS 100 fin through the nodes (cascade + luenberger): the
-    vehicle table, the minimum-time figure and vehicle.csv, with measured fin figures the fin
-    can make."""
+    """A 1 m step of 15 s with the REMUS 100 fin (cascade + luenberger) on the core engine
+    (bit-identical to the nodes: tests/test_campaign_core_engine.py): the vehicle table, the
+    minimum-time figure and vehicle.csv, with measured fin figures the fin can make."""
     path = write(tmp_path, """
 title: Vehicle end to end
 duration: 15.0
@@ -257,7 +257,8 @@ groups:
 """)
     output = tmp_path / 'out'
     bag_tool = str(Path(sys.executable).parent / 'auv_bag')
-    done = subprocess.run([bag_tool, 'campaign', str(path), '-j', '1', '--output-dir',
+    done = subprocess.run([bag_tool, 'campaign', str(path), '-j', '1', '--engine', 'core',
+                           '--output-dir',
                            str(output)], capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert done.returncode == 0, done.stdout + done.stderr
     text = (output / 'report.md').read_text()

@@ -184,7 +184,7 @@ def test_the_observer_covariance_is_published_in_state_estimate():
     p = np.array([[1.0, 0.1, 0.2, 0.3], [0.1, 2.0, 0.4, 0.5],
                   [0.2, 0.4, 3.0, 0.6], [0.3, 0.5, 0.6, 4.0]]) * 1e-4
     with loop() as harness:
-        node = observer_node(harness)
+        node = observer_node(harness, observer='luenberger')    # estimates from these samples
         sent = []
         node.estimate_pub = SimpleNamespace(publish=sent.append)
         depth = PointStamped()
