@@ -23,6 +23,7 @@ import numpy as np
 from auv_controller_node.laws.base import ControlLaw
 from auv_model.actuator import IDEAL_ACTUATOR, ActuatorSpec, lagged_fin
 from auv_model.analysis import zero_dynamics_eigenvalues
+from auv_model.integrate import rk4_step
 from auv_model.model import DivingPlaneModel
 from auv_model.plausibility import (STAMP_MAX_AGE, PlausibleRange, stamp_in_future,
                                     stamp_too_old)
@@ -554,11 +555,7 @@ class ControllerSupervisor:
             h = step_ns * 1e-9
             fin_next = fin_after(fin, command, self.actuator, h)
             d = 0.5 * (fin + fin_next)          # the fin over the step, to second order
-            k1 = model.f(x, d)
-            k2 = model.f(x + 0.5 * h * k1, d)
-            k3 = model.f(x + 0.5 * h * k2, d)
-            k4 = model.f(x + h * k3, d)
-            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            x = np.array(rk4_step(model.derivatives, tuple(x), d, h))
             fin, t_ns = fin_next, t_ns + step_ns
         if not np.all(np.isfinite(x)) or self.plausible.state_violation(x):
             return None

@@ -43,7 +43,7 @@ from auv_model.design import all_finite, spectral_radius
 from auv_model.integrate import rk4_step, substeps
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
-from auv_observer_node.observers.base import ObserverConfigError, StateObserver
+from auv_observer_node.observers.base import ObserverConfigError, StateObserver, rounded_default
 
 PREDICTION_STEP = 0.001      # s, largest RK4 step of the prediction (as the HGOs')
 MEASURED = (0, 1, 3)         # the states y measures: depth, pitch, pitch rate
@@ -56,11 +56,6 @@ PITCH_NOISE_STD = math.radians(0.2)         # rad (Xsens MTi-300: 0.2 deg RMS pi
 PITCH_RATE_NOISE_STD = math.radians(0.01) * math.sqrt(50.0)     # rad/s
 
 
-def _rounded(value: float) -> float:
-    """A default to 2 significant digits (as a parameter file shows it)."""
-    return float(f'{value:.2g}')
-
-
 class KalmanObserver(StateObserver):
     name = 'kalman'
     summary = ('discrete extended Kalman filter on the nonlinear model (eq. 3.2), depth, '
@@ -69,10 +64,10 @@ class KalmanObserver(StateObserver):
         ParamSpec('depth_noise_std', 'double', DEPTH_NOISE_STD,
                   'standard deviation of the depth measurement (m), R(1, 1) = std^2',
                   minimum=1e-6, maximum=10.0),
-        ParamSpec('pitch_noise_std', 'double', _rounded(PITCH_NOISE_STD),
+        ParamSpec('pitch_noise_std', 'double', rounded_default(PITCH_NOISE_STD),
                   'standard deviation of the pitch measurement (rad), R(2, 2) = std^2',
                   minimum=1e-6, maximum=1.0),
-        ParamSpec('pitch_rate_noise_std', 'double', _rounded(PITCH_RATE_NOISE_STD),
+        ParamSpec('pitch_rate_noise_std', 'double', rounded_default(PITCH_RATE_NOISE_STD),
                   'standard deviation of the pitch-rate measurement (rad/s), R(3, 3) = std^2',
                   minimum=1e-6, maximum=1.0),
         ParamSpec('heave_acceleration_noise', 'double', 0.01,
