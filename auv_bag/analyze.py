@@ -16,7 +16,7 @@ from auv_bag.bag_info import mcap_files
 from auv_bag.definitions import message_class
 from auv_bag.scan import ScanResult, iter_messages
 from auv_model import metrics
-from auv_ros.messages import odometry_to_state, stamp_to_ns
+from auv_ros.messages import odometry_to_state, stamp_to_ns, status_node
 
 STATES = ('z', 'theta', 'w', 'q')
 PARAMETERS = {('auv_controller', 'controller'), ('auv_observer', 'observer'),
@@ -110,7 +110,7 @@ class Decoder:
             _parameter_event(data, msg)
         elif topic == '/diagnostics':
             for status in msg.status:
-                name = status.name.rsplit('/', 1)[-1]
+                name = status_node(status.name)
                 data.diagnostics[name] = {kv.key: kv.value for kv in status.values}
 
     def finish(self, samples: dict[str, dict[int, tuple]] | None = None) -> BagData:

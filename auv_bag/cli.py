@@ -20,6 +20,9 @@ from auv_bag.metadata import MetadataError
 from auv_bag.scan import ScanError
 
 EXIT_USAGE = 2
+# --hold-lockstep without topics: what the README's lockstep loop (with an observer) publishes
+# at every step besides ground_truth (auv_tools.launching.loop_topics()).
+HOLD_DEFAULT = ('depth', 'imu', 'stern_plane', '/clock', 'stern_plane_cmd', 'state_estimate')
 # Bounds of the float options (beyond them a duration in ns or a timer period overflows).
 MAX_SECONDS = 1e9                  # --start-offset, --max-bag-duration (s; 31 years)
 MAX_RATE = 1e6                     # --rate
@@ -47,7 +50,14 @@ def _parser() -> argparse.ArgumentParser:
                         help='subscribe to ground_truth only once these topics have a matched '
                         'publisher, so that a lockstep sim counting the recorder '
                         '(lockstep_min_subscribers) holds t = 0 until the recorder hears '
-                        'every node (docs/bags.md)')
+                        'every node; the scripts\' form, which needs the sim\'s '
+                        'lockstep_start_delay too (--hold-lockstep does not; docs/bags.md)')
+    record.add_argument('--hold-lockstep', nargs='*', metavar='TOPIC',
+                        help='hold a lockstep sim that counts the recorder '
+                        '(lockstep_min_subscribers: 1) at t = 0 until the recorder has '
+                        'received the t = 0 sample on ground_truth and these topics (default: '
+                        f'{" ".join(HOLD_DEFAULT)}; name them for a loop without an observer '
+                        'or with a generated depth_setpoint) (docs/bags.md)')
     record.add_argument('--use-sim-time', action='store_true',
                         help='stamp receive times with the /clock time')
     info = verbs.add_parser('info', help='summarise a bag directory or .mcap file (salvages '
@@ -191,7 +201,9 @@ def _record(options: argparse.Namespace, ros_args: list[str]) -> int:
         overrides = [Parameter('use_sim_time', value=True)] if options.use_sim_time else []
         node = BagRecorder(output, options.topics, options.compression, options.chunk_size,
                            options.max_bag_size, options.max_bag_duration,
-                           gate=options.lockstep_gate, parameter_overrides=overrides)
+                           gate=options.lockstep_gate, parameter_overrides=overrides,
+                           hold=None if options.hold_lockstep is None
+                           else options.hold_lockstep or list(HOLD_DEFAULT))
         print(f'recording {len(node.counts)} topic(s) into {node.path}; Ctrl-C stops',
               flush=True)
         executor = SingleThreadedExecutor()

@@ -41,10 +41,11 @@ from auv_bag.campaign_spec import RunResult, RunSpec, analyse_bag, loop_spec
 from auv_bag.metadata import qos_to_dict
 from auv_controller_node.parameters import PARAMETER_GROUPS as CONTROLLER_GROUPS
 from auv_observer_node.parameters import PARAMETER_GROUPS as OBSERVER_GROUPS
-from auv_ros.messages import (SUITE_QOS, depth_message, diagnostic_array, fill_depth,
-                              fill_odometry, fill_odometry_covariance, fill_pitch_imu,
-                              fill_stamp, fill_stern_plane, ns_to_stamp, odometry_message,
-                              pitch_imu_message, stern_plane_template)
+from auv_ros.messages import (STATUS_WHAT, SUITE_QOS, depth_message, diagnostic_array,
+                              fill_depth, fill_odometry, fill_odometry_covariance,
+                              fill_pitch_imu, fill_stamp, fill_stern_plane, ns_to_stamp,
+                              odometry_message, pitch_imu_message, status_name,
+                              stern_plane_template)
 from auv_sim_node.parameters import PARAMETER_GROUPS as SIM_GROUPS
 from auv_tools.core_loop import (CoreLoopError, CoreLoopRun, NodeParameters, ROS_PARAMETERS,
                                  build_sim, run_core_loop)
@@ -149,7 +150,8 @@ def _node_messages(run: CoreLoopRun, given: Mapping[str, Mapping[str, object]],
     for node in nodes:
         level, message, values = run.diagnostics[node]
         messages.append(('/diagnostics', end + period_ns, end, diagnostic_array(
-            node, LEVELS.get(level, b'\x02'), message, values, ns_to_stamp(end))))
+            status_name(node, STATUS_WHAT[node]), LEVELS.get(level, b'\x02'), message, values,
+            ns_to_stamp(end))))
     return messages
 
 
@@ -255,7 +257,8 @@ def refused_messages(given: Mapping[str, Mapping[str, object]]) -> list[Message]
     sim = build_sim(NodeParameters('auv_sim', SIM_GROUPS, {'lockstep': True, **given['sim']}))
     plant, config = sim.plant, sim.plant.config
     reading = plant.measure()
-    status = diagnostic_array('auv_sim', LEVELS[0], 'running', {
+    status = diagnostic_array(status_name('auv_sim', STATUS_WHAT['auv_sim']), LEVELS[0],
+                              'running', {
         'time': '0.000', 'steps': 0, 'lockstep': True, 'misses': 0, 'saturated': 0,
         'stern_plane_limit': config.stern_plane_limit, 'rejected_commands': {},
         'vehicle_lost': ''}, ns_to_stamp(0))

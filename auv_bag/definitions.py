@@ -23,6 +23,7 @@ DELIMITER = '=' * 80
 # The suite's topics (relative names resolve in the recorder's namespace) and their types.
 SUITE_TOPICS: dict[str, str] = {
     'depth': 'geometry_msgs/msg/PointStamped',
+    'depth_pose': 'geometry_msgs/msg/PoseWithCovarianceStamped',    # depth with its variance
     'imu': 'sensor_msgs/msg/Imu',
     'ground_truth': 'nav_msgs/msg/Odometry',
     'stern_plane': 'sensor_msgs/msg/JointState',
@@ -35,7 +36,8 @@ SUITE_TOPICS: dict[str, str] = {
 }
 # Types whose first field is a std_msgs/Header (its stamp is the message's publish time).
 HEADER_FIRST = {'geometry_msgs/msg/PointStamped', 'sensor_msgs/msg/Imu', 'nav_msgs/msg/Odometry',
-                'sensor_msgs/msg/JointState', 'diagnostic_msgs/msg/DiagnosticArray'}
+                'sensor_msgs/msg/JointState', 'diagnostic_msgs/msg/DiagnosticArray',
+                'geometry_msgs/msg/PoseWithCovarianceStamped'}
 
 
 class DefinitionError(LookupError):

@@ -10,7 +10,18 @@ DDS matches a publisher that appears after the recorder at some point after it a
 on a loaded machine can be seconds later; whatever it publishes before is not recorded. With a
 `gate` (a list of topics), the ground_truth subscription is created only once every gate topic
 has a matched publisher: a lockstep sim that counts the recorder (`lockstep_min_subscribers`)
-then holds t = 0 until the recorder hears every node.
+then holds t = 0 until the recorder hears every node (the scripts' mechanism, with
+`lockstep_start_delay` for the recorder's own ground_truth match).
+
+With `hold` (a list of topics; `auv_bag record --hold-lockstep`), the recorder first subscribes
+to the lockstep sim's `lockstep_hold` topic, then to everything else, ground_truth included,
+and unsubscribes from `lockstep_hold` once it has received a message on every hold topic and
+ground_truth. A lockstep sim does not leave t = 0 while `lockstep_hold` has a subscriber, and
+DDS announces a participant's subscriptions in order, so the sim, which counts the recorder on
+ground_truth (`lockstep_min_subscribers: 1`), knows of the hold before it counts the recorder.
+A received message proves both ends of that topic matched, which a matched count does not (the
+publisher may not have matched the recorder yet, or the recorder the publisher): the bag then
+starts at the held t = 0 sample on every hold topic, with no delay to tune.
 
 The recorder's progress, per topic the messages received and the newest header stamp, is
 published (not recorded) on `~/status` as a diagnostic_msgs/DiagnosticArray, at most every
@@ -25,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from std_msgs.msg import Empty
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -35,6 +47,11 @@ from auv_bag.metadata import qos_to_dict
 from auv_ros.messages import diagnostic_array, input_events
 
 GATED_TOPIC = 'ground_truth'        # the topic a lockstep sim counts its audience on
+# auv_sim_node.node's LOCKSTEP_HOLD_TOPIC and LOCKSTEP_HOLD_QOS (spelled out: the recorder never
+# imports the sim; tests/test_recording_start.py compares them).
+HOLD_TOPIC = 'lockstep_hold'
+HOLD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE)
 RECORD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -70,13 +87,15 @@ class TopicCounts:
 
 
 class BagRecorder(Node):
-    """Records `topics` (default: every suite topic) into the bag directory `output`."""
+    """Records `topics` (default: every suite topic) into the bag directory `output`; `gate`
+    or `hold` (topics besides ground_truth) make a lockstep sim wait for it at t = 0 (module
+    docstring)."""
 
     def __init__(self, output: str | Path, topics: list[str] | None = None,
                  compression: str = 'zstd', chunk_size: int = DEFAULT_CHUNK_SIZE,
                  max_bag_size: int = 0, max_bag_duration: float = 0.0,
                  name: str = 'auv_bag_recorder', gate: list[str] | None = None,
-                 **kwargs) -> None:
+                 hold: list[str] | None = None, **kwargs) -> None:
         keys = [suite_topic(t) for t in topics] if topics else list(SUITE_TOPICS)
         keys = list(dict.fromkeys(keys))
         gate_keys = list(dict.fromkeys(suite_topic(t) for t in gate or []))
@@ -88,6 +107,15 @@ class BagRecorder(Node):
             if GATED_TOPIC in gate_keys:
                 raise BagError(f'--lockstep-gate: {GATED_TOPIC} is the topic the gate holds; '
                                'list the others')
+        hold_keys = list(dict.fromkeys(suite_topic(t) for t in [GATED_TOPIC, *hold])) \
+            if hold is not None else []
+        if hold_keys:
+            if gate_keys:
+                raise BagError('--hold-lockstep and --lockstep-gate: choose one')
+            missing = [k for k in hold_keys if k not in keys]
+            if missing:
+                raise BagError(f'--hold-lockstep needs {", ".join(missing)} among the '
+                               'recorded topics')
         check_output(Path(output))
         super().__init__(name, **kwargs)
         self.writer = BagWriter(Path(output), compression, chunk_size, max_bag_size,
@@ -96,6 +124,10 @@ class BagRecorder(Node):
         self.error: str | None = None
         self._types: dict[str, str] = {}
         self._topic_subscriptions: dict[str, object] = {}
+        # Before any other subscription (the module docstring says why).
+        self._hold_sub = self.create_subscription(Empty, HOLD_TOPIC, lambda _: None, HOLD_QOS) \
+            if hold_keys else None
+        self._held = {self.resolve_topic_name(k) for k in hold_keys}   # no message yet
         try:
             for key in keys:
                 resolved = self.resolve_topic_name(key)
@@ -126,6 +158,20 @@ class BagRecorder(Node):
     def gate_open(self) -> bool:
         return self._gate_timer is None
 
+    @property
+    def holding(self) -> bool:
+        """Subscribed to lockstep_hold: some hold topic has had no message yet."""
+        return self._hold_sub is not None
+
+    def _heard(self, topic: str) -> None:
+        """A message on `topic`: let the sim go once every hold topic has had one."""
+        self._held.discard(topic)
+        if not self._held and self._hold_sub is not None:
+            self.destroy_subscription(self._hold_sub)
+            self._hold_sub = None
+            self.get_logger().info(f'lockstep hold released: a message on every held topic; '
+                                   f'the sim may leave t = 0 ({HOLD_TOPIC} unsubscribed)')
+
     def _check_gate(self) -> None:
         """Open the gate (subscribe to ground_truth) once every gate topic is matched."""
         if all(self._topic_subscriptions[t].get_publisher_count() > 0 for t in self._gate):
@@ -144,7 +190,7 @@ class BagRecorder(Node):
         if not self._status_changed:
             return
         self._status_changed = False
-        values: dict[str, object] = {'gate_open': self.gate_open}
+        values: dict[str, object] = {'gate_open': self.gate_open, 'holding': self.holding}
         for topic, counts in self.counts.items():
             values[f'{topic} received'] = counts.received
             values[f'{topic} newest_stamp_ns'] = counts.newest_stamp_ns
@@ -165,10 +211,13 @@ class BagRecorder(Node):
         type_name = self._types[topic]
         stamped = type_name in HEADER_FIRST
         counts = self.counts[topic]
+        held = topic in self._held
 
         def on_message(data: bytes) -> None:
             receive_ns = self.get_clock().now().nanoseconds
             counts.received += 1
+            if held:
+                self._heard(topic)
             publish_ns = header_stamp_ns(data) if stamped else None
             if publish_ns is not None and publish_ns > counts.newest_stamp_ns:
                 counts.newest_stamp_ns = publish_ns

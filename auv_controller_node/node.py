@@ -64,10 +64,10 @@ from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.profiles import ProfileError, load_profile
 from auv_model.reference import ReferenceSpec
 from auv_ros.log_throttle import KeyedThrottle
-from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, depth_message, diagnostic_array,
-                              fill_depth, fill_stern_plane, input_events, input_qos,
-                              odometry_to_state, stale_on_arrival, stamp_to_ns,
-                              stern_plane_template)
+from auv_ros.messages import (OUTPUT_EVENTS, STATUS_WHAT, SUITE_QOS, depth_message,
+                              diagnostic_array, fill_depth, fill_stern_plane, input_events,
+                              input_qos, odometry_to_state, stale_on_arrival, stamp_to_ns,
+                              status_name, stern_plane_template)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
                                 short_names, validate_proposed, validate_selection)
@@ -301,7 +301,8 @@ class ControllerNode(Node):
     def _publish_status(self, status: Status, now: Time) -> None:
         values = {**status.values, 'callback_errors': dict(self.callback_errors)}
         self.diagnostics_pub.publish(diagnostic_array(
-            'auv_controller', _LEVELS[status.level], status.message, values, now.to_msg()))
+            status_name(self.get_fully_qualified_name(), STATUS_WHAT['auv_controller']),
+            _LEVELS[status.level], status.message, values, now.to_msg(), self.profile.name))
 
     def report(self) -> None:
         supervisor = self.supervisor
@@ -311,7 +312,7 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(ControllerNode, args)
+    return run_node(ControllerNode, args, 'auv_controller')
 
 
 if __name__ == '__main__':

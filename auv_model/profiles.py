@@ -36,6 +36,7 @@ import numpy as np
 import yaml
 
 from auv_model.actuator import IDEAL_ACTUATOR, ActuatorSpec
+from auv_model.config_paths import config_dirs
 
 # Coefficient name -> the unit the file must state (thesis A.1; see docs/model.md for why the
 # fin coefficients are per radian with the u^2 folded in: that is how A.2 uses them).
@@ -117,15 +118,11 @@ class VehicleProfile:
 
 
 def profile_search_path() -> list[Path]:
-    """Directories searched for `<name>.yaml`: $AUV_PROFILE_PATH entries, then the repo's
-    config/vehicles, then an installed share/<pkg>/config/vehicles."""
+    """Directories searched for `<name>.yaml`: $AUV_PROFILE_PATH entries, then the vehicles/
+    folder of every candidate config/ directory (auv_model.config_paths: the repo's, then an
+    installed share/<pkg>/config)."""
     dirs = [Path(p) for p in os.environ.get(PROFILE_DIR_ENV, '').split(os.pathsep) if p]
-    here = Path(__file__).resolve().parent
-    dirs.append(here.parent / 'config' / 'vehicles')
-    for prefix in (Path(os.sys.prefix), *[Path(p) for p in os.environ.get(
-            'AMENT_PREFIX_PATH', '').split(os.pathsep) if p]):
-        dirs.append(prefix / 'share' / 'auv_diving_control' / 'config' / 'vehicles')
-    return dirs
+    return dirs + [directory / 'vehicles' for directory in config_dirs()]
 
 
 def _short(value: object, limit: int = 80) -> str:

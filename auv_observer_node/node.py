@@ -46,10 +46,10 @@ from auv_observer_node.runner import (APPLIED, NOTICES, EstimatorRunner, InputOu
                                       check_fin_input, initial_estimate,
                                       observer_none_refusal)
 from auv_ros.log_throttle import KeyedThrottle
-from auv_ros.messages import (OUTPUT_EVENTS, REALTIME_MAX_INPUT_AGE, SUITE_QOS,
+from auv_ros.messages import (OUTPUT_EVENTS, REALTIME_MAX_INPUT_AGE, STATUS_WHAT, SUITE_QOS,
                               diagnostic_array, fill_odometry, fill_odometry_covariance,
                               input_events, input_qos, odometry_message, quaternion_to_pitch,
-                              stale_on_arrival, stamp_to_ns)
+                              stale_on_arrival, stamp_to_ns, status_name)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
                                 validate_proposed, validate_selection)
@@ -70,6 +70,7 @@ class ObserverNode(Node):
         except ProfileError as exc:
             raise ConfigurationError(str(exc)) from exc
         self.model = DivingPlaneModel.from_profile(profile)
+        self.profile_name = profile.name         # the hardware_id of its /diagnostics status
         self.callback_errors: Counter[str] = Counter()   # run_node counts callback exceptions
         self._log_throttle = KeyedThrottle(_LOG_THROTTLE)   # one warning per counter key
         self.period = 1.0 / p('publish_rate')
@@ -277,12 +278,13 @@ class ObserverNode(Node):
         else:
             level, message = DiagnosticStatus.OK, f'running {self.observer_name}'
         self.diagnostics_pub.publish(diagnostic_array(
-            'auv_observer', level, message,
+            status_name(self.get_fully_qualified_name(), STATUS_WHAT['auv_observer']), level,
+            message,
             {'observer': self.observer_name, 'fin_input': self.fin_input,
              'rejected_inputs': self.runner.rejections(),
              'estimate_events': self.runner.events(),
              'callback_errors': dict(self.callback_errors)},
-            self.get_clock().now().to_msg()))
+            self.get_clock().now().to_msg(), self.profile_name))
 
     def report(self) -> None:
         self.get_logger().info(f'observer {self.observer_name} stopped; rejected inputs '
@@ -292,7 +294,7 @@ class ObserverNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(ObserverNode, args)
+    return run_node(ObserverNode, args, 'auv_observer')
 
 
 if __name__ == '__main__':

@@ -4,13 +4,13 @@ down); depth is +z, pitch is a rotation about body y, positive nose up."""
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PointStamped, Quaternion
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -240,6 +240,37 @@ def fill_depth(msg: PointStamped, depth: float, stamp_ns: int) -> PointStamped:
     return msg
 
 
+# `depth_pose`: the depth measurement with its variance, for fusing filters (robot_localization
+# reads a PoseWithCovarianceStamped's position z with covariance[DEPTH_VARIANCE_INDEX] when its
+# pose0_config fuses z alone). Row-major 6 x 6 over (x, y, z, rotation about x, y, z) in
+# WORLD_FRAME: z is the depth (+ down), its variance the sensor's noise std squared; the five
+# unmeasured components carry UNESTIMATED_VARIANCE on the diagonal (no information), the
+# orientation is the identity and no entry is meant to be fused but z.
+DEPTH_VARIANCE_INDEX = 14                     # covariance[2 * 6 + 2]: z, z
+
+
+def depth_pose_message() -> PoseWithCovarianceStamped:
+    """A PoseWithCovarianceStamped in WORLD_FRAME at depth 0 with variance 0, every other
+    diagonal entry UNESTIMATED_VARIANCE."""
+    msg = PoseWithCovarianceStamped()
+    msg.header.frame_id = WORLD_FRAME
+    msg.pose.pose.orientation.w = 1.0
+    covariance = np.diag([UNESTIMATED_VARIANCE] * 6)
+    covariance[2, 2] = 0.0
+    msg.pose.covariance[:] = covariance.ravel()
+    return msg
+
+
+def fill_depth_pose(msg: PoseWithCovarianceStamped, depth: float, variance: float,
+                    stamp_ns: int) -> PoseWithCovarianceStamped:
+    """Set the stamp, the depth (position z) and its variance of a depth_pose_message() in
+    place; returns it."""
+    fill_stamp(msg.header.stamp, stamp_ns)
+    msg.pose.pose.position.z = depth
+    msg.pose.covariance[DEPTH_VARIANCE_INDEX] = variance
+    return msg
+
+
 def pitch_imu_message() -> Imu:
     """An Imu in BODY_FRAME that gives orientation and angular velocity, no linear
     acceleration (linear_acceleration_covariance[0] = -1, sensor_msgs/Imu)."""
@@ -261,12 +292,83 @@ def fill_pitch_imu(msg: Imu, stamp_ns: int, pitch: float, pitch_rate: float,
     return msg
 
 
-def diagnostic_array(name: str, level: bytes, message: str, values: dict,
-                     stamp: TimeMsg) -> DiagnosticArray:
-    """One node's status for /diagnostics (diagnostic_msgs levels OK, WARN, ERROR, STALE)."""
-    status = DiagnosticStatus(name=name, hardware_id='auv_diving_plane', level=level,
-                              message=message,
-                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+# /diagnostics by the conventions of diagnostic_msgs, diagnostic_updater and the aggregator:
+# one DiagnosticStatus per node named `<node>: <what>` (diagnostic_updater's `<node name>:
+# <task>`), <node> the node's fully qualified name without its leading '/' (`auv_sim:
+# vehicle`; in namespace /v1 `v1/auv_sim: vehicle`, so that two vehicles on one domain stay
+# apart), hardware_id the vehicle profile, and one KeyValue per counter or quantity whose value
+# is a plain number or word (flatten_values).
+STATUS_SEPARATOR = ': '
+STATUS_WHAT = {'auv_sim': 'vehicle', 'auv_observer': 'state estimate',
+               'auv_controller': 'control law'}     # the <what> of each suite node's status
+EMPTY_LIST = 'none'                                  # the value of an empty list
+DEFAULT_HARDWARE_ID = 'auv_diving_plane'     # a status without a vehicle (the recorder's)
+
+
+def status_name(node: str, what: str) -> str:
+    """`<node>: <what>` for the node of fully qualified name `node` (leading '/' dropped)."""
+    return f'{node.lstrip("/")}{STATUS_SEPARATOR}{what}'
+
+
+def status_node(name: str) -> str:
+    """The node's own name (no namespace) in a status name: 'v1/auv_sim: vehicle' ->
+    'auv_sim'; a bare name ('auv_sim', '/v1/auv_sim': a bag written before the convention)
+    gives its last path element."""
+    return name.split(STATUS_SEPARATOR, 1)[0].rsplit('/', 1)[-1]
+
+
+def plain_value(value) -> str:
+    """A scalar as one KeyValue value: numbers plainly (floats by repr, so float() reads them
+    back exactly: '0.2374', 'inf', 'nan'), bools 'True' / 'False', None 'none', a list or tuple
+    its items joined by ', ' (EMPTY_LIST when empty), text as it is."""
+    if isinstance(value, (bool, np.bool_)):
+        return str(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if value is None:
+        return 'none'
+    if isinstance(value, (list, tuple)):
+        return ', '.join(plain_value(v) for v in value) if value else EMPTY_LIST
+    return str(value)
+
+
+def _is_count(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def flatten_values(values: Mapping[str, object], prefix: str = '') -> list[tuple[str, str]]:
+    """(key, value) pairs of a status's values, one per counter or quantity, every value a
+    plain_value: a dict becomes one pair per entry, keyed `<key>.<entry>` (recursively); a dict
+    of counters (ints) is preceded by `<key>`: their total ('rejected_commands: 3',
+    'rejected_commands.stamp_not_finite: 3'; an empty one 'rejected_commands: 0'). Pure: no
+    ROS."""
+    pairs: list[tuple[str, str]] = []
+    for key, value in values.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            if all(_is_count(v) for v in value.values()):
+                pairs.append((name, str(sum(int(v) for v in value.values()))))
+            pairs += flatten_values(value, f'{name}.')
+        else:
+            pairs.append((name, plain_value(value)))
+    return pairs
+
+
+def status_values(status: DiagnosticStatus) -> dict[str, str]:
+    """{key: value} of a status's KeyValues."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+def diagnostic_array(name: str, level: bytes, message: str, values: Mapping[str, object],
+                     stamp: TimeMsg, hardware_id: str = DEFAULT_HARDWARE_ID) -> DiagnosticArray:
+    """One status for /diagnostics (diagnostic_msgs levels OK, WARN, ERROR, STALE) named
+    `name` (status_name) for the hardware `hardware_id` (the nodes: their vehicle profile),
+    its values flattened (flatten_values)."""
+    status = DiagnosticStatus(name=name, hardware_id=hardware_id, level=level, message=message,
+                              values=[KeyValue(key=k, value=v)
+                                      for k, v in flatten_values(values)])
     array = DiagnosticArray(status=[status])
     array.header.stamp = stamp
     return array

@@ -19,6 +19,19 @@ argument, file or parameter and what is valid, never a traceback. Refused at sta
   failing to create the node (RCLError); a ROS_DOMAIN_ID that is not an integer in
   [0, MAX_DOMAIN_ID].
 
+Discovery: before rclpy.init (`init_with_stop_flag`, which `auv_bag record` and `play` use too)
+every node applies the suite's Fast DDS profile, config/fastdds_localhost.xml (discovery
+announcements every 250 ms instead of Fast DDS's 3 s, so a node or recorder started beside
+running ones is matched within a fraction of a second), from the source tree or a colcon
+install (share/auv_diving_control/config/), unless the user chose one:
+FASTRTPS_DEFAULT_PROFILES_FILE or FASTDDS_DEFAULT_PROFILES_FILE set, a
+DEFAULT_FASTRTPS_PROFILES.xml in the working directory (Fast DDS loads it), or
+AUV_FASTDDS_PROFILE=none (Fast DDS's own defaults). `suite_discovery` is the one lookup
+(auv_tools.launching.node_environment uses it for the processes it starts).
+
+Logging: every line, start-up refusals included, is under the node's own logger name (its
+name and namespace after the command line's remaps, as rcl names a node's logger).
+
 Callbacks: rclpy re-raises a callback's exception from `executor.spin_once`. The spin loop
 catches it (`CallbackGuard`), counts it in `node.callback_errors` (a Counter by exception type
 name, which the nodes report on /diagnostics) and logs one line per exception type at most
@@ -34,7 +47,7 @@ import sys
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -47,6 +60,7 @@ from rclpy.utilities import remove_ros_args
 from rclpy.validate_namespace import validate_namespace
 from rclpy.validate_node_name import validate_node_name
 
+from auv_model.config_paths import find_config
 from auv_ros.log_throttle import KeyedThrottle
 from auv_ros.ros_params import (ConfigurationError, expect_command_line, params_file_arguments,
                                 read_params_files, ros_flag_values)
@@ -82,8 +96,74 @@ _VALID_FORMS = (
      'error, fatal'),
     (('enclave', '-e flag'), 'valid: -e ENCLAVE, an absolute name such as /auv'),
 )
+# The suite's Fast DDS discovery profile (module docstring) and how a user overrides it.
+FASTDDS_PROFILE_NAME = 'fastdds_localhost.xml'
+FASTDDS_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+FASTDDS_OPT_OUT = 'AUV_FASTDDS_PROFILE'          # =none: Fast DDS's own discovery defaults
+FASTDDS_CWD_PROFILE = 'DEFAULT_FASTRTPS_PROFILES.xml'   # Fast DDS loads it from the cwd
 _RCL_LOCATION = re.compile(r',? at [^,\s]+:\d+')       # ", at /project/src/rcl/arguments.c:380"
 _RCL_PREFIXES = ('failed to initialize rcl: ', 'Failed to parse ROS arguments: ')
+
+
+def suite_fastdds_profile(module: str | Path = __file__,
+                          env: Mapping[str, str] | None = None) -> Path | None:
+    """The suite's Fast DDS profile, found as every config file is (auv_model.config_paths,
+    from `module`: the source tree, a colcon install, sys.prefix, AMENT_PREFIX_PATH). None if
+    none exists."""
+    return find_config(FASTDDS_PROFILE_NAME, module, env)
+
+
+def user_chose_discovery(env: Mapping[str, str], cwd: str | Path | None = None) -> bool:
+    """Whether `env` (and the working directory) already decide the Fast DDS profile: a
+    profiles variable set, a DEFAULT_FASTRTPS_PROFILES.xml in `cwd` (default: this process's),
+    or the opt-out AUV_FASTDDS_PROFILE=none."""
+    if any(env.get(name) for name in FASTDDS_VARIABLES):
+        return True
+    if env.get(FASTDDS_OPT_OUT, '').strip().lower() == 'none':
+        return True
+    return (Path.cwd() if cwd is None else Path(cwd)).joinpath(FASTDDS_CWD_PROFILE).is_file()
+
+
+def suite_discovery(env: Mapping[str, str], cwd: str | Path | None = None) -> dict[str, str]:
+    """The variables a process started in `env` needs for the suite's discovery settings:
+    {FASTRTPS_DEFAULT_PROFILES_FILE: the suite's profile}, or {} when the user chose
+    (user_chose_discovery) or no profile is installed."""
+    if user_chose_discovery(env, cwd):
+        return {}
+    profile = suite_fastdds_profile(env=env)
+    return {FASTDDS_VARIABLES[0]: str(profile)} if profile is not None else {}
+
+
+def use_suite_discovery() -> dict[str, str]:
+    """Apply suite_discovery to this process's environment (call it before rclpy.init: Fast
+    DDS reads the profile when the first participant is created). Returns what was set."""
+    extra = suite_discovery(os.environ)
+    os.environ.update(extra)
+    return extra
+
+
+def node_logger_name(name: str, argv: list[str]) -> str:
+    """The logger name rcl gives the node `name` started with `argv`: its namespace and name
+    after the `__ns` and `__node` remaps (global, or `name:__node:=...`), '/' as '.', without
+    the leading one (`-r __ns:=/auv1` -> 'auv1.auv_sim'). Remaps that are not valid names are
+    ignored (the refusal then names them)."""
+    namespace = '/'
+    renamed = name
+    for _, rule in ros_flag_values(argv, ('-r', '--remap')):
+        source, _, target = rule.partition(':=')
+        scope, _, key = source.rpartition(':')
+        if scope not in ('', name):
+            continue
+        try:
+            if key == '__ns':
+                validate_namespace(target)
+                namespace = target
+            elif key in ('__node', '__name'):
+                validate_node_name(target)
+                renamed = target
+        except NameValidationException:
+            continue
+    return '.'.join([*(part for part in namespace.split('/') if part), renamed])
 
 
 def one_line(text: str, limit: int = _MESSAGE_LIMIT) -> str:
@@ -147,9 +227,11 @@ def check_command_line(argv: list[str]) -> tuple[list[str], dict[str, Any]]:
 
 
 def init_with_stop_flag(args: list[str]) -> list[int]:
-    """rclpy.init(args) without rclpy's signal handler: SIGINT and SIGTERM only append to the
-    returned list, which the caller's spin loop checks between callbacks, so a signal never
-    interrupts a callback, a write or a call into rclpy's C++."""
+    """rclpy.init(args) with the suite's discovery settings (use_suite_discovery) and without
+    rclpy's signal handler: SIGINT and SIGTERM only append to the returned list, which the
+    caller's spin loop checks between callbacks, so a signal never interrupts a callback, a
+    write or a call into rclpy's C++."""
+    use_suite_discovery()
     stop: list[int] = []
 
     def interrupt(signum, frame) -> None:
@@ -227,20 +309,23 @@ def spin_guarded(node: Node, stop: list[int], guard: CallbackGuard | None = None
         executor.shutdown()
 
 
-def _refuse(exc: BaseException) -> int:
-    rclpy.logging.get_logger('auv').fatal(f'cannot start: {startup_reason(exc)}')
+def _refuse(exc: BaseException, logger: str) -> int:
+    rclpy.logging.get_logger(logger).fatal(f'cannot start: {startup_reason(exc)}')
     return EXIT_REFUSED
 
 
-def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(factory: Callable[[], Node], args: list[str] | None = None,
+             name: str = 'auv') -> int:
     """Check the command line, rclpy.init with it (--ros-args ...), build the node, check its
     overrides, spin it with its callbacks guarded, shut down cleanly. Returns the exit code
-    (module docstring).
+    (module docstring). `name` is the node's name (a refusal is logged under its logger,
+    node_logger_name).
 
     SIGINT and SIGTERM end the spin through init_with_stop_flag's flag (a KeyboardInterrupt
     raised inside rclpy's C++ once made a node exit with 1), and the node can still log its
     counters before the context goes down."""
     argv = list(sys.argv if args is None else args)
+    logger = node_logger_name(name, argv)
     try:
         extra, documents = check_command_line(argv)
         if extra in (['-h'], ['--help']):
@@ -252,13 +337,13 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         expect_command_line(documents)
         stop = init_with_stop_flag(argv)
     except STARTUP_ERRORS as exc:
-        return _refuse(exc)
+        return _refuse(exc, logger)
     node = None
     try:
         try:
             node = factory()              # its ParameterSet checks the overrides first
         except STARTUP_ERRORS as exc:
-            return _refuse(exc)
+            return _refuse(exc, logger)
         spin_guarded(node, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -13,3 +13,10 @@ import os as _os
 # with them, 4.7 ms without; benchmarks/README.md). Set before numpy is first imported by
 # the node module; a value the user exported wins.
 _os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+
+def main() -> int:
+    """The console script `auv_sim_node`: auv_sim_node.node.main, imported by
+    auv_ros.entry.run_lazily (a Ctrl-C while it imports ends quietly)."""
+    from auv_ros.entry import run_lazily
+    return run_lazily('auv_sim_node.node')

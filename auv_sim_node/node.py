@@ -7,7 +7,10 @@ and a command watchdog takes the fin neutral (or holds) after `command_timeout` 
 valid command (auv_sim_node.watchdog). Lockstep (`lockstep: true`): the node publishes /clock
 and advances one period only when the command stamped with the current sample time has
 arrived; after `lockstep_timeout` s of wall time it holds the last command and counts a miss.
-The first sample waits without a timeout until the loop closes. The protocols are the ROS-free
+The first sample waits without a timeout until the loop closes and its audience is there
+(`lockstep_min_subscribers` ground_truth subscribers, and none left on `lockstep_hold`: a
+recorder started with `--hold-lockstep` holds t = 0 there until it has the t = 0 sample on
+every loop topic, docs/bags.md). The protocols are the ROS-free
 auv_sim_node.lockstep and auv_sim_node.watchdog; this node translates messages, timers and
 logs.
 
@@ -30,12 +33,14 @@ from collections import Counter
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Empty
 
 from auv_model.command import check_command
 from auv_model.model import DivingPlaneModel
@@ -51,16 +56,22 @@ from auv_sim_node.plant import PlantConfig, PlantSimulator, actuator_fields
 from auv_sim_node.watchdog import (CommandSource, CommandWatchdog, command_source_refusal,
                                    commanders_problem, fully_qualified, timeout_action_refusal)
 from auv_ros.log_throttle import KeyedThrottle
-from auv_ros.messages import (OUTPUT_EVENTS, SUITE_QOS, depth_message, diagnostic_array,
-                              fill_depth, fill_odometry, fill_pitch_imu, fill_stamp,
-                              fill_stern_plane, input_events, input_qos, ns_to_stamp,
-                              odometry_message, pitch_imu_message, stamp_to_ns,
+from auv_ros.messages import (OUTPUT_EVENTS, STATUS_WHAT, SUITE_QOS, depth_message,
+                              depth_pose_message, diagnostic_array, fill_depth, fill_depth_pose,
+                              fill_odometry, fill_pitch_imu, fill_stamp, fill_stern_plane,
+                              input_events, input_qos, ns_to_stamp, odometry_message,
+                              pitch_imu_message, stamp_to_ns, status_name,
                               stern_plane_template)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
                                 validate_proposed)
 
 _WATCHDOG_PERIOD = 0.02        # s wall, lockstep timeout and republish checks
+# Lockstep: a node subscribed to this topic holds the sim at t = 0 until it unsubscribes
+# (auv_bag.recorder spells out the same name and QoS: it never imports the sim).
+LOCKSTEP_HOLD_TOPIC = 'lockstep_hold'
+LOCKSTEP_HOLD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                               reliability=ReliabilityPolicy.RELIABLE)
 _LOG_THROTTLE = 2.0            # s
 
 
@@ -101,6 +112,9 @@ class SimNode(Node):
 
         self.depth_pub = self.create_publisher(PointStamped, 'depth', SUITE_QOS,
                                                event_callbacks=OUTPUT_EVENTS)
+        # The same depth sample with its variance (auv_ros.messages.depth_pose_message).
+        self.depth_pose_pub = self.create_publisher(PoseWithCovarianceStamped, 'depth_pose',
+                                                    SUITE_QOS, event_callbacks=OUTPUT_EVENTS)
         self.imu_pub = self.create_publisher(Imu, 'imu', SUITE_QOS,
                                              event_callbacks=OUTPUT_EVENTS)
         self.truth_pub = self.create_publisher(Odometry, 'ground_truth', SUITE_QOS,
@@ -109,12 +123,13 @@ class SimNode(Node):
                                              event_callbacks=OUTPUT_EVENTS)
         # One message per sample publisher, refilled for each sample (auv_ros.messages).
         self._depth_msg, self._imu_msg = depth_message(), pitch_imu_message()
+        self._depth_pose_msg = depth_pose_message()
         self._truth_msg, self._fin_msg = odometry_message(), stern_plane_template()
         self._clock_msg = ClockMsg()
         self.schedule: RealTimeSchedule | LockstepScheduler = (
             LockstepScheduler(self.period_ns, end_step, p('lockstep_timeout'),
                               p('lockstep_start_delay'), p('lockstep_min_subscribers'),
-                              self.truth_pub.get_subscription_count)
+                              self._ready_audience)
             if self.lockstep else RealTimeSchedule(self.period_ns, end_step))
         command_qos = input_qos(self.lockstep)
         self.command_sub = self.create_subscription(
@@ -141,6 +156,9 @@ class SimNode(Node):
         if self.lockstep:
             self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS,
                                                    event_callbacks=OUTPUT_EVENTS)
+            # Never published on: its subscribers (`auv_bag record --hold-lockstep`) hold t = 0
+            # until they unsubscribe (_ready_audience).
+            self.hold_pub = self.create_publisher(Empty, LOCKSTEP_HOLD_TOPIC, LOCKSTEP_HOLD_QOS)
             self._publish_sample()
             self.create_timer(_WATCHDOG_PERIOD, self._lockstep_watchdog,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -230,6 +248,17 @@ class SimNode(Node):
         self.schedule.advance()
         self._publish_sample()
 
+    def _ready_audience(self) -> int:
+        """The ground_truth subscribers the lockstep start counts (lockstep_min_subscribers),
+        or -1 (never enough) while a subscriber of lockstep_hold holds t = 0. A holder
+        subscribes to lockstep_hold before it subscribes to ground_truth, and DDS announces a
+        participant's subscriptions in order, so its ground_truth subscription is never
+        counted before its hold: it lets go (unsubscribes) once it has received the t = 0
+        sample on every topic it waits for, which no matched count can say."""
+        if self.hold_pub.get_subscription_count():
+            return -1
+        return self.truth_pub.get_subscription_count()
+
     def _lockstep_watchdog(self) -> None:
         schedule = self.schedule
         decision = schedule.on_watchdog(time.monotonic())
@@ -245,7 +274,8 @@ class SimNode(Node):
                 self.get_logger().info(
                     'lockstep: waiting for stern_plane_cmd to close the loop' + (
                         '' if decision.audience_ready else
-                        f' and for {schedule.min_subscribers} ground_truth subscribers'))
+                        f' and for {schedule.min_subscribers} ground_truth subscribers '
+                        f'and every {LOCKSTEP_HOLD_TOPIC} subscriber to let go'))
             self._send(self._sample)
             schedule.on_republished(time.monotonic())
 
@@ -257,12 +287,14 @@ class SimNode(Node):
         reading = self.plant.measure()
         cfg = self.plant.config
         depth = fill_depth(self._depth_msg, reading.depth, stamp_ns)
+        depth_pose = fill_depth_pose(self._depth_pose_msg, reading.depth,
+                                     cfg.depth_noise_std ** 2, stamp_ns)
         imu = fill_pitch_imu(self._imu_msg, stamp_ns, reading.pitch, reading.pitch_rate,
                              cfg.pitch_noise_std ** 2, cfg.pitch_rate_noise_std ** 2)
         truth = fill_odometry(self._truth_msg, self.plant.state, stamp_ns)
         fin = fill_stern_plane(self._fin_msg, self.plant.fin_angle, stamp_ns)
-        messages = [(self.depth_pub, depth), (self.imu_pub, imu), (self.truth_pub, truth),
-                    (self.fin_pub, fin)]
+        messages = [(self.depth_pub, depth), (self.depth_pose_pub, depth_pose),
+                    (self.imu_pub, imu), (self.truth_pub, truth), (self.fin_pub, fin)]
         if self.lockstep:
             fill_stamp(self._clock_msg.clock, stamp_ns)
             messages.insert(0, (self.clock_pub, self._clock_msg))
@@ -415,7 +447,7 @@ class SimNode(Node):
         since = self.watchdog.seconds_since_command(time.monotonic_ns())
         schedule = self.schedule
         self.diagnostics_pub.publish(diagnostic_array(
-            'auv_sim', level, message,
+            status_name(self.get_fully_qualified_name(), STATUS_WHAT['auv_sim']), level, message,
             {'time': f'{self.sample_time_ns() * 1e-9:.3f}', 'steps': schedule.step,
              'lockstep': self.lockstep, 'misses': schedule.misses,
              'saturated': self.saturated,
@@ -433,7 +465,7 @@ class SimNode(Node):
              'callback_errors': dict(self.callback_errors),
              'vehicle_factors': {k: round(v, 4) for k, v in self.factors.items()}},
             ns_to_stamp(self.sample_time_ns()) if self.lockstep
-            else self.get_clock().now().to_msg()))
+            else self.get_clock().now().to_msg(), self.profile_name))
 
     def report(self) -> None:
         """Counters at shutdown."""
@@ -457,7 +489,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(SimNode, args)
+    return run_node(SimNode, args, 'auv_sim')
 
 
 if __name__ == '__main__':

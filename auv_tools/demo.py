@@ -3,26 +3,37 @@ actuator: 0.2374 rad, 0.5 rad/s, 0.1 s lag) and noisy sensors, through the three
 from their entry points in lockstep, with the laws that survive it; then a table of metrics,
 each settling time also as a ratio to the minimum-time manoeuvre T* of the same vehicle and fin
 (auv_model.min_time). `--thesis` runs the thesis's regulation problem instead (LQR with the
-Luenberger observer from a 1 m depth error, ideal fin, no noise)."""
+Luenberger observer from a 1 m depth error, ideal fin, no noise); `--realtime` runs the dive in
+real time at the sim's 100 Hz instead (the same code, auv_tools.run, as `auv_loop`).
+
+The runs are on a private ROS domain of their own (auv_tools.launching.isolate_this_process)
+unless ROS_DOMAIN_ID is set in the environment: then on that domain, with the user's discovery
+settings, so that they can be watched from other terminals (and see whatever else is on it)."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from auv_controller_node.parameters import THESIS_CONTROLLER
 from auv_model.metrics import peak_abs, settling_time, step_metrics
 from auv_sim_node.parameters import SENSOR_NOISE, THESIS_SIM
-from auv_tools.launching import isolate_this_process
+from auv_tools.launching import isolate_this_process, node_environment
 from auv_tools.monitor import LoopMonitor
 from auv_tools.run import LoopOutcome, LoopRun, LoopSpec
 
 ROOT = Path(__file__).resolve().parent.parent
+# Recordings go to runs/ of the source checkout, or of the working directory when the suite is
+# installed (a colcon install: ROOT is then inside the install tree).
+RUNS = ROOT / 'runs' if (ROOT / 'pyproject.toml').is_file() else Path.cwd() / 'runs'
 DIVE_DEPTH = 10.0                     # m, the demo's target depth (positive down)
 DIVE_PROFILE = 'remus_thesis'
 # The vehicle's actuator and sensor noise, seeded: a pressure depth sensor and an AHRS of the
@@ -57,18 +68,25 @@ DIVE_RUNS = (
 def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Path,
                     wall_timeout: float = 300.0, sim_parameters: dict | None = None,
                     bag: Path | None = None, controller_parameters: dict | None = None,
-                    profile: str | None = None) -> tuple[LoopMonitor, LoopOutcome]:
-    """Run the loop in lockstep until the sim reaches `duration` (auv_tools.run), recording
-    it to `bag` if given; returns the monitor (still holding its data) and the outcome (the
-    stopped processes, the wall time of the run, why it failed if it did)."""
+                    profile: str | None = None, lockstep: bool = True
+                    ) -> tuple[LoopMonitor, LoopOutcome]:
+    """Run the loop in lockstep (or real time) until the sim reaches `duration`
+    (auv_tools.run), recording it to `bag` if given; returns the monitor (still holding its
+    data) and the outcome (the stopped processes, the wall time of the run, why it failed if
+    it did)."""
     spec = LoopSpec(controller=controller, observer=observer, duration=duration,
                     profile=profile, sim=sim_parameters or {},
                     controller_params=controller_parameters or {}, bag=bag,
-                    wall_timeout=wall_timeout)
+                    wall_timeout=wall_timeout, lockstep=lockstep)
     with LoopRun(spec, log_dir) as run:
         monitor = run.add(LoopMonitor)
-        if run.start():
+        if run.start() and lockstep:
             run.wait_for_end()
+        elif run.outcome.failed is None:
+            # Real time: the end is the sim's status; its stamp (the clock when it was sent) is
+            # no exact bound of the final sample's on a loaded machine, and the table does not
+            # need the last few samples.
+            run.wait(lambda: run.watcher.finished, what='the sim to reach end_time')
     return monitor, run.outcome
 
 
@@ -90,11 +108,25 @@ def metrics_row(monitor: LoopMonitor, controller: str, observer: str,
             else f'{m.final_estimate_error:.2e}']
 
 
-def dive_row(monitor: LoopMonitor, run: DemoRun, minimum_time: float) -> list[str]:
+def from_first_command(stamps: np.ndarray, command_stamps: np.ndarray) -> np.ndarray:
+    """The samples from the one the first command answered on (real time: before it the sim
+    holds the vehicle at rest, for as long as the nodes take to start)."""
+    if command_stamps.size == 0:
+        return np.ones(stamps.shape, dtype=bool)
+    return stamps >= command_stamps[0]
+
+
+def dive_row(monitor: LoopMonitor, run: DemoRun, minimum_time: float,
+             realtime: bool = False) -> list[str]:
     """The dive table's row: settling in the 2 % band of the dive, its ratio to T*, peak
-    pitch and fin, final depth error."""
+    pitch and fin, final depth error (in real time from the first command on)."""
     stamps, truth = monitor.truth.arrays()
-    _, fin = monitor.fin.arrays()
+    fin_stamps, fin = monitor.fin.arrays()
+    if realtime:
+        command_stamps, _ = monitor.command.arrays()
+        moving = from_first_command(stamps, command_stamps)
+        stamps, truth = stamps[moving], truth[moving]
+        fin = fin[from_first_command(fin_stamps, command_stamps)]
     t = stamps * 1e-9
     settled = settling_time(t, truth[:, 0], DIVE_DEPTH)
     ratio = settled / minimum_time if math.isfinite(minimum_time) else math.nan
@@ -158,25 +190,28 @@ def dive_demo(args: argparse.Namespace, log_dir: Path, bag: Path | None) -> int:
     if args.controller is not None:
         runs = (DemoRun(args.controller, args.observer or 'luenberger', 'setpoint 10 m'),)
     minimum_time = dive_minimum_time(DIVE_PROFILE)
+    mode = 'in real time' if args.realtime else 'in lockstep'
     print(f'0 to {DIVE_DEPTH:g} m dive of {DIVE_PROFILE} with its real fin (actuator: profile) '
           f'and sensor noise (seed {VEHICLE_SIM["seed"]}), {args.duration:g} s of vehicle '
-          f'time per run; minimum time T* = {minimum_time:.2f} s; node logs in {log_dir}',
-          flush=True)
+          f'time per run {mode}; minimum time T* = {minimum_time:.2f} s; node logs in '
+          f'{log_dir}', flush=True)
     rows, ok = [], True
     for index, run in enumerate(runs):
         run_bag = None if bag is None else bag.with_name(f'{bag.name}-{run.controller}')
         monitor, outcome = run_closed_loop(
             run.controller, run.observer, args.duration, log_dir / f'{index}-{run.controller}',
             sim_parameters=VEHICLE_SIM, profile=DIVE_PROFILE, bag=run_bag,
-            controller_parameters={**VEHICLE_CONTROLLER, **run.controller_params})
+            controller_parameters={**VEHICLE_CONTROLLER, **run.controller_params},
+            lockstep=not args.realtime)
         if outcome.failed:
             print(f'{run.controller} + {run.observer} failed: {outcome.failed}', file=sys.stderr)
             ok = False
             continue
         print(f'{run.controller} + {run.observer} ({run.label}): '
-              f'{len(monitor.truth.values) - 1} steps in {outcome.wall:.1f} s wall'
+              f'{len(monitor.truth.values) - 1} {"samples" if args.realtime else "steps"} in '
+              f'{outcome.wall:.1f} s wall'
               + (f', recorded to {run_bag}' if run_bag is not None else ''), flush=True)
-        rows.append(dive_row(monitor, run, minimum_time))
+        rows.append(dive_row(monitor, run, minimum_time, args.realtime))
         ok = _report_processes(outcome) and ok
     print()
     print_table(DIVE_HEADER, rows)
@@ -194,17 +229,30 @@ def main(argv: list[str] | None = None) -> int:
                         '--thesis 30)')
     parser.add_argument('--bag', help='record into this bag directory (default: '
                         'runs/demo-<date>-<time>, one per run; "none" to not record)')
+    parser.add_argument('--realtime', action='store_true',
+                        help='run the dive in real time at 100 Hz instead of lockstep (not '
+                        'with --thesis)')
     args = parser.parse_args(argv)
+    if args.realtime and args.thesis:
+        parser.error('--realtime runs the dive; --thesis runs in lockstep only')
     if args.duration is None:
         args.duration = 30.0 if args.thesis else 60.0
     if args.bag is None:
-        args.bag = str(ROOT / 'runs' / time.strftime('demo-%Y%m%d-%H%M%S'))
+        args.bag = str(RUNS / time.strftime('demo-%Y%m%d-%H%M%S'))
     bag = None if args.bag == 'none' else Path(args.bag)
     if bag is not None:
         bag.parent.mkdir(parents=True, exist_ok=True)
-    domain = isolate_this_process()
     log_dir = Path(tempfile.mkdtemp(prefix='auv_demo_'))
-    print(f'lockstep runs on ROS_DOMAIN_ID {domain}', flush=True)
+    mode = 'real-time' if args.realtime else 'lockstep'
+    if os.environ.get('ROS_DOMAIN_ID', '').strip():
+        # The user's domain and discovery settings, the suite's Fast DDS profile unless the
+        # user chose one (for the monitor of this process too, as for the nodes).
+        os.environ.update(node_environment())
+        print(f'{mode} runs on ROS_DOMAIN_ID {os.environ["ROS_DOMAIN_ID"]} (set in the '
+              'environment; unset it for a private domain)', flush=True)
+    else:
+        print(f'{mode} runs on ROS_DOMAIN_ID {isolate_this_process()} (a private domain; set '
+              'ROS_DOMAIN_ID to watch them from other terminals)', flush=True)
     if args.thesis:
         args.controller = args.controller or 'lqr'
         args.observer = args.observer or 'luenberger'

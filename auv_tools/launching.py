@@ -12,7 +12,7 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Mapping
+from typing import IO, Mapping, Sequence
 
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'auv_ros_domains'
 _DOMAIN_RANGE = range(1, 102)          # 0-101 are safe on Linux; 0 is everyone's default
@@ -49,19 +49,23 @@ def loop_topics(observer: bool = True, generated_reference: bool = False) -> lis
             *(['depth_setpoint'] if generated_reference else [])]
 
 
-FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / 'config' / 'fastdds_localhost.xml'
-_FASTDDS_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
-_DISCOVERY_VARIABLES = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS', *_FASTDDS_VARIABLES)
+# What discover_as copies: the discovery range, static peers and the Fast DDS profile choice
+# (auv_ros.ros_main.FASTDDS_VARIABLES and its opt-out FASTDDS_OPT_OUT).
+_DISCOVERY_VARIABLES = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS',
+                        'FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+                        'AUV_FASTDDS_PROFILE')
 
 
 def node_environment(base: Mapping[str, str] | None = None, **extra: str) -> dict[str, str]:
     """The environment for a node process: `base` (default os.environ) with unbuffered,
-    uncoloured output and, unless the user chose a Fast DDS profile, the suite's profile of
-    frequent discovery announcements (config/fastdds_localhost.xml), plus `extra`."""
+    uncoloured output and the suite's discovery settings unless the user chose a Fast DDS
+    profile (auv_ros.ros_main.suite_discovery, the lookup every node applies at start-up
+    too), plus `extra`."""
+    from auv_ros.ros_main import suite_discovery     # rclpy: only where a node is started
+
     env = dict(os.environ if base is None else base, PYTHONUNBUFFERED='1',
                RCUTILS_COLORIZED_OUTPUT='0', **extra)
-    if not any(env.get(name) for name in _FASTDDS_VARIABLES) and FASTDDS_PROFILE.is_file():
-        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
+    env.update(suite_discovery(env))
     return env
 
 
@@ -83,14 +87,26 @@ def isolate_this_process() -> int:
     return domain
 
 
-def entry_point(name: str) -> str:
-    """The console script `name` installed beside this interpreter (the venv's bin/)."""
-    candidate = Path(sys.executable).parent / name
-    if candidate.exists():
-        return str(candidate)
+def entry_point(name: str, package: str = 'auv_diving_control') -> str:
+    """The console script `name`, looked for where the running program's installation has it:
+    beside the running script (a colcon install's lib/<package>/, as `ros2 run` starts it, or
+    the venv's bin/), beside this interpreter (the venv's bin/ under `python -m`), in
+    lib/<package>/ of each AMENT_PREFIX_PATH entry (a sourced colcon workspace, where `ros2
+    run` looks), then on PATH."""
+    script = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
+    directories = [*([script.absolute().parent] if script and script.is_file() else []),
+                   Path(sys.executable).parent,
+                   *(Path(prefix) / 'lib' / package for prefix
+                     in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if prefix)]
+    for directory in directories:
+        candidate = directory / name
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
     found = shutil.which(name)
     if found is None:
-        raise FileNotFoundError(f'entry point {name!r} not found; run `make` to install')
+        searched = ', '.join(str(d) for d in directories)
+        raise FileNotFoundError(f'entry point {name!r} not found in {searched} or on PATH; run '
+                                '`make` (or `colcon build` and source install/setup.sh)')
     return found
 
 
@@ -151,15 +167,19 @@ def spawn(name: str, command: list[str], log_path: Path,
 
 def start_node(executable: str, parameters: Mapping[str, object] | None = None,
                remaps: Mapping[str, str] | None = None, log_dir: Path | None = None,
-               params_file: str | None = None, extra_args: list[str] | None = None,
+               params_file: str | Path | Sequence[str | Path] | None = None,
+               extra_args: list[str] | None = None,
                env: Mapping[str, str] | None = None,
                command: list[str] | None = None) -> NodeProcess:
     """Start one node from its entry point with `--ros-args -p name:=value -r from:=to`, in
     `env` (default: node_environment()); `command` runs instead of the entry point (a wrapper
-    of the same node; the process and its log are still named after `executable`)."""
+    of the same node; the process and its log are still named after `executable`).
+    `params_file` is one file or several, applied in order (a later one's values win; the
+    `-p` overrides come after them all and win over every file)."""
     args = [*(command or [entry_point(executable)]), '--ros-args']
-    if params_file:
-        args += ['--params-file', params_file]
+    files = [params_file] if isinstance(params_file, (str, Path)) else params_file or []
+    for name in files:
+        args += ['--params-file', str(name)]
     for name, value in (parameters or {}).items():
         args += ['-p', f'{name}:={format_parameter(value)}']
     for source, target in (remaps or {}).items():

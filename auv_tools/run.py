@@ -32,17 +32,25 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from auv_ros.messages import stamp_to_ns
+from auv_model.config_paths import config_dirs, find_config
+from auv_ros.messages import stamp_to_ns, status_node, status_values
 from auv_tools.launching import (GATED_START_DELAY, NodeProcess, discover_as, entry_point,
                                  loop_topics, node_environment, spawn, start_node)
 
-CONFIG = Path(__file__).resolve().parent.parent / 'config'
+
+def config_file(name: str) -> Path:
+    """config/<name> in the first candidate config/ directory that has it
+    (auv_model.config_paths; the source tree's path if none has: an error then names it)."""
+    return find_config(name) or config_dirs()[0] / name
+
+
+CONFIG = config_file('lockstep.yaml').parent
 LOCKSTEP_PARAMS = CONFIG / 'lockstep.yaml'
 ROLES = ('sim', 'observer', 'controller')
 ENTRY_POINTS = {'sim': 'auv_sim_node', 'observer': 'auv_observer_node',
                 'controller': 'auv_controller_node'}
 STATE_FEEDBACK_REMAP = {'state_estimate': 'ground_truth'}     # observer `none`
-SIM_STATUS = 'auv_sim'                  # the sim's /diagnostics status name
+SIM_STATUS = 'auv_sim'                  # the node of the sim's /diagnostics status (status_node)
 END_STATUS = 'end_time reached'         # its message once it has sent the end_time sample
 # auv_bag.recorder.BagRecorder's node name and its STATUS_TOPIC (~/status) with STATUS_QOS;
 # spelled out here because auv_tools starts the recorder by its entry point, never imports it.
@@ -63,13 +71,22 @@ def parameter_overrides(values: Mapping[str, object]) -> list[Parameter]:
     return [Parameter(name, value=value) for name, value in values.items()]
 
 
-def ros_arguments(params_file: str | Path | None = None,
+def ros_arguments(params_file: str | Path | Sequence[str | Path] | None = None,
                   remaps: Mapping[str, str] | None = None, namespace: str = '') -> list[str]:
-    """`--ros-args` for a node made in this process, as start_node gives a process."""
-    args = ['--ros-args'] + (['--params-file', str(params_file)] if params_file else [])
+    """`--ros-args` for a node made in this process, as start_node gives a process (one params
+    file or several, applied in order: a later one's values win)."""
+    args = ['--ros-args', *params_file_arguments(params_file)]
     for source, target in (remaps or {}).items():
         args += ['-r', f'{source}:={target}']
     return args + (['-r', f'__ns:={namespace}'] if namespace else [])
+
+
+def params_file_arguments(files: str | Path | Sequence[str | Path] | None) -> list[str]:
+    """`--params-file FILE` for each of `files` (one path, several, or None), in order."""
+    if files is None:
+        return []
+    files = [files] if isinstance(files, (str, Path)) else files
+    return [arg for name in files for arg in ('--params-file', str(name))]
 
 
 def lockstep_sim_parameters(duration: float | None, audience: int,
@@ -185,9 +202,9 @@ class LoopWatcher(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name.rsplit('/', 1)[-1] != SIM_STATUS:
+            if status_node(status.name) != SIM_STATUS:
                 continue
-            self.sim_status = {kv.key: kv.value for kv in status.values}
+            self.sim_status = status_values(status)
             self.sim_message = status.message
             if status.message == END_STATUS and not self.finished:
                 self.finished = True
@@ -216,8 +233,9 @@ class LoopWatcher(Node):
 class LoopSpec:
     """What one run of the loop is."""
 
-    controller: str = 'lqr'
-    observer: str = 'luenberger'         # 'none': state feedback on ground_truth
+    # None: no `controller` / `observer` override (the params files' or the node's default)
+    controller: str | None = 'lqr'
+    observer: str | None = 'luenberger'  # 'none': state feedback on ground_truth
     profile: str | None = None           # vehicle_profile of every node (None: their default)
     duration: float | None = 30.0        # the sim's end_time, s of vehicle time (None: no end)
     lockstep: bool = True                # False: real time at the sim's rates
@@ -226,7 +244,8 @@ class LoopSpec:
     controller_params: Mapping[str, object] = field(default_factory=dict)
     bag: Path | None = None              # record the run here (the gated recorder)
     in_process: frozenset[str] = frozenset()      # roles run in this process, not as one
-    params_files: Mapping[str, str] | None = None  # per role; None: lockstep.yaml in lockstep
+    # per role, one file or several (applied in order); None: lockstep.yaml in lockstep
+    params_files: Mapping[str, str | Sequence[str]] | None = None
     # per role, the command to run instead of its entry point (a wrapper of the same node)
     commands: Mapping[str, Sequence[str]] = field(default_factory=dict)
     namespace: str = ''                  # of every node (and the recorder)
@@ -260,9 +279,18 @@ class LoopSpec:
         return max(60.0, self.duration * 10.0) if self.duration else None
 
     def params_file(self, role: str) -> str | None:
-        if self.params_files is not None:
-            return self.params_files.get(role)
-        return str(LOCKSTEP_PARAMS) if self.lockstep else None
+        """The role's one params file (None: none); ValueError if it has several."""
+        files = self.role_params_files(role)
+        if len(files) > 1:
+            raise ValueError(f'{role} has {len(files)} params files: use role_params_files')
+        return files[0] if files else None
+
+    def role_params_files(self, role: str) -> list[str]:
+        """The role's params files, in the order they apply (a later one's values win)."""
+        if self.params_files is None:
+            return [str(LOCKSTEP_PARAMS)] if self.lockstep else []
+        files = self.params_files.get(role) or []
+        return [str(files)] if isinstance(files, (str, Path)) else [str(f) for f in files]
 
     def node_parameters(self, role: str, audience: int, gated: bool = False
                         ) -> dict[str, object]:
@@ -280,8 +308,10 @@ class LoopSpec:
                                               if self.duration else {})}
             return {**base, **profile, **self.sim}
         if role == 'observer':
-            return {'observer': self.observer, **profile, **self.observer_params}
-        return {'controller': self.controller, **profile, **self.controller_params}
+            chosen = {'observer': self.observer} if self.observer is not None else {}
+            return {**chosen, **profile, **self.observer_params}
+        chosen = {'controller': self.controller} if self.controller is not None else {}
+        return {**chosen, **profile, **self.controller_params}
 
 
 @dataclass
@@ -408,16 +438,17 @@ class LoopRun:
             parameters = spec.node_parameters(role, audience, roles[0] != 'sim')
             remaps = STATE_FEEDBACK_REMAP if role == 'controller' and spec.state_feedback \
                 else {}
+            files = spec.role_params_files(role)
             if role in spec.in_process:
                 self.nodes[role] = self.session.add(
                     _node_class(role), parameter_overrides=parameter_overrides(parameters),
-                    cli_args=ros_arguments(spec.params_file(role), remaps, spec.namespace))
+                    cli_args=ros_arguments(files, remaps, spec.namespace))
             else:
                 command = spec.commands.get(role)
                 self.processes.append(start_node(
-                    ENTRY_POINTS[role], parameters, remaps, self.log_dir,
-                    spec.params_file(role), ros_arguments(namespace=spec.namespace)[1:],
-                    self.env, list(command) if command else None))
+                    ENTRY_POINTS[role], parameters, remaps, self.log_dir, files,
+                    ros_arguments(namespace=spec.namespace)[1:], self.env,
+                    list(command) if command else None))
         return True
 
     def _answer_topics(self) -> list[tuple[Node, str]]:

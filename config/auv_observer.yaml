@@ -45,28 +45,35 @@
       depth_noise_std: 0.02
     hgo_reduced:
       # high-gain parameter eps (s): h1 = 2/eps, h2 = 1/eps^2, observer poles -1/eps
-      #   (thesis 4.95; the thesis uses 0.001..0.05)
-      eps: 0.005
+      #   (thesis 4.95; the thesis uses 0.001..0.05 without noise); 0: designed from the
+      #   model and the *_noise_std parameters (least steady-state heave error, poles at
+      #   least as fast as the vehicle; docs/observers.md); else >= 1e-4
+      eps: 0.0
       # bounds on |depth| (m) and |depth rate| (m/s) of the estimate the controller sees,
       #   against peaking (thesis 4.8): 2 numbers > 0
       saturation: [1000.0, 5.0]
       # standard deviation of the depth measurement (m, white, per sample) assumed by the
       #   published error covariance (steady state of the linearised error dynamics;
-      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      #   docs/observers.md); with eps 0 it also sets the designed eps, otherwise it does
+      #   not change the estimate; 0: covariance 0
       depth_noise_std: 0.02
       # standard deviation of the pitch measurement (rad, white, per sample) assumed by the
       #   published error covariance (steady state of the linearised error dynamics;
-      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      #   docs/observers.md); with eps 0 it also sets the designed eps, otherwise it does
+      #   not change the estimate; 0: covariance 0
       pitch_noise_std: 0.0035
       # standard deviation of the pitch-rate measurement (rad/s, white, per sample) assumed
       #   by the published error covariance (steady state of the linearised error dynamics;
-      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      #   docs/observers.md); with eps 0 it also sets the designed eps, otherwise it does
+      #   not change the estimate; 0: covariance 0
       pitch_rate_noise_std: 0.0012
     hgo_full:
       # high-gain parameter eps (s): alpha_i = a_i / eps^i, observer poles = roots(a) / eps
       #   (thesis 4.97); below ~0.03 convergence is only local and depth noise is amplified
-      #   ~1/eps^3 into pitch
-      eps: 0.05
+      #   ~1/eps^3 into pitch; 0: designed from the model and depth_noise_std (least
+      #   steady-state heave error, poles at least as fast as the vehicle;
+      #   docs/observers.md); else >= 1e-4
+      eps: 0.0
       # a1..a4 of s^4 + a1 s^3 + a2 s^2 + a3 s + a4, each in [0, 1e6], must be Hurwitz (the
       #   thesis's 1, 2, 3, 4 are not); default (s + 1)^4
       coefficients: [4.0, 6.0, 4.0, 1.0]
@@ -75,7 +82,8 @@
       saturation: [1000.0, 1.0, 2.0, 2.0]
       # standard deviation of the depth measurement (m, white, per sample) assumed by the
       #   published error covariance (steady state of the linearised error dynamics;
-      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      #   docs/observers.md); with eps 0 it also sets the designed eps, otherwise it does
+      #   not change the estimate; 0: covariance 0
       depth_noise_std: 0.02
     kalman:
       # standard deviation of the depth measurement (m), R(1, 1) = std^2

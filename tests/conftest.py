@@ -7,6 +7,10 @@ condition `Loop.spin_until` waits on for a recorded lockstep run to be complete)
 
 from __future__ import annotations
 
+# First: auv_tools sets one BLAS thread before numpy is imported (its __init__ says why: 4x
+# on the kalman tests of a loaded machine); the node processes inherit it.
+import auv_tools  # noqa: F401, I100
+
 import dataclasses
 from functools import lru_cache
 from typing import TYPE_CHECKING, Callable
@@ -118,6 +122,8 @@ class WrittenStamps:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.serialization import deserialize_message
 
+        from auv_ros.messages import status_node
+
         self.recorder = recorder
         self.stamps: dict[str, set[int]] = {}
         self.sim_finished = False
@@ -128,7 +134,7 @@ class WrittenStamps:
             self.stamps.setdefault(topic, set()).add(publish_time)
             if topic == '/diagnostics' and not self.sim_finished:
                 self.sim_finished = any(
-                    s.name == 'auv_sim' and s.message == 'end_time reached'
+                    status_node(s.name) == 'auv_sim' and s.message == 'end_time reached'
                     for s in deserialize_message(data, DiagnosticArray).status)
         recorder.writer.write = write_and_note
 

@@ -44,7 +44,7 @@ class DiagnosticsMonitor(LoopMonitor):
 
     def _on_diagnostics(self, msg):
         for status in msg.status:
-            if status.name == 'auv_controller':
+            if status.name == 'auv_controller: control law':
                 self.statuses.append((stamp_to_ns(msg.header.stamp), status))
 
     def _on_setpoint(self, msg):
@@ -114,7 +114,7 @@ def test_diagnostics_report_the_running_law_and_staleness():
     assert all(s.message == 'running pole_placement' for _, s in monitor.statuses)
     values = {kv.key: kv.value for kv in monitor.statuses[-1][1].values}
     assert values['selected'] == values['running'] == 'pole_placement'
-    assert values['rejected_inputs'] == values['callback_errors'] == '{}'
+    assert values['rejected_inputs'] == values['callback_errors'] == '0'      # counter totals
     assert values['stale_transitions'] == values['fresh_transitions'] == '0'
     assert values['time_jumped_back'] == '0'
     # The thesis's ideal actuator (the default): no limit, an infinite recoverable region.

@@ -17,7 +17,7 @@ from auv_model.reference import Reference
 from auv_observer_node.observers import (OBSERVERS, ObserverConfigError, default_parameters,
                                          make_observer)
 from auv_observer_node.observers.base import StateObserver
-from auv_observer_node.observers.hgo_common import matched_gain
+from auv_observer_node.observers.hgo_common import DESIGNED_EPS, EPS_MIN, matched_gain
 from auv_sim_node.plant import PlantConfig, PlantSimulator
 
 PERIOD = 0.01                      # s, the node's default rate (100 Hz)
@@ -114,10 +114,12 @@ def test_defaults_build_at_every_node_rate(any_model, name: str) -> None:
 
 @pytest.mark.parametrize('name', HGO)
 def test_every_eps_in_range_is_stable_at_100_hz(thesis_model, name: str) -> None:
-    """Stable for eps from the ParamSpec minimum (1e-4) to its maximum (1) at 100 Hz, the
-    thesis's 0.001..0.05 included: no eps in the range has to be refused."""
+    """Stable for eps from the smallest given (EPS_MIN, 1e-4) to the ParamSpec maximum (1)
+    at 100 Hz, the thesis's 0.001..0.05 and the designed one (the ParamSpec minimum 0)
+    included: no eps in the range has to be refused."""
     spec = next(s for s in OBSERVERS[name].parameters if s.name == 'eps')
-    for eps in (spec.minimum, 0.001, 0.005, 0.05, spec.maximum):
+    assert spec.minimum == DESIGNED_EPS
+    for eps in (EPS_MIN, spec.minimum, 0.001, 0.005, 0.05, spec.maximum):
         observer = make_observer(name, thesis_model, PERIOD, {'eps': eps})
         design = (np.eye(observer.state_size)
                   - np.outer(observer.gain(PERIOD), observer._output_row())) \

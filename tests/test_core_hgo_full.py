@@ -35,8 +35,8 @@ def test_thesis_coefficients_are_rejected_with_the_roots(thesis_model) -> None:
     ({'coefficients': [4.0, 6.0, 4.0, 1.0, 1.0]}, r'hgo_full\.coefficients'),
     ({'coefficients': [4.0, 6.0, 0.0, 1.0]}, r'hgo_full\.coefficients'),
     ({'coefficients': [1.0, 1.0, 1.0, 1.0]}, r'hgo_full\.coefficients .*not Hurwitz'),
-    ({'eps': 0.0}, r'hgo_full\.eps .*in \[0\.0001, 1\]'),
-    ({'eps': -0.05}, r'hgo_full\.eps .*in \[0\.0001, 1\]'),
+    ({'eps': 5e-5}, r'hgo_full\.eps = 5e-05: give eps >= 0\.0001 s, or 0 for the designed'),
+    ({'eps': -0.05}, r'hgo_full\.eps .*in \[0, 1\]'),
     ({'eps': math.inf}, r'hgo_full\.eps'),
     ({'saturation': [1000.0, 1.0, 2.0]}, r'hgo_full\.saturation'),
     ({'saturation': [1000.0, math.pi / 2.0, 2.0, 2.0]}, r'hgo_full\.saturation.*< pi/2'),
@@ -46,10 +46,11 @@ def test_rejects_unusable_parameters(thesis_model, params: dict, match: str) -> 
         make_observer('hgo_full', thesis_model, PERIOD, params)
 
 
-def test_defaults(thesis_model) -> None:
-    """Binomial (s + 1)^4 scaled by eps = 0.05: four poles at -20 1/s, exp(-0.2) = 0.819
-    per 10 ms sample; from depth alone."""
-    observer = make_observer('hgo_full', thesis_model, PERIOD)
+def test_defaults_with_the_thesis_eps(thesis_model) -> None:
+    """Binomial (s + 1)^4 (the default) scaled by the thesis campaign's eps = 0.05: four
+    poles at -20 1/s, exp(-0.2) = 0.819 per 10 ms sample; from depth alone. (The default eps,
+    0, is designed for the sensor noise: tests/test_core_hgo_noise.py.)"""
+    observer = make_observer('hgo_full', thesis_model, PERIOD, {'eps': 0.05})
     assert not observer.uses_imu
     np.testing.assert_array_equal(observer.coefficients, [4.0, 6.0, 4.0, 1.0])
     np.testing.assert_allclose(observer.alpha, [80.0, 2400.0, 32000.0, 160000.0])
@@ -97,8 +98,8 @@ def test_output_feedback_lqr_converges(model_of, profile: str, settle: float) ->
     """LQR of the profile on the estimate, plant from 1 m, estimate [0.1 m, 0.1 rad, 0.1 m/s,
     -0.1 rad/s] off, depth only (no imu values). Measured: error < 1e-6 from `settle` s on
     (2.94 s, 2.05 s), 4.4e-15 / 5.0e-15 at 5 s; depth 5.6e-4 m / 3.7e-5 m at 20 s. The
-    estimate never leaves the saturation bounds."""
-    observer = make_observer('hgo_full', model_of(profile), PERIOD)
+    estimate never leaves the saturation bounds. The thesis's eps 0.05 (no noise here)."""
+    observer = make_observer('hgo_full', model_of(profile), PERIOD, {'eps': 0.05})
     trace = closed_loop(observer, X0, WRONG, 20.0)
     error = trace.error().max(axis=1)
     assert np.max(error[Trace.index(settle + 0.5):]) < 1e-6

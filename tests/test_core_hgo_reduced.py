@@ -23,8 +23,9 @@ WRONG = [0.9, 0.0, 0.2, 0.0]            # estimate 0.1 m shallow, heave 0.2 m/s
 
 
 def test_gains_poles_and_parameters(thesis_model) -> None:
-    """h1 = 2/eps, h2 = 1/eps^2 (4.95): both poles at -1/eps; sampled at exp(-dt/eps)."""
-    observer = make_observer('hgo_reduced', thesis_model, PERIOD)
+    """h1 = 2/eps, h2 = 1/eps^2 (4.95): both poles at -1/eps; sampled at exp(-dt/eps); at the
+    thesis's eps 0.005 (the default, 0, is designed for the noise: test_core_hgo_noise.py)."""
+    observer = make_observer('hgo_reduced', thesis_model, PERIOD, {'eps': 0.005})
     assert observer.uses_imu
     assert observer.eps == 0.005
     assert (observer.h1, observer.h2) == (400.0, 40000.0)
@@ -35,7 +36,7 @@ def test_gains_poles_and_parameters(thesis_model) -> None:
 
 
 @pytest.mark.parametrize('params, match', [
-    ({'eps': 0.0}, r'hgo_reduced\.eps'),
+    ({'eps': 5e-5}, r'hgo_reduced\.eps = 5e-05: give eps >= 0\.0001 s'),
     ({'eps': -0.005}, r'hgo_reduced\.eps'),
     ({'eps': math.nan}, r'hgo_reduced\.eps'),
     ({'saturation': [1000.0]},

@@ -11,6 +11,7 @@ profile's actuator, from rest at 0 m to the setpoint. Measured (benchmarks/vehic
     lqr                          remus_thesis     9.30 / 19.29
     lqr                          remus_min_phase 14.00 / 31.43
     pole_placement               remus_thesis     (refused) / 17.65
+    full_state_smc               remus_thesis     (refused) / 17.96
     feedback_linearization       remus_min_phase  (refused) / 32.01
     smc                          remus_min_phase 13.53 / 32.15
     feedback_linearization_smc   remus_min_phase 21.60 / 31.99
@@ -51,7 +52,7 @@ SURVIVES = {
     ('lqr', 'remus_thesis', 1.0): 9.30, ('lqr', 'remus_thesis', 10.0): 19.29,
     ('lqr', 'remus_min_phase', 1.0): 14.00, ('lqr', 'remus_min_phase', 10.0): 31.43,
     ('pole_placement', 'remus_thesis', 10.0): 17.65,
-    ('full_state_smc', 'remus_thesis', 10.0): 17.65,
+    ('full_state_smc', 'remus_thesis', 10.0): 17.96,
     ('feedback_linearization', 'remus_min_phase', 10.0): 32.01,
     ('smc', 'remus_min_phase', 1.0): 13.53, ('smc', 'remus_min_phase', 10.0): 32.15,
     ('feedback_linearization_smc', 'remus_min_phase', 1.0): 21.60,

@@ -424,7 +424,7 @@ def test_make_law_and_make_observer_take_given_values_in_their_kind(
         'sigma_coefficients': [0.5, 1.5], 'eps': 1.0, 'switching_gain': 1.0}
     observer = make_observer('hgo_reduced', min_phase_model, PERIOD, {'saturation': [3, 4]})
     assert {k: observer.params[k] for k in ('eps', 'saturation')} == {
-        'eps': 0.005, 'saturation': [3.0, 4.0]}
+        'eps': 0.0, 'saturation': [3.0, 4.0]}
     assert observer.params['depth_noise_std'] == make_observer(
         'hgo_reduced', min_phase_model, PERIOD).params['depth_noise_std']
     np.testing.assert_array_equal(observer.bounds, [3.0, 4.0])

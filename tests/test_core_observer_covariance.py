@@ -53,10 +53,12 @@ def test_the_covariance_scales_with_the_noise_variance_and_is_zero_without_noise
     the message then says 'known exactly', not 'unknown'). The noise does not change the
     estimate."""
     names = noise_names(name)
-    nominal = make_observer(name, model(), PERIOD)
+    # The HGOs' default eps (0) is designed from these noise levels: hold the nominal one.
+    fixed = {'eps': make_observer(name, model(), PERIOD).eps} if name.startswith('hgo') else {}
+    nominal = make_observer(name, model(), PERIOD, fixed)
     double = make_observer(name, model(), PERIOD,
-                           {k: 2.0 * default_parameters(name)[k] for k in names})
-    silent = make_observer(name, model(), PERIOD, {k: 0.0 for k in names})
+                           {**fixed, **{k: 2.0 * default_parameters(name)[k] for k in names}})
+    silent = make_observer(name, model(), PERIOD, {**fixed, **{k: 0.0 for k in names}})
     p = nominal.covariance()
     assert p.shape == (4, 4) and np.all(np.diag(p) > 0.0)
     np.testing.assert_allclose(p, p.T, rtol=0, atol=0)
@@ -222,8 +224,8 @@ def test_another_observers_covariance_would_not_pass(case: str) -> None:
 @pytest.mark.parametrize('name, key, values', [
     ('luenberger', 'poles', [[-0.01, -0.02, -0.03, -0.04], [-1.5, -2.5, -3.5, -4.5],
                              [-100.0, -200.0, -300.0, -400.0], [-1000.0, -990.0, -980.0, -970.0]]),
-    ('hgo_reduced', 'eps', [1e-4, 0.005, 0.05, 1.0]),
-    ('hgo_full', 'eps', [1e-4, 0.01, 0.05, 1.0]),
+    ('hgo_reduced', 'eps', [0.0, 1e-4, 0.005, 0.05, 1.0]),
+    ('hgo_full', 'eps', [0.0, 1e-4, 0.01, 0.05, 1.0]),
 ])
 @pytest.mark.parametrize('period', [1.0 / 2000.0, 0.01, 1.0])
 def test_the_covariance_is_none_or_a_covariance_across_the_ranges(

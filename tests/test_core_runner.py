@@ -19,6 +19,7 @@ from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.profiles import load_profile
 from auv_observer_node.observers import OBSERVERS, ObserverConfigError, make_observer
+from auv_observer_node.observers import hgo_full
 from auv_observer_node.observers.base import StateObserver
 from auv_observer_node.runner import (APPLIED, COMMAND, FIN_INPUTS, MAX_GAP_NS,
                                       EstimatorRunner, FinInputError, InitialEstimateError,
@@ -37,14 +38,14 @@ START = [0.5, 0.0, 0.0, 0.0]         # as the thesis campaign's hgo runs: 0.5 m 
 STERN = ['stern_plane']
 
 
-def observer(name: str):
-    return make_observer(name, MODEL, PERIOD)
+def observer(name: str, params: dict | None = None):
+    return make_observer(name, MODEL, PERIOD, params)
 
 
 def runner_for(name: str, start=None, lockstep: bool = True,
-               fin_input: str = COMMAND) -> EstimatorRunner:
+               fin_input: str = COMMAND, params: dict | None = None) -> EstimatorRunner:
     """A runner as the node builds it (lockstep: the tolerance of use_sim_time)."""
-    return EstimatorRunner(observer(name), BOUNDS, start,
+    return EstimatorRunner(observer(name, params), BOUNDS, start,
                            future_tolerance_ns(lockstep, PERIOD), fin_input)
 
 
@@ -752,7 +753,9 @@ def lagged_run(fin_input: str, interval_mean: bool = False) -> np.ndarray:
     (what a zero-order hold should carry; the sim does not publish it)."""
     plant = PlantSimulator(MODEL, [1.0, 0.0, 0.0, 0.0],
                            PlantConfig(**actuator_fields(PROFILE.actuator)))
-    runner = runner_for('hgo_full', fin_input=fin_input)
+    # The thesis's eps (the measurements below were made with it; the default is designed for
+    # sensor noise, and this run has none).
+    runner = runner_for('hgo_full', fin_input=fin_input, params={'eps': hgo_full.THESIS_EPS})
     errors, mean = [], 0.0
     for k in range(300):
         stamp, m = k * PERIOD_NS, plant.measure()

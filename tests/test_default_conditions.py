@@ -19,6 +19,7 @@ from auv_controller_node import parameters as controller_parameters
 from auv_controller_node.parameters import THESIS_CONTROLLER
 from auv_model.params import declared_parameters, defaults
 from auv_observer_node import parameters as observer_parameters
+from auv_observer_node.parameters import THESIS_OBSERVER
 from auv_observer_node.observers.kalman import KalmanObserver
 from auv_sim_node import parameters as sim_parameters
 from auv_sim_node.parameters import NOISE_PARAMETERS, SENSOR_NOISE, THESIS_SIM
@@ -33,7 +34,8 @@ NODES = {'sim': ('auv_sim', sim_parameters.PARAMETER_GROUPS),
          'observer': ('auv_observer', observer_parameters.PARAMETER_GROUPS),
          'controller': ('auv_controller', controller_parameters.PARAMETER_GROUPS)}
 # The defaults each node had before issue 10 made them the vehicle's: the thesis's.
-THESIS_DEFAULTS = {'sim': THESIS_SIM, 'observer': {}, 'controller': THESIS_CONTROLLER}
+THESIS_DEFAULTS = {'sim': THESIS_SIM, 'observer': THESIS_OBSERVER,
+                   'controller': THESIS_CONTROLLER}
 REMUS_100_ANGLE_LIMIT = 0.2374        # rad, Prestero (config/vehicles/*.yaml)
 REMUS_100_RATE_LIMIT = 0.5            # rad/s, the profiles' stated assumption
 PERIOD = 0.01                         # s, the default sensor rate of 100 Hz
@@ -88,8 +90,9 @@ def test_thesis_conditions_file_is_generated_from_the_constants() -> None:
     text = (ROOT / THESIS_CONDITIONS).read_text()
     assert text == thesis_conditions_file()
     document = yaml.safe_load(text)
-    assert document == {'/**/auv_sim': {'ros__parameters': THESIS_SIM},
-                        '/**/auv_controller': {'ros__parameters': THESIS_CONTROLLER}}
+    assert {node: flatten(section['ros__parameters']) for node, section in document.items()} \
+        == {'/**/auv_sim': THESIS_SIM, '/**/auv_observer': THESIS_OBSERVER,
+            '/**/auv_controller': THESIS_CONTROLLER}
 
 
 def campaign_runs() -> list[tuple[str, object]]:
@@ -139,6 +142,12 @@ def test_the_thesis_campaigns_run_in_the_thesis_conditions() -> None:
         if 'noise' not in run.scenario:
             assert all(sim[name] == 0.0 for name in NOISE_PARAMETERS), run.name
             assert sim['stern_plane_limit'] == 0.0, run.name
+        if 'observer' in spec.roles:
+            # the thesis's eps, stated where an HGO runs (the default eps is now designed)
+            old, new = (node_values(spec, 'observer', d) for d in (THESIS_OBSERVER, {}))
+            group = f"{new['observer']}."
+            assert {k: v for k, v in old.items() if k.startswith(group)} \
+                == {k: v for k, v in new.items() if k.startswith(group)}, run.name
 
 
 def test_the_vehicle_campaigns_run_the_real_fin_with_stated_noise() -> None:

@@ -14,9 +14,10 @@ PACKAGES = ('auv_model', 'auv_ros', 'auv_sim_node', 'auv_observer_node', 'auv_co
             'auv_tools', 'auv_bag')
 NODE_PACKAGES = ('auv_sim_node', 'auv_observer_node', 'auv_controller_node')
 CORE, ROS_HELPERS, NODES, ORCHESTRATION, BAG_TOOLS = range(5)
-# Orchestration modules that are ROS-free and held to the core's rules (no ROS, only core
-# imports): the lockstep loop without the nodes.
-ROS_FREE_TOOLS = frozenset({'auv_tools.core_loop'})
+# Modules of higher packages that are ROS-free and held to the core's rules (no ROS, only core
+# imports): the lockstep loop without the nodes, and the console scripts' lazy start that the
+# node packages' __init__ call (auv_ros/entry.py imports only the standard library).
+ROS_FREE_TOOLS = frozenset({'auv_tools.core_loop', 'auv_ros.entry'})
 # Third-party packages that make a module a ROS module (rclpy and the message packages).
 ROS_IMPORTS = {'rclpy', 'rosgraph_msgs', 'diagnostic_msgs', 'geometry_msgs', 'nav_msgs',
                'rcl_interfaces', 'sensor_msgs', 'std_msgs', 'builtin_interfaces'}

@@ -41,7 +41,7 @@ class DiagnosticsMonitor(LoopMonitor):
 
     def _on_diagnostics(self, msg):
         for status in msg.status:
-            if status.name == 'auv_controller':
+            if status.name == 'auv_controller: control law':
                 self.statuses.append((stamp_to_ns(msg.header.stamp), status))
 
 

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from auv_controller_node.parameters import THESIS_CONTROLLER
+from auv_observer_node.observers import hgo_full
 from auv_sim_node.parameters import THESIS_SIM
 from auv_tools.inprocess import run_full_loop
 
@@ -26,7 +27,9 @@ def estimate_error(fin_input: str) -> tuple[np.ndarray, float]:
     difference between the applied angle of a sample and the command answering the one before
     (what the command misses)."""
     monitor = run_full_loop(DURATION, sim=dict(SIM), controller=THESIS_CONTROLLER,
-                            observer={'observer': 'hgo_full', 'fin_input': fin_input})
+                            observer={'observer': 'hgo_full', 'fin_input': fin_input,
+                                      # the thesis's eps, which the numbers below are of
+                                      'hgo_full.eps': hgo_full.THESIS_EPS})
     stamps = sorted(monitor.estimate.values)
     assert stamps == list(range(0, round(DURATION * 1e9) + 1, PERIOD_NS))
     error = np.array([np.subtract(monitor.truth.values[s], monitor.estimate.values[s])

@@ -56,8 +56,10 @@ def test_observer_parameters_are_validated_and_switching_reinitialises():
         # The thesis's full-order HGO coefficients (4.97) are not Hurwitz: refused with roots.
         result = set_many(hgo_full__coefficients=[1, 2, 3, 4])
         assert not result.successful and '0.5085' in result.reason, result.reason
-        result = set_many(observer='hgo_full', hgo_full__eps=0.0)
+        # Between 0 (the designed eps) and 1e-4 s: refused with what is valid.
+        result = set_many(observer='hgo_full', hgo_full__eps=5e-5)
         assert not result.successful and 'hgo_full.eps' in result.reason, result.reason
+        assert '0.0001' in result.reason and 'designed' in result.reason, result.reason
         # An atomic set naming a parameter twice, invalid then valid (found by the DDS fuzz:
         # only the last value was checked, yet rclpy sets both in turn): refused whole.
         future = client.set_parameters_atomically(
@@ -132,8 +134,10 @@ def test_callbacks_republish_duplicates_and_log_rejected_inputs(capfd):
         node._publish_diagnostics()
     (status,), = [d.status for d in diagnostics]
     values = {kv.key: kv.value for kv in status.values}
-    assert values['rejected_inputs'] == str(rejected)
-    assert values['callback_errors'] == '{}' and values['estimate_events'] == '{}'
+    assert values['rejected_inputs'] == str(sum(rejected.values()))          # the total
+    assert {k: values[f'rejected_inputs.{k}'] for k in rejected} == {
+        k: str(n) for k, n in rejected.items()}
+    assert values['callback_errors'] == '0' and values['estimate_events'] == '0'
     err = capfd.readouterr().err
     assert "rejected depth input (depth_not_finite): nan stamped 0.01 s; rejected so far: " \
         "{'depth_not_finite': 1}" in err

@@ -1,7 +1,11 @@
 """ROS-free checks of the colcon/ament_python package in ros_ws/src/auv_diving_control: it must
 stay in step with pyproject.toml (version, console scripts, runtime dependencies) and its
 symlinks must resolve to the top-level packages (one copy of the code). Every third-party
-import of the suite must be a declared dependency of both. Parses files only; runs nothing."""
+import of the suite (functions' imports and importlib.import_module of a literal name included)
+and every ROS package whose messages it names by type ('pkg/msg/Type', imported at run time by
+auv_bag) must be a declared dependency of both. `colcon test` runs the ROS-free tests through
+the package's test/ symlink (setup.cfg). Parses files only; runs nothing (tests/
+test_colcon_build.py builds the package)."""
 
 from __future__ import annotations
 
@@ -41,13 +45,19 @@ IMPORTS = {
     'rosgraph_msgs': ('ros-rosgraph-msgs', 'rosgraph_msgs'),
     'diagnostic_msgs': ('ros-diagnostic-msgs', 'diagnostic_msgs'),
     'rcl_interfaces': ('ros-rcl-interfaces', 'rcl_interfaces'),
+    'std_msgs': ('ros-std-msgs', 'std_msgs'),
 }
 # Needed at run time though the suite does not import them: distribution -> package.xml key.
 INDIRECT = {
     'zstandard': PIP,            # mcap (de)compresses the zstd chunks auv_bag writes
     'lz4': PIP,                  # mcap decompresses the lz4 chunks of other rosbag2 writers
-    'ros-std-msgs': 'std_msgs',  # definitions.py reads std_msgs .msg files (Header) for schemas
+    # rclpy loads an RMW at rclpy.init; its wheel names one only as an extra, and launching.py
+    # tunes Fast DDS discovery (config/fastdds_localhost.xml).
+    'ros-rmw-fastrtps-cpp': 'rmw_fastrtps_cpp',
 }
+# A ROS message type named in the code, as auv_bag names them ('pkg/msg/Type').
+MESSAGE_TYPE = re.compile(r"""['"]([a-z][a-z0-9_]*)/msg/([A-Z][A-Za-z0-9]*)['"]""")
+PLACEHOLDER_PACKAGE = 'pkg'       # 'pkg/msg/Type' in docstrings
 
 
 def _pyproject_data() -> dict:
@@ -89,23 +99,82 @@ def _requirement_name(requirement: str) -> str:
     return _normalized(re.split(r'[\s<>=!~;\[(]', requirement, maxsplit=1)[0])
 
 
+def _suite_files() -> list[Path]:
+    return [path for package in SUITE for path in sorted((REPO / package).rglob('*.py'))]
+
+
+def _imported_names(node: ast.AST) -> list[str]:
+    """The modules an AST node imports: `import a.b`, `from a import b` (absolute), and
+    `importlib.import_module('a.b')` / `__import__('a')` with a literal name."""
+    if isinstance(node, ast.Import):
+        return [alias.name for alias in node.names]
+    if isinstance(node, ast.ImportFrom):
+        return [node.module] if node.level == 0 and node.module else []
+    if isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) \
+            and isinstance(node.args[0].value, str) \
+            and getattr(node.func, 'attr', getattr(node.func, 'id', None)) in (
+                'import_module', '__import__') and not node.args[0].value.startswith('.'):
+        return [node.args[0].value]
+    return []
+
+
 def _third_party_imports() -> dict[str, set[str]]:
-    """Top-level names of the absolute imports in the suite's packages that are neither the
-    standard library nor the suite itself -> the files importing them."""
+    """Top-level names of the absolute imports in the suite's packages (module level, in
+    functions, importlib with a literal name) that are neither the standard library nor the
+    suite itself -> the files importing them."""
     found: dict[str, set[str]] = {}
-    for package in SUITE:
-        for path in sorted((REPO / package).rglob('*.py')):
-            for node in ast.walk(ast.parse(path.read_text(), str(path))):
-                if isinstance(node, ast.Import):
-                    names = [alias.name for alias in node.names]
-                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                    names = [node.module]
-                else:
-                    continue
-                for top in {name.split('.')[0] for name in names}:
-                    if top not in sys.stdlib_module_names and top not in SUITE:
-                        found.setdefault(top, set()).add(str(path.relative_to(REPO)))
+    for path in _suite_files():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = _imported_names(node)
+            for top in {name.split('.')[0] for name in names}:
+                if top not in sys.stdlib_module_names and top not in SUITE:
+                    found.setdefault(top, set()).add(str(path.relative_to(REPO)))
     return found
+
+
+def test_imports_are_found_in_functions_and_through_importlib():
+    """The import scanner sees what the suite's layout uses: imports inside functions and a
+    module imported by name (a scanner that misses them would let a dependency go undeclared)."""
+    tree = ast.parse('def f():\n    import casadi\n    from osqp import OSQP\n'
+                     'importlib.import_module("mcap.reader")\n__import__("lz4")\n'
+                     'importlib.import_module(".relative", "auv_bag")\n')
+    names = [name for node in ast.walk(tree) for name in _imported_names(node)]
+    assert sorted(names) == ['casadi', 'lz4', 'mcap.reader', 'osqp']
+
+
+def _message_types() -> dict[str, set[str]]:
+    """'pkg/msg/Type' named in the suite's code -> the files naming it."""
+    found: dict[str, set[str]] = {}
+    for path in _suite_files():
+        for package, name in MESSAGE_TYPE.findall(path.read_text()):
+            if package == PLACEHOLDER_PACKAGE:
+                continue
+            found.setdefault(f'{package}/msg/{name}', set()).add(str(path.relative_to(REPO)))
+    return found
+
+
+def test_message_packages_named_in_the_code_are_declared_with_their_dependencies(package_xml):
+    """auv_bag imports message classes by type name (importlib) and reads their .msg files:
+    the package of every type the code names, and of every type nested in it (the schema
+    auv_bag writes), is a declared dependency (pyproject.toml and package.xml)."""
+    from auv_bag.definitions import schema_text
+    types = _message_types()
+    # Among them the suite's own topics (2026-12-16: 9 types named in 7 packages, 8 with the
+    # nested types' builtin_interfaces).
+    assert {'sensor_msgs/msg/Imu', 'nav_msgs/msg/Odometry', 'geometry_msgs/msg/PointStamped',
+            'diagnostic_msgs/msg/DiagnosticArray', 'rosgraph_msgs/msg/Clock'} <= set(types)
+    packages: dict[str, set[str]] = {}
+    for type_name, files in types.items():
+        nested = re.findall(r'^MSG: ([a-z0-9_]+)/', schema_text(type_name), re.MULTILINE)
+        for package in {type_name.split('/')[0], *nested}:
+            packages.setdefault(package, set()).update(files)
+    assert {'std_msgs', 'builtin_interfaces'} <= set(packages)   # Header, Time
+    exec_depends, _ = _package_xml_keys(package_xml)
+    declared = {_requirement_name(r) for r in _pyproject_data()['project']['dependencies']}
+    for package, files in sorted(packages.items()):
+        assert package in exec_depends, f'no <exec_depend>{package}</exec_depend> ({files})'
+        distribution = _normalized(f'ros-{package}')
+        assert distribution in declared, f'pyproject.toml misses {distribution} ({files})'
 
 
 @pytest.fixture(scope='module')
@@ -237,3 +306,24 @@ def test_resource_marker_and_setup_cfg():
     cfg.read(PACKAGE / 'setup.cfg')
     assert cfg['develop']['script_dir'] == f'$base/lib/{PACKAGE_NAME}'
     assert cfg['install']['install_scripts'] == f'$base/lib/{PACKAGE_NAME}'
+
+
+def test_colcon_test_runs_the_ros_free_tests_of_the_repository():
+    """`colcon test` runs pytest in the package directory: setup.cfg's [tool:pytest] points it
+    at test/, a relative symlink to the repository's tests/, and deselects the ROS tests (the
+    15 min of DDS runs stay with `make test`); the suite's markers and warning filters are the
+    same as pyproject.toml's."""
+    link = PACKAGE / 'test'
+    assert link.is_symlink() and not os.path.isabs(os.readlink(link))
+    assert link.resolve() == (REPO / 'tests').resolve()
+    cfg = configparser.ConfigParser(interpolation=None)
+    cfg.read(PACKAGE / 'setup.cfg')
+    section = cfg['tool:pytest']
+    assert section['testpaths'].split() == ['test']
+    assert re.search(r"""-m\s+(["'])not ros\1""", section['addopts']), section['addopts']
+    suite = _pyproject_data()['tool']['pytest']['ini_options']
+
+    def lines(key: str) -> list[str]:
+        return [line.strip() for line in section[key].splitlines() if line.strip()]
+    assert lines('markers') == suite['markers']
+    assert lines('filterwarnings') == suite['filterwarnings']

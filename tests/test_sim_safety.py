@@ -55,7 +55,7 @@ class Commander(LoopMonitor):
             self.sent += 1
 
     def _on_diagnostics(self, msg):
-        self.statuses += [s for s in msg.status if s.name == 'auv_sim']
+        self.statuses += [s for s in msg.status if s.name == 'auv_sim: vehicle']
 
 
 def values(status: DiagnosticStatus) -> dict[str, str]:
@@ -103,8 +103,8 @@ def test_absurd_commands_and_a_second_commander_never_reach_the_plant():
     # The final status: both publishers on the topic are an error, naming them.
     final = script_node.statuses[-1]
     assert final.message == 'end_time reached' and final.level == DiagnosticStatus.ERROR
-    assert values(final)['command_publishers'] == "['/command_script', '/intruder']"
-    assert "'implausible': 1" in values(final)['rejected_commands']
+    assert values(final)['command_publishers'] == '/command_script, /intruder'
+    assert values(final)['rejected_commands.implausible'] == '1'
 
 
 def test_with_a_command_source_a_second_publisher_is_never_applied():

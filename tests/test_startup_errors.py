@@ -247,6 +247,19 @@ def test_a_bad_start_up_input_exits_2_with_one_line_naming_it(case: Case,
         assert expected in lines[0], lines[0]
 
 
+@pytest.mark.parametrize('case, logger', [
+    ('double_out_of_range', 'auv_sim'),                    # refused by the node, after init
+    ('params_file_missing', 'auv_sim'),                    # before rclpy.init
+    ('params_file_out_of_range', 'auv_observer'),
+    ('params_file_for_another_namespace', 'auv1.auv_sim'),  # -r __ns:=/auv1
+    ('remap_invalid_node_name', 'auv_controller'),          # an invalid name: the default
+])
+def test_a_refusal_is_logged_under_the_nodes_own_logger(case: str, logger: str,
+                                                        outcomes: dict[str, Outcome]):
+    """Under the node's logger name (its namespace and name, as rcl names it), never `auv`."""
+    assert f'] [{logger}]: cannot start: ' in outcomes[case].output, outcomes[case].output
+
+
 def test_help_prints_the_usage_and_exits_0():
     outcome = _run([entry_point(SIM), '--help'], node_environment())
     assert outcome.code == 0 and outcome.output.startswith('usage: auv_sim_node [--ros-args')

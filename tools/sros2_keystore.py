@@ -72,7 +72,8 @@ class EnclavePolicy:
 # stern_plane_cmd.
 SUITE_ENCLAVES = {
     '/auv/sim': EnclavePolicy(
-        publish=('depth', 'imu', 'ground_truth', 'stern_plane', 'diagnostics', 'clock'),
+        publish=('depth', 'depth_pose', 'imu', 'ground_truth', 'stern_plane', 'diagnostics',
+                 'clock'),
         subscribe=('stern_plane_cmd',)),
     '/auv/observer': EnclavePolicy(
         publish=('state_estimate', 'diagnostics'),

@@ -5,7 +5,8 @@ printed, unbounded form bit for bit. With a real actuator (`model.actuator.angle
 finite) a law never commands beyond +-D, and its depth error reaches the fin through a bounded
 outer law designed from the model:
 
-- full-state linear laws (pole_placement, lqr, and full_state_smc inside its boundary layer),
+- full-state linear laws (pole_placement, lqr; full_state_smc runs its sliding-mode law on
+  `governed_error`, the error whose linear feedback is this form before the fin's clip),
   d = d_eq - F (x - x_eq): F = [F_z, F_theta, F_w, F_q] is read as the successive loops of the
   cascade law (Fossen's REMUS 100 autopilot; laws/cascade.py), k_z = -F_z / F_theta,
   k_theta = F_theta, k_w = F_w, k_q = F_q, and the depth and pitch loops are saturated:
@@ -115,6 +116,30 @@ class BoundedStateFeedback:
         q_ref = clip(-self.k_theta / self.k_q * (float(x[1]) - theta_ref), self.pitch_rate_limit)
         d = d_eq - self.k_q * (float(x[3]) - q_ref) - self.k_w * w_error
         return clip(float(d), self.limit)
+
+    def governed_error(self, x: np.ndarray, reference: Reference) -> tuple[np.ndarray, float]:
+        """(e_g, d_eq): the state error with its depth component governed so that
+        d_eq - F e_g is the saturated successive-loop command before the fin's clip
+        (`command`): e_g = [(e_theta - p) / k_z, e_theta, e_w, e_q] with p = theta - theta_ref
+        ('pitch') or p = sat(theta - theta_ref, +-(k_q / k_theta) q_max) ('cascade'), since
+        F_z e_z + F_theta e_theta = k_theta (e_theta - k_z e_z); e_g = x - x_eq in mode 'clip'
+        (module docstring)."""
+        x_eq, d_eq = self.model.equilibrium(reference.depth)
+        error = np.asarray(x, dtype=float) - x_eq
+        if self.mode == 'clip':
+            return error, float(d_eq)
+        depth_error = float(x[0]) - reference.depth
+        glide = -math.asin(clip(reference.rate / self.model.u, 1.0))
+        outer = min(self.k_z * abs(depth_error),
+                    math.sqrt(self.pitch_rate_limit * abs(depth_error) / self.model.u))
+        theta_ref = clip(float(x_eq[1]) + glide + math.copysign(outer, depth_error),
+                         self.max_pitch)
+        pitch_loop = float(x[1]) - theta_ref
+        if self.mode == 'cascade':
+            pitch_loop = clip(pitch_loop, self.k_q / self.k_theta * self.pitch_rate_limit)
+        governed = error.copy()
+        governed[0] = (float(error[1]) - pitch_loop) / self.k_z
+        return governed, float(d_eq)
 
     def describe(self) -> str:
         fin = f'fin +-{self.limit:.4g} rad'

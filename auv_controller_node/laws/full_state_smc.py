@@ -26,10 +26,18 @@ k sat(sigma/eps) / (S^T B) has the amplitude k / |S^T B| rad of fin: 5.5 rad on 
 sigma in rad of fin, eps_fin = eps / |S^T B|) the same law reads d = d_eq - F e - sgn(S^T B) k
 sat(sigma_fin / eps_fin): k is a fin angle, the layer is eps_fin rad wide, and the boundary-layer
 pole -k/eps is unchanged. Neither form fits a 0.24 rad fin for a depth step (F e alone asks for
-more), so with a real fin (model.actuator.angle_limit finite) the law is the boundary-layer gain
-F + (k/eps) S^T / (S^T B) in the saturated successive-loop form of laws.bounded: the loop it
-is inside the layer, with the depth error reaching the fin through a bounded pitch reference.
-With the ideal actuator the printed law is computed exactly as before.
+more), so with a real fin (model.actuator.angle_limit finite) the same law runs on the governed
+error e_g of laws.bounded (BoundedStateFeedback.governed_error of the boundary-layer gain
+K = F + (k/eps) S^T / (S^T B)), clipped to the fin:
+
+    sigma_g = S^T e_g,   d = sat(d_eq - F e_g - k sat(sigma_g / eps) / (S^T B), +-D)
+
+e_g has the depth error replaced so that K e_g is the saturated successive-loop command (the
+depth error reaches the fin through a bounded pitch reference). Inside the layer (|sigma_g| <=
+eps) the law is that bounded loop, which with the default poles is pole_placement's (the same
+four poles, single input: the same gain); outside it the switching term acts, bounded by the
+fin's clip (docs/control_laws.md, "At the actuator limit"). With the ideal actuator the printed
+law is computed exactly as before.
 """
 
 from __future__ import annotations
@@ -39,7 +47,7 @@ from typing import Mapping
 import numpy as np
 
 from auv_controller_node.laws.base import ControlLaw, LawConfigError
-from auv_controller_node.laws.bounded import BoundedStateFeedback, fin_limit
+from auv_controller_node.laws.bounded import BoundedStateFeedback, clip, fin_limit
 from auv_controller_node.laws.normal_form_laws import format_gain, sat
 from auv_model.design import FASTEST_POLE, DesignError, hurwitz_violation, sliding_surface
 from auv_model.model import DivingPlaneModel
@@ -97,16 +105,21 @@ class FullStateSmcLaw(ControlLaw):
 
     def command(self, x: np.ndarray, reference: Reference) -> float:
         if self.bounded is not None:
-            return self.bounded.command(x, reference)
-        x_eq, d_eq = self.model.equilibrium(reference.depth)
-        error = np.asarray(x, dtype=float) - x_eq
+            # The real fin (module docstring): the same law on the governed error, clipped.
+            error, d_eq = self.bounded.governed_error(x, reference)
+        else:
+            x_eq, d_eq = self.model.equilibrium(reference.depth)
+            error = np.asarray(x, dtype=float) - x_eq
         sigma = float(self.surface @ error)
-        return float(d_eq - self.gain @ error
-                     - self.switching_gain * sat(sigma / self.eps) / self.surface_input)
+        d = float(d_eq - self.gain @ error
+                  - self.switching_gain * sat(sigma / self.eps) / self.surface_input)
+        return d if self.bounded is None else clip(d, self.bounded.limit)
 
     def describe(self) -> str:
         return (f'{self.name}: F = {format_gain(self.gain)}, S = {format_gain(self.surface)}, '
                 f'S^T B = {self.surface_input:.4g}, k = {self.switching_gain:g}, '
                 f'eps = {self.eps:g} (|S^T B| = 1: amplitude {self.switching_amplitude:.4g} rad, '
                 f'layer {self.layer_width_fin:.4g} rad)'
-                + ('' if self.bounded is None else f'; {self.bounded.describe()}'))
+                + ('' if self.bounded is None else
+                   f'; {self.bounded.describe()} (loops of the boundary-layer gain), sigma and '
+                   'the switching term on the governed error, clipped to the fin'))

@@ -42,13 +42,33 @@ nominal model) was tried: in normal-form coordinates the mismatch it leaves ente
 top of the observability chain, is amplified by the 1/eps^4-scale gains, and kept hgo_full
 from converging from a 0.1 m depth error for eps <= 0.07 (remus_thesis) and eps <= 0.1
 (remus_min_phase).
+
+Designed eps (eps = 0, the default; issue 10). The thesis's eps (0.005, 0.05) are for exact
+sensors: under the default sensor noise they make the heave-velocity estimate error ~2 m/s
+(steady state, linearised) and the vehicle is lost with every law. eps = 0 asks for the eps
+that minimises the steady-state variance of the heave-velocity estimate error w - w_hat (the
+state an HGO reconstructs by differentiating the depth) with
+
+- the sensor noise of the observer's `*_noise_std` parameters (measurement noise), and
+- the model error the suite's `kalman` assumes by default (white noise on w' and q' and a held
+  fin error: its Q_d, kalman.KalmanObserver.discretize), entering the true state each
+  interval: e gets (I - L C) from_x w_k,
+
+so that a larger eps filters the noise and a smaller one follows the model error (the
+Kalman trade-off: more sensor noise, a larger eps), subject to the observer being faster than
+the vehicle: its slowest pole |Re(roots(a))| / eps at least the fastest open-loop mode
+max |eig(A)| of the linearisation (2.64 1/s, pitch, on both profiles), eps <= eps_speed.
+Bounded golden-section search on log eps in [EPS_MIN, eps_speed] (`designed_eps`). With the
+default noise: hgo_reduced 0.346, hgo_full 0.378 (= eps_speed); measured in closed loop
+(docs/observers.md, "The HGOs under sensor noise"). The thesis campaign sets the thesis's eps.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from abc import ABC, abstractmethod
-from typing import ClassVar, Mapping
+from typing import Callable, ClassVar, Mapping
 
 import numpy as np
 
@@ -57,9 +77,10 @@ from auv_model.design import (all_finite, format_eigenvalues, observer_ackermann
                               spectral_radius, zoh_discretize)
 from auv_model.integrate import rk4_integrate
 from auv_model.model import DivingPlaneModel, Measurement
-from auv_model.params import ParamValue
+from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import (NOISE_CHANNELS, ObserverConfigError,
-                                              StateObserver, steady_error_covariance)
+                                              StateObserver, noise_parameter,
+                                              steady_error_covariance)
 
 PREDICTION_STEP = 0.001          # s, largest RK4 step of the model prediction
 _GAIN_KEY = 1e-6                 # s, gains are designed for dt rounded to this
@@ -68,6 +89,113 @@ _GAIN_KEY = 1e-6                 # s, gains are designed for dt rounded to this
 # hold every interval within +-1 ms of the period. Each design depends on its key only, so the
 # cache size changes no number.
 _MAX_CACHED = 2048
+
+
+DESIGNED_EPS = 0.0               # the eps parameter's value asking for designed_eps
+EPS_MIN = 1e-4                   # s, the smallest eps given or designed
+_EPS_TOLERANCE = 2e-2            # relative tolerance of the search on eps (2 %)
+
+
+def hgo_noise_parameter(channel: str, default: float) -> ParamSpec:
+    """base.noise_parameter, saying what it does here too: with eps 0 it sets the designed
+    eps as well as the published covariance."""
+    spec = noise_parameter(channel, default)
+    described = spec.description.replace(
+        'does not change the estimate', 'with eps 0 it also sets the designed eps, otherwise '
+        'it does not change the estimate')
+    return dataclasses.replace(spec, description=described)
+
+
+def vehicle_speed(model: DivingPlaneModel) -> float:
+    """max |eig(A)| (1/s) of the linearisation at the origin: the fastest open-loop mode, the
+    speed the observer's slowest pole must at least have (module docstring)."""
+    a, _ = model.linearize()
+    return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+
+_MODEL_ERRORS: dict[tuple, np.ndarray] = {}     # model_error_covariance by (model, period)
+_DESIGNED: dict[tuple, float] = {}      # designed_eps by (observer, model, period, parameters)
+
+
+def model_error_covariance(model: DivingPlaneModel, sample_period: float) -> np.ndarray:
+    """Q_d (4 x 4) of the model error over one period: the default process noise of the suite's
+    kalman (its parameter defaults), by its own Van Loan discretisation at the origin
+    (cached per model and period)."""
+    from auv_observer_node.observers.kalman import KalmanObserver
+
+    key = (model, float(sample_period))
+    if key not in _MODEL_ERRORS:
+        defaults = {spec.name: spec.default for spec in KalmanObserver.parameters}
+        kalman = KalmanObserver(model, defaults, sample_period)
+        _MODEL_ERRORS[key] = kalman.discretize(np.zeros(4), sample_period)[1]
+    return _MODEL_ERRORS[key].copy()
+
+
+def heave_error_variance(observer: 'SampledHighGainObserver', model_error: np.ndarray,
+                         poles: np.ndarray | None = None) -> float:
+    """Steady-state variance of w - w_hat of `observer` at its period (with the continuous
+    `poles` instead of its own, if given) under its sensor noise and the model error Q_d
+    (module docstring); inf where it cannot be computed."""
+    dt = observer.sample_period
+    if poles is None:
+        maps, gain = observer.error_maps(dt), observer.gain(dt)
+    else:
+        maps, gain = observer.error_maps_for(poles, dt)
+    error_map, previous, new, to_x, to_state = maps
+    values, vectors = np.linalg.eigh(0.5 * (model_error + model_error.T))
+    root = vectors * np.sqrt(np.clip(values, 0.0, None))          # Q_d = root root^T
+    correction = np.eye(observer.state_size) - np.outer(gain, observer._output_row())
+    process = correction @ observer._from_x @ root
+    covariance = steady_error_covariance(
+        error_map, np.hstack([previous, process]), np.hstack([new, np.zeros_like(process)]),
+        to_x, np.hstack([to_state, np.zeros((4, 4))]),
+        np.concatenate([observer.noise_variance(), np.ones(4)]))
+    return math.inf if covariance is None else float(covariance[2, 2])
+
+
+def designed_eps(observer: 'SampledHighGainObserver', unit_poles: np.ndarray) -> float:
+    """The eps of the module docstring for `observer` (its model, period and noise; poles
+    unit_poles / eps, unit_poles = the poles at eps = 1): minimises heave_error_variance over
+    [EPS_MIN, eps_speed], eps_speed = min |Re unit_poles| / vehicle_speed(model). Linear
+    design only per trial eps (the observer built with the result checks itself)."""
+    model = observer.model
+    slowest = float(np.min(np.abs(np.real(unit_poles))))
+    upper = max(EPS_MIN, slowest / vehicle_speed(model))
+    model_error = model_error_covariance(model, observer.sample_period)
+    unit = np.asarray(unit_poles)
+
+    def cost(log_eps: float) -> float:
+        try:
+            variance = heave_error_variance(observer, model_error, unit / math.exp(log_eps))
+        except (np.linalg.LinAlgError, ValueError, ArithmeticError):
+            return math.inf
+        return variance if math.isfinite(variance) else math.inf
+
+    high = math.log(upper)
+    if cost(high) <= cost(high - _EPS_TOLERANCE):       # still falling at the speed bound
+        return upper
+    return _golden_minimum(cost, math.log(EPS_MIN), high)
+
+
+def _golden_minimum(cost: Callable[[float], float], low: float, high: float) -> float:
+    """exp of the minimiser of a unimodal `cost` on [low, high] (log eps) by golden-section
+    search to _EPS_TOLERANCE; the better end when the minimum is at a bound."""
+    ratio = (math.sqrt(5.0) - 1.0) / 2.0
+    a, b = low, high
+    c, d = b - ratio * (b - a), a + ratio * (b - a)
+    fc, fd = cost(c), cost(d)
+    while b - a > _EPS_TOLERANCE:
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - ratio * (b - a)
+            fc = cost(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + ratio * (b - a)
+            fd = cost(d)
+    best = 0.5 * (a + b)
+    ends = [(cost(high), high), (cost(best), best)]
+    return math.exp(min(ends)[1])
 
 
 def hurwitz_roots(observer: str, name: str, coefficients: np.ndarray) -> np.ndarray:
@@ -119,6 +247,7 @@ class SampledHighGainObserver(StateObserver, ABC):
         super().__init__(model, params, sample_period)
         self._a, self._b = model.linearize()
         self._designs: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._trial_prediction: tuple[float, np.ndarray, np.ndarray] | None = None
 
     # --- subclass interface --------------------------------------------------------------
     @property
@@ -173,7 +302,7 @@ class SampledHighGainObserver(StateObserver, ABC):
                 raise ObserverConfigError(f'{self.name}: no gain at {1.0 / dt:g} Hz: '
                                           f'{exc}') from exc
             if not all_finite(phi_x, gamma_x, gain):
-                raise ObserverConfigError(f'{self.name}: eps = {self.params["eps"]} gives a '
+                raise ObserverConfigError(f'{self.name}: eps = {self.eps:g} gives a '
                                           f'gain that is not finite at {1.0 / dt:g} Hz')
             self._designs[key] = (phi_x, gamma_x[:, 0], phi, gain)
         return self._designs[key]
@@ -206,10 +335,45 @@ class SampledHighGainObserver(StateObserver, ABC):
         return np.array([float(self.params.get(f'{channel}_noise_std', 0.0)) ** 2
                          for channel in NOISE_CHANNELS])
 
+    def resolve_eps(self, unit_poles: np.ndarray) -> float:
+        """params['eps'], or designed_eps when it is DESIGNED_EPS (module docstring; needs
+        _from_x and _linear_state, not the eps); ObserverConfigError for 0 < eps < EPS_MIN.
+        unit_poles: the continuous poles at eps = 1."""
+        eps = float(self.params['eps'])
+        if eps == DESIGNED_EPS:
+            key = (self.name, self.model, float(self.sample_period), tuple(sorted(
+                (name, tuple(value) if isinstance(value, list) else value)
+                for name, value in self.params.items() if name != 'eps')))
+            if key not in _DESIGNED:      # the same arguments give the same eps: computed once
+                _DESIGNED[key] = designed_eps(self, unit_poles)
+            return _DESIGNED[key]
+        if eps < EPS_MIN:
+            raise ObserverConfigError(f'{self.name}.eps = {eps:g}: give eps >= {EPS_MIN:g} s, '
+                                      f'or {DESIGNED_EPS:g} for the designed eps')
+        return eps
+
+    def error_maps_for(self, poles: np.ndarray,
+                       dt: float) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """(error_maps, L) of the observer with the continuous `poles` instead of its own
+        (the same sampled design as _design, not cached)."""
+        if self._trial_prediction is None or self._trial_prediction[0] != dt:
+            phi_x, _ = zoh_discretize(self._a, self._b, dt)
+            rest = Measurement(0.0, 0.0, 0.0)
+            to_x = np.column_stack([self._linear_state(column, rest)
+                                    for column in np.eye(self.state_size)])
+            self._trial_prediction = (dt, phi_x, self._from_x @ phi_x @ to_x)
+        _, phi_x, phi = self._trial_prediction
+        gain = matched_gain(phi, self._output_row()[None, :], poles, dt)
+        return self._maps(phi_x, phi, gain), gain
+
     def error_maps(self, dt: float) -> tuple[np.ndarray, ...]:
         """(F, G_p, G_n, M, N) of the linearised sampled error dynamics (module docstring;
         base.steady_error_covariance) for the interval dt."""
         phi_x, _, phi, gain = self._design(dt)
+        return self._maps(phi_x, phi, gain)
+
+    def _maps(self, phi_x: np.ndarray, phi: np.ndarray,
+              gain: np.ndarray) -> tuple[np.ndarray, ...]:
         n = self.state_size
         rest = Measurement(0.0, 0.0, 0.0)
         to_x = np.column_stack([self._linear_state(column, rest) for column in np.eye(n)])
@@ -251,7 +415,7 @@ class SampledHighGainObserver(StateObserver, ABC):
         radius = spectral_radius(self.one_step_jacobian(dt))
         if not math.isfinite(radius) or radius >= 1.0:
             raise ObserverConfigError(
-                f'{self.name}: eps = {self.params["eps"]} gives a discrete observer with '
+                f'{self.name}: eps = {self.eps:g} gives a discrete observer with '
                 f'spectral radius {radius:.4f} >= 1 at {1.0 / dt:g} Hz')
         return radius
 

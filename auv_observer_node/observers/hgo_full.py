@@ -35,9 +35,15 @@ from auv_model.design import ackermann_polynomial
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.normal_form import from_normal_form, to_normal_form
 from auv_model.params import ParamSpec, ParamValue
-from auv_observer_node.observers.base import ObserverConfigError, noise_parameter
-from auv_observer_node.observers.hgo_common import SampledHighGainObserver, hurwitz_roots
+from auv_observer_node.observers.base import ObserverConfigError
+from auv_observer_node.observers.hgo_common import (DESIGNED_EPS, SampledHighGainObserver,
+                                                    hgo_noise_parameter, hurwitz_roots)
 from auv_observer_node.observers.kalman import DEPTH_NOISE_STD
+
+
+# The thesis's eps for the full-order HGO (its Figures 4.14/4.15; the default before the
+# designed eps): exact, noise-free outputs.
+THESIS_EPS = 0.05
 
 
 class FullHighGainObserver(SampledHighGainObserver):
@@ -45,10 +51,12 @@ class FullHighGainObserver(SampledHighGainObserver):
     summary = ('full-order high-gain observer in normal-form coordinates (thesis 4.97), '
                'depth only, error polynomial s^4 + a1/eps s^3 + ... + a4/eps^4')
     parameters = (
-        ParamSpec('eps', 'double', 0.05,
+        ParamSpec('eps', 'double', DESIGNED_EPS,
                   'high-gain parameter eps (s): alpha_i = a_i / eps^i, observer poles = '
                   'roots(a) / eps (thesis 4.97); below ~0.03 convergence is only local and '
-                  'depth noise is amplified ~1/eps^3 into pitch', minimum=1e-4, maximum=1.0),
+                  'depth noise is amplified ~1/eps^3 into pitch; 0: designed from the model and '
+                  'depth_noise_std (least steady-state heave error, poles at least as fast as '
+                  'the vehicle; docs/observers.md); else >= 1e-4', minimum=0.0, maximum=1.0),
         ParamSpec('coefficients', 'double_array', [4.0, 6.0, 4.0, 1.0],
                   'a1..a4 of s^4 + a1 s^3 + a2 s^2 + a3 s + a4, each in [0, 1e6], must be '
                   'Hurwitz (the thesis\'s 1, 2, 3, 4 are not); default (s + 1)^4',
@@ -57,7 +65,7 @@ class FullHighGainObserver(SampledHighGainObserver):
                   'bounds on |depth| (m), |pitch| (rad, < pi/2), |heave velocity| (m/s), '
                   '|pitch rate| (rad/s) of the estimate the controller sees, against peaking '
                   '(thesis 4.8)', minimum=1e-6, length=4),
-        noise_parameter('depth', DEPTH_NOISE_STD),
+        hgo_noise_parameter('depth', DEPTH_NOISE_STD),
     )
     uses_imu = False
     state_size = 4
@@ -66,16 +74,13 @@ class FullHighGainObserver(SampledHighGainObserver):
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
                  sample_period: float) -> None:
         super().__init__(model, params, sample_period)
-        self.eps = float(params['eps'])
         self.coefficients = np.asarray(params['coefficients'], dtype=float)
         self.a_roots = hurwitz_roots(self.name, 'coefficients', self.coefficients)
-        self.alpha = self.coefficients / self.eps ** np.arange(1, 5)
         self.bounds = np.asarray(params['saturation'], dtype=float)
         if self.bounds[1] >= math.pi / 2.0:
             raise ObserverConfigError(f'{self.name}.saturation: the pitch bound '
                                       f'{self.bounds[1]:g} rad must be < pi/2 (T^-1, 4.15, '
                                       'divides by cos(pitch))')
-        self._poles = self.a_roots / self.eps
         a, _ = model.linearize()
         # dT/dx at the origin (4.11): eta1 = x2, eta2 = x3/B31 - x4/B41, xi1 = x1,
         # xi2 = x3 - u x2 (linearised).
@@ -84,6 +89,9 @@ class FullHighGainObserver(SampledHighGainObserver):
                       [1.0, 0.0, 0.0, 0.0],
                       [0.0, -model.u, 1.0, 0.0]])
         self._from_x, self._to_x = t, np.linalg.inv(t)
+        self.eps = self.resolve_eps(self.a_roots)            # the poles roots(a) at eps = 1
+        self.alpha = self.coefficients / self.eps ** np.arange(1, 5)
+        self._poles = self.a_roots / self.eps
         self.normal_form_matrix = t @ a @ self._to_x
         self.spectral_radius = self.check_discretisation(sample_period)
         self._covariance = self.steady_covariance()

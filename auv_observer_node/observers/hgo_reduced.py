@@ -21,14 +21,18 @@ import numpy as np
 
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
-from auv_observer_node.observers.base import ObserverConfigError, noise_parameter
-from auv_observer_node.observers.hgo_common import SampledHighGainObserver
+from auv_observer_node.observers.base import ObserverConfigError
+from auv_observer_node.observers.hgo_common import (DESIGNED_EPS, SampledHighGainObserver,
+                                                    hgo_noise_parameter)
 from auv_observer_node.observers.kalman import (DEPTH_NOISE_STD, PITCH_NOISE_STD,
                                                 PITCH_RATE_NOISE_STD)
 
 # |cos(pitch)| used in w = (xi2 + u sin theta) / cos theta is kept >= this (pitch beyond
 # ~84 deg): there the depth rate no longer carries the heave velocity.
 MIN_COS_PITCH = 0.1
+# The thesis's eps for the reduced-order HGO (its Figures 4.11-4.13 run 0.001..0.05; this
+# was the default before the designed eps): exact, noise-free outputs.
+THESIS_EPS = 0.005
 
 
 class ReducedHighGainObserver(SampledHighGainObserver):
@@ -36,17 +40,19 @@ class ReducedHighGainObserver(SampledHighGainObserver):
     summary = ('reduced-order high-gain observer of depth and depth rate (thesis 4.94/4.95), '
                'pitch and pitch rate from the imu')
     parameters = (
-        ParamSpec('eps', 'double', 0.005,
+        ParamSpec('eps', 'double', DESIGNED_EPS,
                   'high-gain parameter eps (s): h1 = 2/eps, h2 = 1/eps^2, observer poles '
-                  '-1/eps (thesis 4.95; the thesis uses 0.001..0.05)', minimum=1e-4,
-                  maximum=1.0),
+                  '-1/eps (thesis 4.95; the thesis uses 0.001..0.05 without noise); 0: designed '
+                  'from the model and the *_noise_std parameters (least steady-state heave '
+                  'error, poles at least as fast as the vehicle; docs/observers.md); else '
+                  '>= 1e-4', minimum=0.0, maximum=1.0),
         ParamSpec('saturation', 'double_array', [1000.0, 5.0],
                   'bounds on |depth| (m) and |depth rate| (m/s) of the estimate the controller '
                   'sees, against peaking (thesis 4.8): 2 numbers > 0', minimum=1e-6,
                   length=2),
-        noise_parameter('depth', DEPTH_NOISE_STD),
-        noise_parameter('pitch', PITCH_NOISE_STD),
-        noise_parameter('pitch_rate', PITCH_RATE_NOISE_STD),
+        hgo_noise_parameter('depth', DEPTH_NOISE_STD),
+        hgo_noise_parameter('pitch', PITCH_NOISE_STD),
+        hgo_noise_parameter('pitch_rate', PITCH_RATE_NOISE_STD),
     )
     uses_imu = True
     state_size = 2
@@ -55,12 +61,12 @@ class ReducedHighGainObserver(SampledHighGainObserver):
     def __init__(self, model: DivingPlaneModel, params: Mapping[str, ParamValue],
                  sample_period: float) -> None:
         super().__init__(model, params, sample_period)
-        self.eps = float(params['eps'])
         self.bounds = np.asarray(params['saturation'], dtype=float)
-        self.h1, self.h2 = 2.0 / self.eps, 1.0 / self.eps ** 2        # (4.95)
-        self._poles = np.roots([1.0, self.h1, self.h2])
         # xi = [x1, x3 - u x2] linearised at the origin (4.11).
         self._from_x = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, -model.u, 1.0, 0.0]])
+        self.eps = self.resolve_eps(np.roots([1.0, 2.0, 1.0]))       # (4.95) at eps = 1
+        self.h1, self.h2 = 2.0 / self.eps, 1.0 / self.eps ** 2        # (4.95)
+        self._poles = np.roots([1.0, self.h1, self.h2])
         self.spectral_radius = self.check_discretisation(sample_period)
         self._covariance = self.steady_covariance()
         self._state = np.zeros(2)

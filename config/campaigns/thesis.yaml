@@ -164,6 +164,9 @@ groups:
     note: The thesis's coefficients a = 1, 2, 3, 4 are not Hurwitz and are refused; the runs
       use the default coefficients (s + 1)^4 with eps = 0.05 (docs/observers.md). The
       observer starts 0.5 m off in depth, or 1 m off (x_hat = 0) where labelled.
+    # The thesis's eps, stated: the observer's default (0) designs eps for sensor noise
+    # (docs/observers.md, "The HGOs under sensor noise").
+    observer: {hgo_full.eps: 0.05}
     controllers:
       - {law: feedback_linearization, label: v = -0.3 xi1 - 0.8 xi2,
          params: {feedback_linearization.f1: 0.3, feedback_linearization.f2: 0.8}}

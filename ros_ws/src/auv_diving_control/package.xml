@@ -20,6 +20,9 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- The RMW the suite is tuned for: launching.py gives every node config/fastdds_localhost.xml
+       (Fast DDS discovery announcements); rclpy's PyPI wheel names no RMW (only as an extra). -->
+  <exec_depend>rmw_fastrtps_cpp</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

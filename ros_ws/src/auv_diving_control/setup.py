@@ -2,7 +2,9 @@
 
 The Python packages and config/ next to this file are relative symlinks to the top-level
 directories of the repository, so there is one copy of the code. The version and the console
-scripts must match /pyproject.toml (tests/test_ros_ws_package.py checks both).
+scripts must match /pyproject.toml (tests/test_ros_ws_package.py checks both). config/ (params
+files, vehicle profiles) and launch/ (if present) are installed to share/auv_diving_control/;
+the console scripts to lib/auv_diving_control/ (setup.cfg), where `ros2 run` starts them.
 """
 
 import os
@@ -15,8 +17,9 @@ python_packages = ['auv_model', 'auv_ros', 'auv_sim_node', 'auv_observer_node',
 here = os.path.dirname(os.path.abspath(__file__))
 
 
-def config_data_files(root='config'):
-    """(share/<pkg>/<dir>, [files]) for every file under config/, subfolders included."""
+def share_data_files(root):
+    """(share/<pkg>/<dir>, [files]) for every file under `root` (config/, launch/) next to this
+    file, subfolders included; nothing when `root` does not exist."""
     entries = []
     for directory, subdirs, files in os.walk(os.path.join(here, root), followlinks=True):
         subdirs[:] = sorted(d for d in subdirs if not d.startswith(('.', '__')))
@@ -36,7 +39,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-    ] + config_data_files(),
+    ] + share_data_files('config') + share_data_files('launch'),
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='AUV diving control maintainers',
@@ -47,11 +50,12 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'auv_sim_node = auv_sim_node.node:main',
-            'auv_observer_node = auv_observer_node.node:main',
-            'auv_controller_node = auv_controller_node.node:main',
-            'auv_demo = auv_tools.demo:main',
-            'auv_bag = auv_bag.cli:main',
+            'auv_sim_node = auv_sim_node:main',
+            'auv_observer_node = auv_observer_node:main',
+            'auv_controller_node = auv_controller_node:main',
+            'auv_demo = auv_tools:demo_main',
+            'auv_bag = auv_bag:main',
+            'auv_loop = auv_tools:loop_main',
         ],
     },
 )

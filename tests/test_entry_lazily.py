@@ -1,0 +1,58 @@
+"""The console scripts start through auv_ros.entry.run_lazily: a Ctrl-C or SIGTERM while a
+program imports rclpy, numpy, scipy and casadi (1-4 s) ends it with one line, never with a
+KeyboardInterrupt traceback (issue 9: a traceback at Ctrl-C is a bug)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from auv_ros.entry import INTERRUPTED, INTERRUPTED_WHILE_STARTING, run_lazily
+
+BIN = Path(sys.executable).parent
+
+
+def _module(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str, body: str) -> str:
+    (tmp_path / f'{name}.py').write_text(body)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return name
+
+
+def test_an_interrupted_import_is_one_line_and_exit_0(tmp_path, monkeypatch, capsys) -> None:
+    name = _module(tmp_path, monkeypatch, 'interrupted_on_import', 'raise KeyboardInterrupt\n')
+    assert run_lazily(name) == INTERRUPTED_WHILE_STARTING == 0
+    assert capsys.readouterr().err == f'{name}: interrupted while starting\n'
+
+
+def test_an_interrupt_the_program_lets_out_is_one_line_and_exit_130(
+        tmp_path, monkeypatch, capsys) -> None:
+    name = _module(tmp_path, monkeypatch, 'interrupted_in_main',
+                   'def main():\n    raise KeyboardInterrupt\n')
+    assert run_lazily(name) == INTERRUPTED == 130
+    assert capsys.readouterr().err == f'{name}: interrupted\n'
+
+
+def test_the_function_runs_and_its_exit_code_is_returned(tmp_path, monkeypatch) -> None:
+    name = _module(tmp_path, monkeypatch, 'returns_3', 'def main():\n    return 3\n')
+    assert run_lazily(name) == 3
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL       # restored
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_a_node_stopped_while_it_starts_exits_0_without_a_traceback(sig, tmp_path) -> None:
+    """Signalled 0.3 s after the start: inside its imports on this machine (measured: the
+    controller's take 3 s), or, on a faster one, in its spin, which stops cleanly too."""
+    process = subprocess.Popen(
+        [str(BIN / 'auv_controller_node')], cwd=tmp_path, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))   # as a terminal's
+    time.sleep(0.3)
+    process.send_signal(sig)
+    output, _ = process.communicate(timeout=60)
+    assert process.returncode == 0, output
+    assert 'Traceback' not in output and 'KeyboardInterrupt' not in output, output
