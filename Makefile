@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) tools/make_venv.py $(VENV)
-	$(PY) -m pip install --quiet --no-compile --disable-pip-version-check -r requirements.lock
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.lock
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps -e .
 	touch $(STAMP)
 
@@ -18,7 +18,7 @@ demo: $(STAMP)
 # Two workers (pytest-xdist; each on a ROS domain of its own), then the `solo` tests one at a
 # time (their nodes run under SCHED_FIFO and would starve the other worker: tests/conftest.py).
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist worksteal -m "not solo"; parallel=$$?; \
+	$(PY) -m pytest -q -n 2 -m "not solo"; parallel=$$?; \
 	$(PY) -m pytest -q -p no:xdist -m solo; solo=$$?; \
 	exit $$(( parallel || solo ))
 
