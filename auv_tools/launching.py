@@ -165,6 +165,12 @@ def spawn(name: str, command: list[str], log_path: Path,
     return NodeProcess(name, process, log_path)
 
 
+def params_file_options(files: str | Path | Sequence[str | Path] | None) -> list[str]:
+    """`--params-file FILE` for each of `files` (one path, several, or None), in order."""
+    files = [files] if isinstance(files, (str, Path)) else files or []
+    return [arg for name in files for arg in ('--params-file', str(name))]
+
+
 def start_node(executable: str, parameters: Mapping[str, object] | None = None,
                remaps: Mapping[str, str] | None = None, log_dir: Path | None = None,
                params_file: str | Path | Sequence[str | Path] | None = None,
@@ -176,10 +182,8 @@ def start_node(executable: str, parameters: Mapping[str, object] | None = None,
     of the same node; the process and its log are still named after `executable`).
     `params_file` is one file or several, applied in order (a later one's values win; the
     `-p` overrides come after them all and win over every file)."""
-    args = [*(command or [entry_point(executable)]), '--ros-args']
-    files = [params_file] if isinstance(params_file, (str, Path)) else params_file or []
-    for name in files:
-        args += ['--params-file', str(name)]
+    args = [*(command or [entry_point(executable)]), '--ros-args',
+            *params_file_options(params_file)]
     for name, value in (parameters or {}).items():
         args += ['-p', f'{name}:={format_parameter(value)}']
     for source, target in (remaps or {}).items():

@@ -35,7 +35,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from auv_model.config_paths import config_dirs, find_config
 from auv_ros.messages import stamp_to_ns, status_node, status_values
 from auv_tools.launching import (GATED_START_DELAY, NodeProcess, discover_as, entry_point,
-                                 loop_topics, node_environment, spawn, start_node)
+                                 loop_topics, node_environment, params_file_options, spawn,
+                                 start_node)
 
 
 def config_file(name: str) -> Path:
@@ -75,18 +76,10 @@ def ros_arguments(params_file: str | Path | Sequence[str | Path] | None = None,
                   remaps: Mapping[str, str] | None = None, namespace: str = '') -> list[str]:
     """`--ros-args` for a node made in this process, as start_node gives a process (one params
     file or several, applied in order: a later one's values win)."""
-    args = ['--ros-args', *params_file_arguments(params_file)]
+    args = ['--ros-args', *params_file_options(params_file)]
     for source, target in (remaps or {}).items():
         args += ['-r', f'{source}:={target}']
     return args + (['-r', f'__ns:={namespace}'] if namespace else [])
-
-
-def params_file_arguments(files: str | Path | Sequence[str | Path] | None) -> list[str]:
-    """`--params-file FILE` for each of `files` (one path, several, or None), in order."""
-    if files is None:
-        return []
-    files = [files] if isinstance(files, (str, Path)) else files
-    return [arg for name in files for arg in ('--params-file', str(name))]
 
 
 def lockstep_sim_parameters(duration: float | None, audience: int,
