@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-core bench results vehicle-results lock clean
+.PHONY: demo test test-core bench results vehicle-results robustness lock clean
 
 $(STAMP): requirements.lock pyproject.toml
 	$(PYTHON) tools/make_venv.py $(VENV)
@@ -45,6 +45,14 @@ vehicle-results: $(STAMP)
 	$(VENV)/bin/auv_bag campaign config/campaigns/vehicle.yaml --engine core -j 2 \
 		--check-nodes 6 --output-dir runs/vehicle-$$(date +%Y%m%d-%H%M%S) \
 		--report docs/vehicle_results.md
+
+# The Monte Carlo robustness campaign (issue 12, docs/robustness.md): 400 runs of 40 s (5 laws x
+# luenberger/kalman x +-10/+-20 % x 20 draws) on the fast loop, 4 of them again through the
+# nodes (exit 1 on a mismatch); resumable: run it again after an interruption. Hours on the
+# shared 2-core machine; `--scheduler ADDRESS` runs it on a Dask cluster.
+robustness: $(STAMP)
+	$(VENV)/bin/auv_bag montecarlo config/campaigns/robustness.yaml -j 2 --check-nodes 4 \
+		--output-dir runs/robustness --report runs/robustness/report.md
 
 # Re-resolve the pinned closure from requirements.in (needs the package registry).
 lock:

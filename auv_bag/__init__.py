@@ -7,13 +7,9 @@ packages (the observer runner for `reestimate`), `auv_tools` (launching and runn
 
 __version__ = '0.1.0'
 
-import os as _os
+from auv_ros.entry import limit_blas_threads as _limit_blas_threads
 
-# One BLAS thread: the suite's matrices are at most 10 x 10, and OpenBLAS worker threads cost
-# more CPU than they save, most of all on a loaded machine (measured: the kalman observer's
-# Van Loan expm 4.3 ms a call with them beside other work, 0.2 ms without; as in the node
-# packages). Set before numpy is first imported; a value the user exported wins.
-_os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+_limit_blas_threads()          # before numpy is first imported (auv_ros.entry says why)
 
 
 def main() -> int:

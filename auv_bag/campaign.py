@@ -311,7 +311,7 @@ def run(options) -> int:
             old.unlink()
     text = report(config, options.config, results, figures, path.parent, wall, jobs,
                   record.get('command', ''), record.get('started', ''),
-                  record.get('commit', ''))
+                  record.get('commit', ''), record.get('engine', 'nodes'))
     check = record.get('check_nodes')
     if check is not None:
         text = text.rstrip('\n') + '\n\n' + check_summary(check) + '\n'

@@ -81,9 +81,10 @@ def _parser() -> argparse.ArgumentParser:
                       'replayed')
     play.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
                       help='wait (up to 10 s) until every topic has N subscribers')
-    from auv_bag import analyze_cli, campaign
+    from auv_bag import analyze_cli, campaign, montecarlo_cli
     analyze_cli.add_parser(verbs)
     campaign.add_parser(verbs)
+    montecarlo_cli.add_parser(verbs)
     again = verbs.add_parser(
         'reestimate', help='re-run an observer over a bag without DDS, write its estimates '
         'into a new bag and print the error RMS against ground_truth')

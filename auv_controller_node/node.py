@@ -28,7 +28,8 @@ Safety: a law that cancels the zero dynamics is refused on a non-minimum-phase v
 `fallback_controller` until the user selects a law again; with a bounded fin, below
 `envelope.min_recoverable_margin` of the open-loop unstable mode's recoverable margin the
 recovering fin commands until the margin is above `envelope.release_recoverable_margin`, and a
-depth setpoint step the running law refuses (its `step_refusal`) is not taken. `/diagnostics`
+depth setpoint step the running law refuses (its `step_refusal`; in real time computed off the
+control path, in the supervisor's child process) is not taken. `/diagnostics`
 says which law runs and why (and the recoverable margin, its minimum since start: `inf` with
 the ideal actuator), every `diagnostics_period` s and at once on a change, but at most one
 immediate status per `diagnostics_period` (the next periodic one carries later changes). With
@@ -50,18 +51,15 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
-from auv_controller_node.laws import LAWS, ControlLaw, LawConfigError, make_law
+from auv_controller_node.laws import LAWS, ControlLaw, LawConfigError
 from auv_controller_node.parameters import PARAMETER_GROUPS
-from auv_controller_node.supervisor import (ControllerSupervisor, Decision, Envelope, Event,
-                                            EventKind, Level, RateLimit, Status,
-                                            controller_actuator, depth_refusal, guard_refusal,
-                                            reference_refusal, with_actuator)
-from auv_model.model import DivingPlaneModel
-from auv_model.plausibility import future_tolerance_ns, plausible_range
-from auv_model.profiles import ProfileError, load_profile
+from auv_controller_node.setup import build_law, controller_from_parameters, reference_spec
+from auv_controller_node.supervisor import (Decision, Envelope, Event, EventKind, Level,
+                                            RateLimit, Status, depth_refusal)
 from auv_model.reference import ReferenceSpec
 from auv_ros.log_throttle import KeyedThrottle
 from auv_ros.messages import (OUTPUT_EVENTS, STATUS_WHAT, SUITE_QOS, depth_message,
@@ -94,36 +92,20 @@ class ControllerNode(Node):
         p = self.parameters.value
         self.allow_unstable = p('allow_unstable_zero_dynamics')
         self.callback_errors: Counter[str] = Counter()   # counted by run_node
-        try:
-            self.profile = load_profile(p('vehicle_profile'))
-            self.plausible = plausible_range(self.profile)
-            # The laws design for the chosen actuator, and the supervisor bounds by it.
-            actuator = controller_actuator(p('actuator'), self.profile.actuator,
-                                           self.profile.name)
-            self.model = with_actuator(DivingPlaneModel.from_profile(self.profile), actuator)
-            self._check_depth('depth_setpoint', p('depth_setpoint'))
-            for name in LAWS:                 # every law's parameters must be usable
-                self._build(name, {})
-            law = self._build(p('controller'), {}, engage=True)
-            fallback = self._build(p('fallback_controller'), {}, engage=True)
-            envelope = Envelope(**self.parameters.values('envelope.'))
-            reference_spec = self._reference_spec({})
-        except (ProfileError, LawConfigError, ValueError) as exc:
-            raise ConfigurationError(str(exc)) from exc
-        period_ns = round(1e9 / p('control_rate'))
-        trigger = p('trigger')
-        if trigger not in ('input', 'timer'):
-            raise ConfigurationError(f'trigger {trigger!r}: valid are input, timer')
+        self.rejected_requests: Counter[str] = Counter()  # refused by run_node
         lockstep = bool(self.get_parameter('use_sim_time').value)
         self.lockstep = lockstep
-        event_driven = lockstep or trigger == 'input'
-        self.supervisor = ControllerSupervisor(
-            law, fallback, envelope, reference_spec, period_ns=period_ns,
-            stale_periods=p('stale_periods'), fresh_samples=p('fresh_samples'),
-            event_driven=event_driven, depth_reference=p('depth_setpoint'),
-            plausible=self.plausible,
-            future_tolerance_ns=future_tolerance_ns(lockstep, period_ns * 1e-9),
-            profile_name=self.profile.name, lockstep=lockstep, model=self.model)
+        try:
+            # The model with the chosen actuator, every law checked, the law, the fallback,
+            # the envelope, the reference and the supervisor (auv_controller_node.setup).
+            setup = controller_from_parameters(self.parameters.values(''), lockstep=lockstep,
+                                               check_all=True)
+        except ValueError as exc:             # LawConfigError, ProfileError
+            raise ConfigurationError(str(exc)) from exc
+        self.profile, self.plausible, self.model = setup.profile, setup.plausible, setup.model
+        period_ns, event_driven = setup.period_ns, setup.event_driven
+        self.supervisor = setup.supervisor
+        law = self.supervisor.law
         self.last_command: JointState | None = None
         self._candidate: tuple | None = None
         # At most one status on a change per diagnostics period (the periodic one goes out
@@ -161,27 +143,16 @@ class ControllerNode(Node):
                allow_unstable: bool | None = None) -> ControlLaw:
         """The law `name` with its parameters (current values plus `overrides`); with
         `engage`, also refused where the minimum-phase guard forbids it."""
-        if name not in LAWS:
-            raise LawConfigError(f'unknown controller {name!r}; valid: {sorted(LAWS)}')
         allow = self.allow_unstable if allow_unstable is None else allow_unstable
-        if engage and not allow:
-            refusal = guard_refusal(LAWS[name], self.model, LAWS.values(), self.profile.name)
-            if refusal:
-                raise LawConfigError(refusal)
         values = self.parameters.values(f'{name}.')
         values.update(overrides)
-        return make_law(name, self.model, values)
+        return build_law(name, self.model, values, profile_name=self.profile.name,
+                         engage=engage, allow_unstable=allow)
 
     def _reference_spec(self, overrides: dict) -> ReferenceSpec:
         values: dict[str, Any] = self.parameters.values('reference.')
         values.update(overrides)
-        values['kind'] = values.pop('type')
-        values['waypoints'] = tuple(values['waypoints'])
-        spec = ReferenceSpec(**values).for_model(self.model)     # feasible: speed, acceleration
-        refusal = reference_refusal(spec, self.plausible, self.profile.name)
-        if refusal:
-            raise ValueError(refusal)
-        return spec
+        return reference_spec(values, self.model, self.plausible, self.profile.name)
 
     def _check_depth(self, name: str, depth: float) -> None:
         """ValueError with the reason when the depth parameter is beyond the rated depth."""
@@ -210,7 +181,9 @@ class ControllerNode(Node):
             reference = self._reference_spec(short_names(proposed, 'reference'))
             if 'depth_setpoint' in proposed:
                 self._check_depth('depth_setpoint', proposed['depth_setpoint'])
-                refusal = self.supervisor.step_refusal(proposed['depth_setpoint'])
+                # By the law that will run; in real time without waiting for a simulation
+                # (not known yet: accepted, and taken or set back once known).
+                _, refusal = self.supervisor.setpoint_verdict(proposed['depth_setpoint'], law)
                 if refusal:
                     raise ValueError(f'depth_setpoint = {proposed["depth_setpoint"]:g} m: '
                                      f'{refusal}')
@@ -234,7 +207,7 @@ class ControllerNode(Node):
             elif parameter.name == 'fresh_samples':
                 self.supervisor.set_fresh_samples(parameter.value)
             elif parameter.name == 'depth_setpoint':
-                self.supervisor.depth_reference = parameter.value
+                self._carry_out(self.supervisor.on_setpoint_parameter(parameter.value))
 
     # --- inputs and the control tick ------------------------------------------------------
     def _on_state(self, msg: Odometry) -> None:
@@ -245,11 +218,16 @@ class ControllerNode(Node):
         self._carry_out(self.supervisor.on_state(odometry_to_state(msg), stamp, now))
 
     def _on_setpoint(self, msg: PointStamped) -> None:
+        # A step the law must fly to judge: in real time judged by the supervisor's worker.
         self._carry_out(self.supervisor.on_setpoint(msg.point.z, stamp_to_ns(msg.header.stamp),
                                                     self.get_clock().now().nanoseconds))
 
     def _on_timer(self) -> None:
         self._carry_out(self.supervisor.on_tick(self.get_clock().now().nanoseconds))
+        revert = self.supervisor.take_parameter_revert()
+        if revert is not None:                # a deferred depth_setpoint refused: set back
+            self.set_parameters([Parameter('depth_setpoint', Parameter.Type.DOUBLE,
+                                           float(revert))])
 
     # --- output ---------------------------------------------------------------------------
     def _carry_out(self, decision: Decision) -> None:
@@ -299,7 +277,8 @@ class ControllerNode(Node):
         self._publish_status(self.supervisor.status(), self.get_clock().now())
 
     def _publish_status(self, status: Status, now: Time) -> None:
-        values = {**status.values, 'callback_errors': dict(self.callback_errors)}
+        values = {**status.values, 'rejected_requests': dict(self.rejected_requests),
+                  'callback_errors': dict(self.callback_errors)}
         self.diagnostics_pub.publish(diagnostic_array(
             status_name(self.get_fully_qualified_name(), STATUS_WHAT['auv_controller']),
             _LEVELS[status.level], status.message, values, now.to_msg(), self.profile.name))
@@ -308,6 +287,7 @@ class ControllerNode(Node):
         supervisor = self.supervisor
         self.get_logger().info(f'controller {supervisor.law.name} stopped; rejected inputs '
                                f'{dict(supervisor.rejected)}; {dict(supervisor.counts)}; '
+                               f'rejected requests {dict(self.rejected_requests)}; '
                                f'callback errors {dict(self.callback_errors)}')
 
 

@@ -13,10 +13,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import pickle
+import queue
+import subprocess
+import sys
+import threading
 from collections import Counter
+from concurrent.futures import Future
 from dataclasses import dataclass
 from enum import Enum, IntEnum
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -63,6 +70,10 @@ RELEASE_RECOVERABLE_MARGIN = 0.6
 # estimates came back), with the prediction 2 of 12 (horizon 1 s: 6; 5 s: 2, as 3 s);
 # docs/bad_input.md section 6.
 PREDICTION_HORIZON_NS = 3_000_000_000
+# The niceness of the RefusalWorker's child process (SCHED_OTHER): below the nodes, which a
+# verdict must not take the CPU from, but not so far below that a verdict waits for long on
+# a loaded machine (benchmarks/step_refusal_gap.py).
+REFUSAL_WORKER_NICE = 10
 # The controller's `actuator` parameter, as the sim's (auv_sim_node/parameters.py).
 ACTUATOR_MODES = ('ideal', 'profile')
 
@@ -199,6 +210,154 @@ def reference_refusal(spec: ReferenceSpec, plausible: PlausibleRange,
     return None
 
 
+class RefusalWorker:
+    """Runs the calls it is given one at a time, in order, away from the caller: the step
+    refusals the supervisor must not wait for on the control path (ControlLaw.step_refusal
+    flies the step: 0.06-2 s of CPU). `process` (default): in a child Python process of its
+    own (started at the first call, about 1 s of imports; the call and its arguments pickled
+    over a pipe), so that the computation never holds this process's GIL - a thread did:
+    under a load of 10 on 2 cores the controller's commands then stopped for up to 1.08 s
+    while a verdict was computed (benchmarks/step_refusal_gap.py). The child runs under
+    SCHED_OTHER at nice REFUSAL_WORKER_NICE (a real-time node's SCHED_FIFO is not inherited)
+    and ends when this process closes the pipe or ends. A call that cannot be pickled (a
+    class local to a function or defined in __main__) or a child that fails runs on the
+    worker's thread instead (counted in `thread_calls`). Without `process`: always the
+    thread. A thread of this process waits for each answer, so `submit` never blocks."""
+
+    def __init__(self, process: bool = True, name: str = 'step_refusal') -> None:
+        self.process = process
+        self.name = name
+        self.thread_calls = 0                 # calls run on the thread instead of the child
+        self._calls: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self._child: subprocess.Popen | None = None
+
+    def submit(self, call: Callable[..., object], *args: object) -> Future:
+        """A future of call(*args); cancel() it while it waits to leave it out."""
+        future: Future = Future()
+        self._calls.put((future, call, args))
+        with self._lock:
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name=self.name,
+                                                daemon=True)
+                self._thread.start()
+        return future
+
+    def close(self) -> None:
+        """Stop the child process (if any); a later call starts another."""
+        with self._lock:
+            child, self._child = self._child, None
+        if child is not None:
+            child.kill()
+            child.wait(1.0)
+
+    def _run(self) -> None:
+        while True:
+            future, call, args = self._calls.get()
+            if not future.set_running_or_notify_cancel():
+                continue                      # cancelled while it waited
+            try:
+                result = self._call(call, args)
+            except BaseException as exc:      # the supervisor turns it into a refusal
+                future.set_exception(exc)
+            else:
+                future.set_result(result)
+
+    def _call(self, call: Callable[..., object], args: tuple) -> object:
+        if self.process:
+            try:
+                request = pickle.dumps((call, args))
+            except (pickle.PicklingError, AttributeError, TypeError):
+                pass                          # not importable by name: the thread
+            else:
+                ok, value = self._in_child(request)
+                if ok is not None:            # None: the child could not run it
+                    if not ok:
+                        raise RuntimeError(value)
+                    return value
+        self.thread_calls += 1
+        return call(*args)
+
+    def _in_child(self, request: bytes) -> tuple[bool | None, object]:
+        """The child's (ok, value) for a pickled (call, args), the child started if need be;
+        (None, why) when it cannot be started, ends meanwhile (the next call starts another)
+        or cannot unpickle the call."""
+        try:
+            child = self._started()
+            pickle.dump(request, child.stdin)
+            child.stdin.flush()
+            return pickle.load(child.stdout)
+        except (OSError, EOFError, pickle.UnpicklingError) as exc:
+            self.close()
+            return None, repr(exc)
+
+    def _started(self) -> subprocess.Popen:
+        with self._lock:
+            if self._child is None or self._child.poll() is not None:
+                environment = dict(os.environ, PYTHONPATH=os.pathsep.join(
+                    p for p in sys.path if p))    # the modules this process imports
+                # A session of its own and SIGINT ignored from its first line: a Ctrl-C at
+                # the terminal stops the node, which closes the pipe; the child then ends
+                # at EOF, never with a KeyboardInterrupt traceback of its own.
+                self._child = subprocess.Popen(
+                    [sys.executable, '-c', 'import signal; signal.signal(signal.SIGINT, '
+                     'signal.SIG_IGN); from auv_controller_node.supervisor import '
+                     'serve_refusal_calls; serve_refusal_calls()'],
+                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=environment,
+                    start_new_session=True)
+                _lower_priority(self._child.pid)  # before it imports numpy: not as FIFO
+            return self._child
+
+
+def _lower_priority(pid: int) -> None:
+    """Process `pid` under SCHED_OTHER at nice REFUSAL_WORKER_NICE (a real-time node runs
+    under SCHED_FIFO, which a child inherits); as it was where that is not allowed."""
+    try:
+        if hasattr(os, 'sched_setscheduler'):
+            os.sched_setscheduler(pid, os.SCHED_OTHER, os.sched_param(0))
+        os.setpriority(os.PRIO_PROCESS, pid, REFUSAL_WORKER_NICE)
+    except OSError:
+        pass                                  # still off the caller's path
+
+
+def serve_refusal_calls() -> None:
+    """The RefusalWorker's child: pickled (call, args) in on stdin, (True, result) or (False,
+    error) out on stdout - (None, why) for a call it cannot unpickle (a class of the parent's
+    __main__) - until stdin ends; anything else written to stdout goes to stderr."""
+    _lower_priority(0)                        # (the parent did; in case it could not)
+    requests, answers = sys.stdin.buffer, os.fdopen(os.dup(1), 'wb')
+    os.dup2(2, 1)
+    while True:
+        try:
+            request = pickle.load(requests)
+        except EOFError:
+            return
+        try:
+            call, args = pickle.loads(request)
+        except Exception as exc:              # not importable here: the parent's thread
+            answer: tuple[bool | None, object] = (None, f'{type(exc).__name__}: {exc}')
+        else:
+            try:
+                answer = (True, call(*args))
+            except Exception as exc:
+                answer = (False, f'{type(exc).__name__}: {exc}')
+        pickle.dump(answer, answers)
+        answers.flush()
+
+
+@dataclass
+class PendingSetpoint:
+    """A setpoint step whose verdict the worker is computing; the setpoint in force stays
+    until it is known."""
+    depth: float                    # m
+    law: type[ControlLaw]           # whose step_refusal
+    model: DivingPlaneModel         # the law's
+    step: float                     # m, from the newest estimate's depth at arrival
+    future: Future
+    parameter: bool                 # the depth_setpoint parameter (else the topic)
+
+
 class Level(IntEnum):
     """Severity of the controller's status (the values of diagnostic_msgs' levels)."""
     OK = 0
@@ -308,7 +467,10 @@ class ControllerSupervisor:
     the unstable mode) instead of the law's, until the margin is above
     `envelope.release_recoverable_margin`; then the running law commands again (the law is
     not called meanwhile). A depth setpoint the running law's `step_refusal(model, step_m)`
-    refuses is not taken (counted).
+    refuses is not taken (counted). With `refusals_off_path` (the real-time node) a verdict
+    that costs a simulation is computed by a worker thread (RefusalWorker) while the setpoint
+    in force stays, and applied at the first tick after it is known; otherwise (lockstep) at
+    once, as before.
     """
 
     def __init__(self, law: ControlLaw, fallback: ControlLaw, envelope: Envelope,
@@ -317,7 +479,8 @@ class ControllerSupervisor:
                  future_tolerance_ns: int, profile_name: str,
                  fresh_samples: int = FRESH_SAMPLES, lockstep: bool = False,
                  model: DivingPlaneModel | None = None,
-                 prediction_ns: int = PREDICTION_HORIZON_NS) -> None:
+                 prediction_ns: int = PREDICTION_HORIZON_NS,
+                 refusals_off_path: bool = False) -> None:
         self.law = law                        # what runs
         self.selected = law                   # what the user chose
         self.fallback = fallback
@@ -370,6 +533,17 @@ class ControllerSupervisor:
         self._prediction: tuple[int, np.ndarray, float, int] | None = None
         self._recovering_lines = RateLimit(TRANSITION_LOG_INTERVAL_NS)
         self._recovered_lines = RateLimit(TRANSITION_LOG_INTERVAL_NS)
+        # Setpoint steps a law must fly to judge (step_refusal): off the control path (the
+        # worker; the verdict is applied at the first tick after it is known; the real-time
+        # node), or at once (default; lockstep: the sample waits anyway, and a run must not
+        # depend on the wall time a verdict takes).
+        self.refusals_off_path = refusals_off_path
+        self.refusal_worker: RefusalWorker | None = None     # started at the first step
+        self.pending_setpoint: PendingSetpoint | None = None
+        self._requested: tuple[type[ControlLaw], DivingPlaneModel, float, Future] | None = None
+        # A deferred depth_setpoint parameter was refused: the depth (m) in force, which the
+        # node sets the parameter back to (take_parameter_revert).
+        self._parameter_revert: float | None = None
 
     # --- configuration --------------------------------------------------------------------
     def configure(self, fallback: ControlLaw, envelope: Envelope,
@@ -468,33 +642,148 @@ class ControllerSupervisor:
                       f'must be within -{STAMP_MAX_AGE:g} s and '
                       f'+{self.future_tolerance_ns * 1e-9:g} s (stamp it with the current time)')
         else:
-            refusal = self.step_refusal(depth)
-            if refusal is None:
-                self.depth_reference = depth
-                return _NOTHING
-            self.rejected['setpoint_step_refused'] += 1
-            return Decision(events=(self._rejection(
-                EventKind.SETPOINT_REJECTED, f'refused depth_setpoint {depth:g} m: {refusal}',
-                'setpoint_step_refused'),))
+            return self._propose(depth, parameter=False)
         self.rejected['setpoint_invalid'] += 1
         return Decision(events=(self._rejection(
             EventKind.SETPOINT_REJECTED, f'rejected depth_setpoint {depth!r}: {reason}',
             'setpoint_invalid'),))
 
-    def step_refusal(self, depth: float) -> str | None:
-        """Why the running law cannot take the depth setpoint `depth` (m) as a step, or None:
-        its class's `step_refusal(model, step_m)` (None without one), for the step from the
-        newest estimate's depth (before any, from the current setpoint). The current setpoint
-        again is no step."""
-        if depth == self.depth_reference:
+    def on_setpoint_parameter(self, depth: float) -> Decision:
+        """The depth_setpoint parameter became `depth` (m; checked already: the node's
+        parameter callback refused it if `setpoint_verdict` knew a refusal): taken now, or,
+        when its verdict is still being computed (real time), once known (`on_tick`). A
+        refusal then sets `take_parameter_revert` to the depth in force."""
+        return self._propose(depth, parameter=True)
+
+    def take_parameter_revert(self) -> float | None:
+        """The depth (m) to set the depth_setpoint parameter back to after a deferred
+        refusal of it, once; None otherwise."""
+        revert, self._parameter_revert = self._parameter_revert, None
+        return revert
+
+    def step_refusal(self, depth: float, law: ControlLaw | None = None) -> str | None:
+        """Why `law` (default: the running one) cannot take the depth setpoint `depth` (m) as
+        a step, or None: its class's `step_refusal(model, step_m)` (None without one), for the
+        step from the newest estimate's depth (before any, from the current setpoint). The
+        current setpoint again is no step. Computed here and now (up to 2 s of CPU); a
+        step_refusal that raises refuses the step, with its error."""
+        law = self.law if law is None else law
+        step = self._step(depth, law)
+        return None if step is None else _refusal_of(type(law), law.model, step)
+
+    def setpoint_verdict(self, depth: float,
+                         law: ControlLaw | None = None) -> tuple[bool, str | None]:
+        """(known, refusal) of `step_refusal(depth, law)` without waiting for it on the
+        control path: without `refusals_off_path` (lockstep) always known, computed now;
+        with it known when that costs no simulation (ControlLaw.known_step_refusal), else
+        (False, None) and the worker starts computing it (a later call for the same step, or
+        the pending setpoint, gets that computation)."""
+        law = self.law if law is None else law
+        step = self._step(depth, law)
+        if step is None:
+            return True, None
+        if not self.refusals_off_path:
+            return True, _refusal_of(type(law), law.model, step)
+        known = getattr(type(law), 'known_step_refusal', None)
+        if known is not None:
+            verdict = known(law.model, step)
+            if verdict[0]:
+                return verdict
+        self._request(type(law), law.model, step)
+        return False, None
+
+    def _step(self, depth: float, law: ControlLaw) -> float | None:
+        """The step (m) `law` is asked to take for `depth`, None when it is none or the law
+        has no step_refusal."""
+        if depth == self.depth_reference or getattr(type(law), 'step_refusal', None) is None:
             return None
-        hook = getattr(type(self.law), 'step_refusal', None)
-        if hook is None:
-            return None
-        start = self.depth_reference if self.state is None else float(self.state[0])
-        return hook(self.law.model, depth - start)
+        return depth - (self.depth_reference if self.state is None else float(self.state[0]))
+
+    def _request(self, law: type[ControlLaw], model: DivingPlaneModel,
+                 step: float) -> Future:
+        """The worker's future of law.step_refusal(model, step): the last one requested when
+        it is for the same and not cancelled, else a new one."""
+        last = self._requested
+        if last is not None and last[:3] == (law, model, step) and not last[3].cancelled():
+            return last[3]
+        if self.refusal_worker is None:
+            self.refusal_worker = RefusalWorker()
+        future = self.refusal_worker.submit(_refusal_of, law, model, step)
+        self._requested = (law, model, step, future)
+        remember = getattr(law, 'remember_step_refusal', None)
+        if remember is not None:
+
+            def cache_here(done: Future) -> None:     # computed in the worker's child
+                if not done.cancelled() and done.exception() is None:
+                    remember(model, step, done.result())
+            future.add_done_callback(cache_here)
+        return future
+
+    def _propose(self, depth: float, parameter: bool) -> Decision:
+        """A valid setpoint `depth` (m) asks for a step: taken or refused when its verdict
+        is known, else pending (the setpoint in force stays; a newer setpoint replaces it)."""
+        known, refusal = self.setpoint_verdict(depth)
+        if known:
+            self._drop_pending()
+            return self._decide(depth, refusal, parameter)
+        law = self.law
+        step = self._step(depth, law)
+        future = self._request(type(law), law.model, step)
+        if self.pending_setpoint is None or self.pending_setpoint.future is not future:
+            self._drop_pending()
+            self.counts['setpoint_verdicts_deferred'] += 1
+        self.pending_setpoint = PendingSetpoint(depth, type(law), law.model, step, future,
+                                                parameter)
+        return _NOTHING
+
+    def _drop_pending(self) -> None:
+        pending, self.pending_setpoint = self.pending_setpoint, None
+        if pending is not None:
+            pending.future.cancel()           # no effect once the worker has started it
+
+    def _decide(self, depth: float, refusal: str | None, parameter: bool) -> Decision:
+        """Take the setpoint `depth`, or refuse it (counted) with the law's reason."""
+        if refusal is None:
+            self.depth_reference = depth
+            return _NOTHING
+        self.rejected['setpoint_step_refused'] += 1
+        what = f'depth_setpoint {depth:g} m'
+        if parameter:
+            self._parameter_revert = self.depth_reference
+            what = (f'the depth_setpoint parameter {depth:g} m (set back to '
+                    f'{self.depth_reference:g} m)')
+        return Decision(events=(self._rejection(
+            EventKind.SETPOINT_REJECTED, f'refused {what}: {refusal}',
+            'setpoint_step_refused'),))
+
+    def _settle_pending(self) -> tuple[Event, ...]:
+        """The pending setpoint once its verdict is known: taken or refused (by the running
+        law: asked again when another law runs now); dropped when the reference is generated
+        here now (a topic setpoint would be ignored then)."""
+        pending = self.pending_setpoint
+        if pending is None or not pending.future.done():
+            return ()
+        self.pending_setpoint = None
+        if not pending.parameter and self.reference_spec.kind != 'setpoint':
+            return ()
+        if (pending.law, pending.model) != (type(self.law), self.law.model):
+            return self._propose(pending.depth, pending.parameter).events
+        try:
+            refusal = pending.future.result()
+        except Exception as exc:              # _refusal_of catches what the law raises
+            refusal = f'its step refusal could not be computed ({type(exc).__name__}: {exc})'
+        return self._decide(pending.depth, refusal, pending.parameter).events
 
     def on_tick(self, now_ns: int) -> Decision:
+        """The control tick (`_tick`), after applying a setpoint verdict the worker has
+        computed since the last tick (its events come first)."""
+        settled = self._settle_pending()
+        decision = self._tick(now_ns)
+        if settled:
+            return dataclasses.replace(decision, events=(*settled, *decision.events))
+        return decision
+
+    def _tick(self, now_ns: int) -> Decision:
         """The control tick at `now_ns`: neutral when the latest estimate is not fresh (or, in
         timer mode, never came) and until the stale spell ends, stamped with the newest
         estimate's stamp (real time; in lockstep a stale tick sends nothing and the sim's
@@ -804,6 +1093,16 @@ class ControllerSupervisor:
         if self.region.infinite:
             return 'inf'
         return _margin_text(margin)
+
+
+def _refusal_of(law: type[ControlLaw], model: DivingPlaneModel, step: float) -> str | None:
+    """law.step_refusal(model, step); a step_refusal that raises refuses the step, with its
+    error (the law cannot say that it survives it)."""
+    try:
+        return law.step_refusal(model, step)
+    except Exception as exc:
+        return (f'{law.name}: its step_refusal failed for a {abs(step):g} m step '
+                f'({type(exc).__name__}: {exc})')
 
 
 def _margin_text(margin: float | None) -> str:

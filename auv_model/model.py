@@ -16,6 +16,8 @@ from auv_model.actuator import IDEAL_ACTUATOR, ActuatorSpec
 from auv_model.profiles import VehicleProfile
 
 STATE_NAMES = ('depth', 'pitch', 'heave_velocity', 'pitch_rate')
+# A float, or an array of one value per run of a batch (auv_tools.batch_loop).
+Batchable = float | np.ndarray
 
 
 @dataclass(frozen=True)
@@ -58,11 +60,18 @@ class DivingPlaneModel:
             actuator=p.actuator,
         )
 
-    def derivatives(self, z: float, theta: float, w: float, q: float,
-                    d: float) -> tuple[float, float, float, float]:
-        """Right-hand side of thesis eq. 3.2 on plain floats (the simulator's hot path)."""
+    def derivatives(self, z: Batchable, theta: Batchable, w: Batchable, q: Batchable,
+                    d: Batchable) -> tuple[Batchable, Batchable, Batchable, Batchable]:
+        """Right-hand side of thesis eq. 3.2 on plain floats (the simulator's hot path) or,
+        elementwise, on arrays of a batch of runs (auv_tools.batch_loop; the coefficients may
+        then be arrays too, one per run). One formula for both: numpy's float64 cos and sin
+        give math's values bit for bit on this suite's machines (tests/test_batch_loop.py)."""
         del z  # the dynamics do not depend on depth
-        return (w * math.cos(theta) - self.u * math.sin(theta),
+        if isinstance(theta, np.ndarray):
+            cos, sin = np.cos(theta), np.sin(theta)
+        else:
+            cos, sin = math.cos(theta), math.sin(theta)
+        return (w * cos - self.u * sin,
                 q,
                 self.A31 * w + self.A32 * q + self.B31 * d,
                 self.A41 * w + self.A42 * q + self.B41 * d)

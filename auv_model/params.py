@@ -137,6 +137,25 @@ def declared_parameters(groups: ParamGroups) -> dict[str, ParamSpec]:
     return {prefix + spec.name: spec for prefix, specs in groups for spec in specs}
 
 
+def declared_values(groups: ParamGroups,
+                    values: Mapping[str, object] | None = None) -> dict[str, ParamValue]:
+    """Every parameter a node declares (by full name): its default, or the value in `values`
+    (arrays copied); not validated (the node's ParameterSet or core_loop's NodeParameters
+    validates first)."""
+    given = dict(values or {})
+    complete: dict[str, ParamValue] = {}
+    for name, spec in declared_parameters(groups).items():
+        value = given.get(name, spec.default)
+        complete[name] = list(value) if isinstance(value, (list, tuple)) else value
+    return complete
+
+
+def group_values(values: Mapping[str, ParamValue], prefix: str) -> dict[str, ParamValue]:
+    """{short name: value} of the values under `prefix` (ParameterSet.values)."""
+    return {name[len(prefix):]: value for name, value in values.items()
+            if name.startswith(prefix)}
+
+
 def describe_values(values: Mapping[str, object]) -> str:
     """'name = value, ...' of a parameter dict, each value as given (cut like a refusal's)."""
     return ', '.join(f'{name} = {_show(value)}' for name, value in values.items())

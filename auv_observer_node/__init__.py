@@ -2,16 +2,14 @@
 
 ROS-free core (layer 1): `observers/` (one module per observer and the registry), `runner`
 (sample scheduling and input handling, shared with `auv_bag reestimate`), `parameters` (every
-parameter, declared once). ROS shell (layer 3): `node`. May import `auv_model` and, in `node`
-only, rclpy and `auv_ros`; never another node package, `auv_tools`, `auv_bag` or benchmarks."""
+parameter, declared once), `setup` (the observer and its runner from parameter values, for the
+node and for loops without it). ROS shell (layer 3): `node`. May import `auv_model` and, in
+`node` only, rclpy and `auv_ros`; never another node package, `auv_tools`, `auv_bag` or
+benchmarks."""
 
-import os as _os
+from auv_ros.entry import limit_blas_threads as _limit_blas_threads
 
-# One BLAS thread per node: the nodes do small matrix work at 100 Hz, and OpenBLAS worker
-# threads cost more CPU than they save (measured: the observer's depth callback p99 117 ms
-# with them, 4.7 ms without; benchmarks/README.md). Set before numpy is first imported by
-# the node module; a value the user exported wins.
-_os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+_limit_blas_threads()          # before numpy is first imported (auv_ros.entry says why)
 
 
 def main() -> int:

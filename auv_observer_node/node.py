@@ -36,15 +36,12 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
-from auv_model.model import DivingPlaneModel
-from auv_model.plausibility import future_tolerance_ns, plausible_range
-from auv_model.profiles import ProfileError, load_profile
 from auv_observer_node.observers import (NO_OBSERVER, OBSERVERS, ObserverConfigError,
-                                         StateObserver, make_observer)
+                                         StateObserver)
 from auv_observer_node.parameters import PARAMETER_GROUPS
-from auv_observer_node.runner import (APPLIED, NOTICES, EstimatorRunner, InputOutcome,
-                                      check_fin_input, initial_estimate,
+from auv_observer_node.runner import (APPLIED, NOTICES, InputOutcome, initial_estimate,
                                       observer_none_refusal)
+from auv_observer_node.setup import build_observer, observer_from_parameters
 from auv_ros.log_throttle import KeyedThrottle
 from auv_ros.messages import (OUTPUT_EVENTS, REALTIME_MAX_INPUT_AGE, STATUS_WHAT, SUITE_QOS,
                               diagnostic_array, fill_odometry, fill_odometry_covariance,
@@ -64,36 +61,25 @@ class ObserverNode(Node):
         self.parameters = ParameterSet(self)
         self.parameters.declare_groups(PARAMETER_GROUPS)
         apply_process_parameters(self, self.parameters)
-        p = self.parameters.value
-        try:
-            profile = load_profile(p('vehicle_profile'))
-        except ProfileError as exc:
-            raise ConfigurationError(str(exc)) from exc
-        self.model = DivingPlaneModel.from_profile(profile)
-        self.profile_name = profile.name         # the hardware_id of its /diagnostics status
-        self.callback_errors: Counter[str] = Counter()   # run_node counts callback exceptions
-        self._log_throttle = KeyedThrottle(_LOG_THROTTLE)   # one warning per counter key
-        self.period = 1.0 / p('publish_rate')
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
-        trigger = p('trigger')
-        if trigger not in ('input', 'timer'):
-            raise ConfigurationError(f'trigger {trigger!r}: valid are input, timer')
-        self.event_driven = self.lockstep or trigger == 'input'
-        self.observer_name = p('observer')
         try:
-            for name in OBSERVERS:            # every observer's parameters must be usable
-                self._build(name, {})
-            observer = self._build(self.observer_name, {})
-            start = initial_estimate(p('initialize_from_measurement'), p('initial_estimate'))
-            # Read-only: it says whether the vehicle has a fin position sensor, and it decides
-            # what completes a sample; switched at run time, the pending samples (stored
-            # under the other rule) and the lockstep wait would change under the estimate.
-            self.fin_input = check_fin_input(p('fin_input'))
-        except ObserverConfigError as exc:
+            # The model, every observer checked, the selected one, its runner (fin_input is
+            # read-only: auv_observer_node.setup says why).
+            setup = observer_from_parameters(self.parameters.values(''),
+                                             lockstep=self.lockstep, check_all=True)
+        except ValueError as exc:        # ObserverConfigError, ProfileError
             raise ConfigurationError(str(exc)) from exc
-        self.runner = EstimatorRunner(observer, plausible_range(profile), start,
-                                      future_tolerance_ns(self.lockstep, self.period),
-                                      self.fin_input)
+        self.model = setup.model
+        self.profile_name = setup.profile.name   # the hardware_id of its /diagnostics status
+        self.callback_errors: Counter[str] = Counter()   # run_node counts callback exceptions
+        self.rejected_requests: Counter[str] = Counter()  # and the requests it refuses
+        self._log_throttle = KeyedThrottle(_LOG_THROTTLE)   # one warning per counter key
+        self.period = setup.period
+        self.event_driven = setup.event_driven
+        self.observer_name = setup.observer_name
+        observer = setup.observer
+        self.fin_input = setup.fin_input
+        self.runner = setup.runner
         self.rejected = self.runner.counters
         self.max_input_age_ns = round(REALTIME_MAX_INPUT_AGE * 1e9)
         self._candidate: tuple[str, StateObserver | None] | None = None
@@ -122,11 +108,9 @@ class ObserverNode(Node):
     # --- configuration --------------------------------------------------------------------
     def _build(self, name: str, overrides: dict) -> StateObserver | None:
         """The observer `name` with its parameters (current values plus `overrides`)."""
-        if name == NO_OBSERVER:
-            return None
         values = self.parameters.values(f'{name}.')
         values.update(overrides)
-        return make_observer(name, self.model, self.period, values)
+        return build_observer(name, self.model, self.period, values)
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         proposed = {p.name: p.value for p in parameters}
@@ -283,13 +267,15 @@ class ObserverNode(Node):
             {'observer': self.observer_name, 'fin_input': self.fin_input,
              'rejected_inputs': self.runner.rejections(),
              'estimate_events': self.runner.events(),
+             'rejected_requests': dict(self.rejected_requests),
              'callback_errors': dict(self.callback_errors)},
             self.get_clock().now().to_msg(), self.profile_name))
 
     def report(self) -> None:
         self.get_logger().info(f'observer {self.observer_name} stopped; rejected inputs '
                                f'{self.runner.rejections()}, estimate events '
-                               f'{self.runner.events()}, callback errors '
+                               f'{self.runner.events()}, rejected requests '
+                               f'{dict(self.rejected_requests)}, callback errors '
                                f'{dict(self.callback_errors)}')
 
 

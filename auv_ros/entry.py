@@ -1,15 +1,33 @@
 """The console scripts' first step: import the heavy module (rclpy, numpy, scipy, casadi: 1-4 s
 on this machine) and call its `main`, so that a Ctrl-C or SIGTERM while it imports ends the
-process quietly instead of with a KeyboardInterrupt traceback. Imports nothing heavy itself."""
+process quietly instead of with a KeyboardInterrupt traceback; and the one setting every process
+of the suite makes before numpy is first imported (`limit_blas_threads`). Imports nothing heavy
+itself (standard library only: tests/test_layers.py holds it to the core's rules)."""
 
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import sys
 
 INTERRUPTED_WHILE_STARTING = 0      # the exit code: a stop asked for, as a node's Ctrl-C is
 INTERRUPTED = 130                   # a Ctrl-C the program did not handle itself (128 + SIGINT)
+# The BLAS thread pools limit_blas_threads sets to one thread (numpy's wheels bundle OpenBLAS).
+BLAS_THREADS: dict[str, str] = {'OPENBLAS_NUM_THREADS': '1'}
+
+
+def limit_blas_threads() -> None:
+    """One BLAS thread per process (BLAS_THREADS; a value the user exported wins). The suite's
+    matrices are at most 10 x 10, done at 100 Hz, and OpenBLAS worker threads cost more CPU
+    than they save, most of all on a loaded machine (measured: the observer's depth callback
+    p99 117 ms with them, 4.7 ms without; the kalman observer's Van Loan expm 4.3 ms a call
+    with them beside other work, 0.2 ms without; benchmarks/README.md). OpenBLAS reads the
+    variable once, when numpy is first imported: the packages auv_sim_node,
+    auv_observer_node, auv_controller_node, auv_tools and auv_bag call this first thing in
+    their __init__, before any of their modules imports numpy."""
+    for name, value in BLAS_THREADS.items():
+        os.environ.setdefault(name, value)
 
 
 def _stop_while_importing(signum: int, frame: object) -> None:

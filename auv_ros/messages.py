@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
@@ -81,6 +82,29 @@ def input_events(node, topic: str, qos: QoSProfile = SUITE_QOS) -> SubscriptionE
             f'{event.last_policy_kind.name})', throttle_duration_sec=5.0)
     return SubscriptionEventCallbacks(incompatible_qos=incompatible,
                                       use_default_callbacks=False)
+
+
+# The type ids of rcl_interfaces/ParameterValue that rclpy decodes (rclpy.parameter.Parameter.Type,
+# NOT_SET to STRING_ARRAY). rclpy's parameter service decodes a set-parameters request before a
+# node sees it, and raises ValueError ('10 is not a valid Parameter.Type') on any other id: the
+# one ValueError each node counted in `callback_errors` during the DDS fuzz (its type_id case).
+PARAMETER_TYPE_IDS = frozenset(int(t.value) for t in Parameter.Type)
+_SHOWN_NAME = 80                      # characters of a refused parameter's name in a reason
+
+
+def parameter_type_refusal(parameters: Sequence) -> str | None:
+    """Why a set-parameters request (its rcl_interfaces/Parameter messages) cannot be decoded:
+    the first parameter whose value has a type id rclpy does not know (PARAMETER_TYPE_IDS), or
+    None. For the service wrapper to refuse such a request before rclpy raises on it."""
+    for parameter in parameters:
+        type_id = int(parameter.value.type)
+        if type_id not in PARAMETER_TYPE_IDS:
+            name = parameter.name if len(parameter.name) <= _SHOWN_NAME else \
+                f'{parameter.name[:_SHOWN_NAME]}... ({len(parameter.name)} characters)'
+            return (f'parameter {name!r} has type id {type_id}, which is no '
+                    f'rcl_interfaces/ParameterType (valid: {min(PARAMETER_TYPE_IDS)} to '
+                    f'{max(PARAMETER_TYPE_IDS)})')
+    return None
 
 
 def stamp_to_ns(stamp: TimeMsg) -> int:

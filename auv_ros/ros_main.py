@@ -62,6 +62,7 @@ from rclpy.validate_node_name import validate_node_name
 
 from auv_model.config_paths import find_config
 from auv_ros.log_throttle import KeyedThrottle
+from auv_ros.messages import parameter_type_refusal
 from auv_ros.ros_params import (ConfigurationError, expect_command_line, params_file_arguments,
                                 read_params_files, ros_flag_values)
 
@@ -245,14 +246,26 @@ def init_with_stop_flag(args: list[str]) -> list[int]:
 class CallbackGuard:
     """Count and log the exceptions callbacks raise (module docstring): into the node's
     `callback_errors` Counter when it has one, else into the guard's own; one log line per
-    exception type at most every `throttle` s of `clock`."""
+    exception type at most every `throttle` s of `clock`. Requests refused before their
+    callback runs (`reject`: bad input, not a callback error) go into the node's
+    `rejected_requests` Counter when it has one, else into the guard's own `rejected`."""
 
     def __init__(self, node: Node, throttle: float = CALLBACK_LOG_THROTTLE,
                  clock: Callable[[], float] = time.monotonic) -> None:
         counter = getattr(node, 'callback_errors', None)
         self.counts: Counter[str] = counter if isinstance(counter, Counter) else Counter()
+        rejected = getattr(node, 'rejected_requests', None)
+        self.rejected: Counter[str] = rejected if isinstance(rejected, Counter) else Counter()
         self._logger = node.get_logger()
         self._throttle = KeyedThrottle(throttle, clock)
+
+    def reject(self, key: str, reason: str) -> None:
+        """A request refused for `reason` before its callback ran: counted under `key`, one
+        warning per key at most every `throttle` s, with the counts so far."""
+        self.rejected[key] += 1
+        if self._throttle.due(('rejected', key)):
+            self._logger.warn(one_line(f'refused a request: {reason}; refused so far '
+                                       f'{dict(self.rejected)}'))
 
     def __call__(self, exc: Exception) -> None:
         kind = type(exc).__name__
@@ -263,28 +276,39 @@ class CallbackGuard:
 
 
 def answer_every_request(node: Node, guard: CallbackGuard) -> None:
-    """Make each of the node's services answer a request its callback raises on (rclpy's
-    parameter service raises ValueError on a parameter type id it does not know, and the
-    client would wait for an answer that never comes): the exception is counted and logged
-    by `guard`, and a set-parameters request is refused with the reason."""
+    """Make each of the node's services answer every request: a set-parameters request with
+    a parameter type id rclpy does not know (its parameter service would raise ValueError on
+    it before the node sees it: auv_ros.messages.parameter_type_refusal) is refused with the
+    reason and counted as a rejected request ('parameter_type_unknown', `guard.reject`); a
+    request its callback raises on is refused with the exception, counted and logged by
+    `guard` as a callback error. The client never waits for an answer that never comes."""
     for service in node.services:
         service.callback = _answering(service.callback, guard)
 
 
 def _answering(callback: Callable, guard: CallbackGuard) -> Callable:
     def answer(request, response):
+        refusal = parameter_type_refusal(getattr(request, 'parameters', ()))
+        if refusal is not None:               # bad input: rejected, not raised
+            guard.reject('parameter_type_unknown', refusal)
+            return _refused(request, response, f'request refused: {refusal}')
         try:
             return callback(request, response)
         except Exception as exc:            # answered as a refusal, never left hanging
             guard(exc)
-            reason = one_line(f'request refused: {type(exc).__name__}: {exc}')
-            if hasattr(response, 'results'):          # SetParameters
-                response.results = [SetParametersResult(successful=False, reason=reason)
-                                    for _ in getattr(request, 'parameters', ())]
-            elif hasattr(response, 'result'):         # SetParametersAtomically
-                response.result = SetParametersResult(successful=False, reason=reason)
-            return response
+            return _refused(request, response, f'request refused: {type(exc).__name__}: {exc}')
     return answer
+
+
+def _refused(request, response, reason: str):
+    """`response` refusing every parameter of a set-parameters `request` for `reason`."""
+    reason = one_line(reason)
+    if hasattr(response, 'results'):          # SetParameters
+        response.results = [SetParametersResult(successful=False, reason=reason)
+                            for _ in getattr(request, 'parameters', ())]
+    elif hasattr(response, 'result'):         # SetParametersAtomically
+        response.result = SetParametersResult(successful=False, reason=reason)
+    return response
 
 
 def spin_guarded(node: Node, stop: list[int], guard: CallbackGuard | None = None) -> None:

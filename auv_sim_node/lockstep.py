@@ -4,7 +4,7 @@ schedule, the stamp checks of the commands and the real-time command bookkeeping
 
 Lockstep: sample k is published and the plant advances one period only when the command stamped
 t_k has arrived. At t = 0 the sim waits without a time-out until the loop closes and its
-audience is ready (`lockstep_min_subscribers` ground_truth subscribers, then
+audience is ready (nothing holds it, `lockstep_min_subscribers` ground_truth subscribers, then
 `lockstep_start_delay` wall seconds); later, after `lockstep_timeout` wall seconds without the
 answer it holds the last command, counts a miss and advances. An unanswered sample is sent again
 every REPUBLISH_AFTER s (late joiners). Wall times are seconds of a monotonic clock, passed in.
@@ -157,19 +157,27 @@ class WatchdogDecision:
 _NOTHING = WatchdogDecision(Action.NOTHING)
 
 
+def never_held() -> bool:
+    """The default `held` of LockstepScheduler: nothing holds t = 0."""
+    return False
+
+
 class LockstepScheduler(SampleSchedule):
     """The lockstep protocol (module docstring); `subscriber_count` gives the number of
-    ground_truth subscribers, asked at t = 0 only."""
+    ground_truth subscribers and `held` whether something holds the run at t = 0 (the sim:
+    a subscriber of lockstep_hold), both asked at t = 0 only, `held` first."""
 
     def __init__(self, period_ns: int, end_step: int | None, timeout: float,
                  start_delay: float, min_subscribers: int,
                  subscriber_count: Callable[[], int],
-                 republish_after: float = REPUBLISH_AFTER) -> None:
+                 republish_after: float = REPUBLISH_AFTER, *,
+                 held: Callable[[], bool] = never_held) -> None:
         super().__init__(period_ns, end_step)
         self.timeout = timeout                  # s wall, may change at run time
         self.start_delay = start_delay
         self.min_subscribers = min_subscribers
         self.subscriber_count = subscriber_count
+        self.held = held
         self.republish_after = republish_after
         self.sample_stamp_ns: int | None = None     # the stamp of the sample awaiting an answer
         self.waiting_since = 0.0
@@ -187,9 +195,9 @@ class LockstepScheduler(SampleSchedule):
         self.last_sent = now
 
     def audience_ready(self, now: float) -> bool:
-        """At t = 0: at least min_subscribers ground_truth subscribers, and start_delay has
-        passed since the first call that saw them (the loop first closed)."""
-        if self.subscriber_count() < self.min_subscribers:
+        """At t = 0: not held, at least min_subscribers ground_truth subscribers, and
+        start_delay has passed since the first call that saw both (the loop first closed)."""
+        if self.held() or self.subscriber_count() < self.min_subscribers:
             return False
         if self.loop_closed_at is None:
             self.loop_closed_at = now

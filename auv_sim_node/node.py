@@ -43,18 +43,13 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Empty
 
 from auv_model.command import check_command
-from auv_model.model import DivingPlaneModel
-from auv_model.plausibility import future_tolerance_ns, plausible_range
-from auv_model.profiles import (ProfileError, VehicleProfile, load_profile,
-                                perturbation_factors)
-from auv_sim_node.lockstep import (OVERRUN_PERIODS, Action, Answer, CommandStamps,
-                                   CommandTiming, LockstepScheduler, RealTimeSchedule,
-                                   end_step_for)
+from auv_sim_node.lockstep import (Action, Answer, CommandTiming, LockstepScheduler,
+                                   RealTimeSchedule)
 from auv_sim_node.parameters import (ACTUATOR_TUNABLES, PARAMETER_GROUPS, PLANT_TUNABLES,
                                      actuator_refusal, actuator_summary)
-from auv_sim_node.plant import PlantConfig, PlantSimulator, actuator_fields
-from auv_sim_node.watchdog import (CommandSource, CommandWatchdog, command_source_refusal,
-                                   commanders_problem, fully_qualified, timeout_action_refusal)
+from auv_sim_node.setup import SimSetup, sim_from_parameters
+from auv_sim_node.watchdog import (CommandSource, commanders_problem, fully_qualified,
+                                   timeout_action_refusal)
 from auv_ros.log_throttle import KeyedThrottle
 from auv_ros.messages import (OUTPUT_EVENTS, STATUS_WHAT, SUITE_QOS, depth_message,
                               depth_pose_message, diagnostic_array, fill_depth, fill_depth_pose,
@@ -81,28 +76,28 @@ class SimNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('auv_sim', **kwargs)
         try:
-            profile = self._configure()
+            setup = self._configure()
         except ConfigurationError:
             self.destroy_node()     # in-process: no half-made node left answering services
             raise
         p = self.parameters.value
+        vehicle = setup.vehicle
+        profile = vehicle.profile
         self.profile_name = profile.name
-        self.period_ns = round(1e9 / p('sensor_rate'))
-        self.period = self.period_ns * 1e-9
-        end_step = end_step_for(p('end_time'), self.period_ns)
-        self.lockstep = p('lockstep')
+        self.factors, self.actuator_mode = vehicle.factors, vehicle.actuator_mode
+        self.model, self.bounds, self.plant = vehicle.model, vehicle.bounds, vehicle.plant
+        self.period_ns, self.period = setup.period_ns, setup.period
+        self.lockstep = setup.lockstep
         self.command = 0.0                 # last valid command, held (zero-order hold)
         self.rejected: Counter[str] = Counter()
         self.saturated = 0
         self.callback_errors: Counter[str] = Counter()   # run_node counts callback exceptions
+        self.rejected_requests: Counter[str] = Counter()  # and the requests it refuses
         # Real time: command latency (receipt - stamp) and periods without a new command.
         self.command_timing = CommandTiming()
-        self.command_stamps = CommandStamps(future_tolerance_ns(self.lockstep, self.period),
-                                            ordered=not self.lockstep)
+        self.command_stamps = setup.command_stamps
         # The watchdog is real time only (lockstep waits for each command, lockstep_timeout).
-        self.watchdog = CommandWatchdog(0.0 if self.lockstep else p('command_timeout'),
-                                        p('command_timeout_action'),
-                                        round(OVERRUN_PERIODS * self.period_ns))
+        self.watchdog = setup.watchdog
         source = p('command_source')
         self.source = CommandSource(fully_qualified(source, self.get_namespace())
                                     if source else '')
@@ -126,11 +121,8 @@ class SimNode(Node):
         self._depth_pose_msg = depth_pose_message()
         self._truth_msg, self._fin_msg = odometry_message(), stern_plane_template()
         self._clock_msg = ClockMsg()
-        self.schedule: RealTimeSchedule | LockstepScheduler = (
-            LockstepScheduler(self.period_ns, end_step, p('lockstep_timeout'),
-                              p('lockstep_start_delay'), p('lockstep_min_subscribers'),
-                              self._ready_audience)
-            if self.lockstep else RealTimeSchedule(self.period_ns, end_step))
+        # Lockstep: at t = 0 it asks _held (hold_pub) and _ground_truth_subscribers (truth_pub).
+        self.schedule: RealTimeSchedule | LockstepScheduler = setup.schedule
         command_qos = input_qos(self.lockstep)
         self.command_sub = self.create_subscription(
             JointState, 'stern_plane_cmd', self._on_command, command_qos,
@@ -157,7 +149,7 @@ class SimNode(Node):
             self.clock_pub = self.create_publisher(ClockMsg, '/clock', SUITE_QOS,
                                                    event_callbacks=OUTPUT_EVENTS)
             # Never published on: its subscribers (`auv_bag record --hold-lockstep`) hold t = 0
-            # until they unsubscribe (_ready_audience).
+            # until they unsubscribe (_held).
             self.hold_pub = self.create_publisher(Empty, LOCKSTEP_HOLD_TOPIC, LOCKSTEP_HOLD_QOS)
             self._publish_sample()
             self.create_timer(_WATCHDOG_PERIOD, self._lockstep_watchdog,
@@ -165,39 +157,20 @@ class SimNode(Node):
         else:
             self.create_timer(self.period, self._realtime_tick)
 
-    def _configure(self) -> VehicleProfile:
-        """Declare the parameters, build the vehicle and the plant; ConfigurationError with
-        the reason for a parameter or profile the sim cannot run with. Returns the profile."""
+    def _configure(self) -> SimSetup:
+        """Declare the parameters and build the sim's core objects from their values
+        (auv_sim_node.setup: the vehicle, the plant, the schedule, the command checks);
+        ConfigurationError with the reason for a parameter or profile the sim cannot run
+        with."""
         self.parameters = ParameterSet(self)
         self.parameters.declare_groups(PARAMETER_GROUPS)
         apply_process_parameters(self, self.parameters)
-        p = self.parameters.value
-        for refusal in (timeout_action_refusal(p('command_timeout_action')),
-                        command_source_refusal(p('command_source'))):
-            if refusal is not None:
-                raise ConfigurationError(refusal)
         try:
-            nominal = load_profile(p('vehicle_profile'))
-            self.factors = perturbation_factors(self.parameters.values('parameter_scale.'),
-                                                p('parameter_uncertainty_percent'), p('seed'))
-            profile = nominal.scaled(self.factors)
-            # The fin: the explicit parameters, or (actuator: profile) the profile's section.
-            self.actuator_mode = p('actuator')
-            refusal = actuator_refusal(self.actuator_mode, nominal.name, nominal.actuator,
-                                       {name: p(name) for name in ACTUATOR_TUNABLES})
-            if refusal is not None:
-                raise ConfigurationError(refusal)
-            tunables = {name: p(name) for name in PLANT_TUNABLES}
-            if self.actuator_mode == 'profile':
-                tunables.update(actuator_fields(nominal.actuator))
-            self.model = DivingPlaneModel.from_profile(profile)
-            self.bounds = plausible_range(profile)
-            self.plant = PlantSimulator(self.model, p('initial_state'), PlantConfig(
-                integration_step=p('integration_step'), seed=p('seed'), **tunables),
-                self.bounds)
-        except (ProfileError, ValueError) as exc:
+            return sim_from_parameters(self.parameters.values(''),
+                                       subscriber_count=self._ground_truth_subscribers,
+                                       held=self._held)
+        except ValueError as exc:          # a ProfileError is one
             raise ConfigurationError(str(exc)) from exc
-        return profile
 
     # --- time -------------------------------------------------------------------------
     def sample_time_ns(self) -> int:
@@ -248,16 +221,18 @@ class SimNode(Node):
         self.schedule.advance()
         self._publish_sample()
 
-    def _ready_audience(self) -> int:
-        """The ground_truth subscribers the lockstep start counts (lockstep_min_subscribers),
-        or -1 (never enough) while a subscriber of lockstep_hold holds t = 0. A holder
-        subscribes to lockstep_hold before it subscribes to ground_truth, and DDS announces a
-        participant's subscriptions in order, so its ground_truth subscription is never
-        counted before its hold: it lets go (unsubscribes) once it has received the t = 0
-        sample on every topic it waits for, which no matched count can say."""
-        if self.hold_pub.get_subscription_count():
-            return -1
+    def _ground_truth_subscribers(self) -> int:
+        """The ground_truth subscribers the lockstep start counts (lockstep_min_subscribers)."""
         return self.truth_pub.get_subscription_count()
+
+    def _held(self) -> bool:
+        """A subscriber of lockstep_hold holds t = 0 (the scheduler asks this before it counts
+        the ground_truth subscribers). A holder subscribes to lockstep_hold before it
+        subscribes to ground_truth, and DDS announces a participant's subscriptions in order,
+        so its ground_truth subscription is never counted before its hold: it lets go
+        (unsubscribes) once it has received the t = 0 sample on every topic it waits for,
+        which no matched count can say."""
+        return self.hold_pub.get_subscription_count() > 0
 
     def _lockstep_watchdog(self) -> None:
         schedule = self.schedule
@@ -463,6 +438,7 @@ class SimNode(Node):
              'command_publishers': self.command_publishers,
              'command_source': self.source.node or 'any',
              'callback_errors': dict(self.callback_errors),
+             'rejected_requests': dict(self.rejected_requests),
              'vehicle_factors': {k: round(v, 4) for k, v in self.factors.items()}},
             ns_to_stamp(self.sample_time_ns()) if self.lockstep
             else self.get_clock().now().to_msg(), self.profile_name))
@@ -483,8 +459,8 @@ class SimNode(Node):
         self.get_logger().info(
             f'stopped at t = {self.sample_time_ns() * 1e-9:.3f} s after {self.schedule.step} '
             f'steps; lockstep misses {self.schedule.misses}, {realtime}rejected commands '
-            f'{dict(self.rejected)}, saturated {self.saturated}, callback errors '
-            f'{dict(self.callback_errors)}'
+            f'{dict(self.rejected)}, saturated {self.saturated}, rejected requests '
+            f'{dict(self.rejected_requests)}, callback errors {dict(self.callback_errors)}'
             + (f'; vehicle lost: {self.plant.lost}' if self.plant.lost else ''))
 
 

@@ -5,10 +5,10 @@ them. ROS-free."""
 from __future__ import annotations
 
 from auv_model.actuator import ActuatorSpec
-from auv_model.params import ParamSpec, defaults
+from auv_model.params import ParamSpec
 from auv_model.process import PROCESS_PARAMETERS
 from auv_model.profiles import HYDRODYNAMIC_COEFFICIENTS
-from auv_observer_node.observers.kalman import KalmanObserver
+from auv_model.sensors import NOISE_PARAMETERS, SENSOR_NOISE
 from auv_sim_node.plant import PlantConfig, actuator_fields
 from auv_sim_node.watchdog import WATCHDOG_ACTIONS
 
@@ -19,14 +19,10 @@ PLANT_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'fin_rate_limit',
 # The plant tunables that make up the fin, and where `actuator` takes them from.
 ACTUATOR_TUNABLES = ('stern_plane_limit', 'fin_time_constant', 'fin_rate_limit')
 ACTUATOR_MODES = ('ideal', 'profile')
-# The sensor noise the sim adds by default (issue 10, section 1): the `kalman` observer's
-# defaults, the levels docs/observers.md ("Sensor noise levels") justifies for a pressure depth
-# sensor and an AHRS of the REMUS class. One place for the numbers: the filter that assumes
-# them and the sim that adds them cannot drift apart.
-NOISE_PARAMETERS = ('depth_noise_std', 'pitch_noise_std', 'pitch_rate_noise_std')
-SENSOR_NOISE: dict[str, float] = {
-    name: float(value) for name, value in defaults(KalmanObserver.parameters).items()
-    if name in NOISE_PARAMETERS}
+# The sensor noise the sim adds by default (issue 10, section 1): the sensors' of
+# auv_model.sensors (NOISE_PARAMETERS, SENSOR_NOISE), the levels docs/observers.md ("Sensor
+# noise levels") justifies for a pressure depth sensor and an AHRS of the REMUS class, which
+# the `kalman` observer's defaults assume too.
 DEFAULT_ACTUATOR = 'profile'            # the vehicle's real fin (issue 10, section 1)
 # The thesis's conditions, one parameter set away from the defaults: its ideal actuator and
 # noise-free sensors (the thesis campaign, config/thesis_conditions.yaml, `make demo --thesis`

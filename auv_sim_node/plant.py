@@ -25,7 +25,7 @@ import numpy as np
 
 from auv_model.actuator import ActuatorSpec
 from auv_model.integrate import rk4_step, substeps
-from auv_model.model import DivingPlaneModel, Measurement
+from auv_model.model import Batchable, DivingPlaneModel, Measurement
 from auv_model.plausibility import PlausibleRange
 from auv_model.profiles import DEFAULT_MAX_DEPTH
 
@@ -70,13 +70,21 @@ def state_outside(bounds: PlausibleRange, state: Sequence[float]) -> str | None:
     return None
 
 
-def _rate_limited(fin: float, lagged: float, max_change: float) -> float:
-    """The fin's next angle: `lagged` (the lag's step) when it is within +-max_change of
-    `fin`, else `fin` moved by max_change toward it."""
+def fin_step(fin: Batchable, target: Batchable, decay: Batchable,
+             max_change: Batchable) -> Batchable:
+    """The fin's angle after one substep h (module docstring): the exact step of the
+    first-order lag toward the held `target` (decay = exp(-h / tau), 0 without a lag), its
+    change clamped to +-max_change (fin_rate_limit h; inf: no rate limit). On floats (the
+    plant) or elementwise on the arrays of a batch of runs (auv_tools.batch_loop): one
+    formula, the same arithmetic either way."""
+    lagged = target + (fin - target) * decay
     change = lagged - fin
-    if -max_change <= change <= max_change:
-        return lagged
-    return fin + max_change if change > 0.0 else fin - max_change
+    if isinstance(change, np.ndarray):
+        return np.where(change > max_change, fin + max_change,
+                        np.where(change < -max_change, fin - max_change, lagged))
+    if change > max_change:
+        return fin + max_change
+    return fin - max_change if change < -max_change else lagged
 
 
 class PlantSimulator:
@@ -126,17 +134,15 @@ class PlantSimulator:
         target = max(-bound, min(bound, target))
         steps, h = substeps(period, cfg.integration_step)
         decay = math.exp(-h / cfg.fin_time_constant) if cfg.fin_time_constant > 0.0 else 0.0
-        max_change = cfg.fin_rate_limit * h       # rad per substep; 0 = no rate limit
+        # rad per substep; inf = no rate limit (fin_rate_limit 0)
+        max_change = cfg.fin_rate_limit * h if cfg.fin_rate_limit > 0.0 else math.inf
         rhs = self.model.derivatives
         x = self.state
         fin = self.fin_angle
         try:
             for _ in range(steps):
                 # First-order lag, exact over the step for a held target, applied at step start.
-                if max_change > 0.0:
-                    fin = _rate_limited(fin, target + (fin - target) * decay, max_change)
-                else:
-                    fin = target + (fin - target) * decay
+                fin = fin_step(fin, target, decay, max_change)
                 x = rk4_step(rhs, x, fin, h)
         except (ValueError, OverflowError) as exc:      # math.cos(inf), float overflow
             self.lost = f'integration failed ({exc})'
@@ -145,6 +151,23 @@ class PlantSimulator:
         if self.lost is None:
             self.state = x
             self.fin_angle = fin
+
+    def draws(self, samples: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The random values of a run of `samples` measurements and samples - 1 periods,
+        drawn now from this plant's generators (which they consume): (the standard normals
+        of measure(), (samples, 3), None without sensor noise; the input uncertainty of
+        advance(), (samples - 1,), None without it). A generator's array draw gives the values
+        of its draws one at a time, in order (tests/test_batch_loop.py), so a batch of runs
+        (auv_tools.batch_loop) sees what each plant would (a lost plant draws no more
+        disturbances; it integrates no more either)."""
+        cfg = self.config
+        noise = (self._noise_rng.standard_normal((samples, 3))
+                 if cfg.depth_noise_std or cfg.pitch_noise_std or cfg.pitch_rate_noise_std
+                 else None)
+        uncertainty = (self._uncertainty_rng.uniform(
+            -cfg.input_uncertainty, cfg.input_uncertainty, samples - 1)
+            if cfg.input_uncertainty > 0.0 else None)
+        return noise, uncertainty
 
     def measure(self) -> Measurement:
         """Sensor readings of the current state with the configured Gaussian noise."""

@@ -7,13 +7,9 @@ rules (no rclpy; tests/test_layers.py).
 Layer 4 of the suite. May import: `auv_model`, `auv_ros`, the three node packages, rclpy.
 Never `auv_bag` (it starts `auv_bag record` as a process by its entry point) or benchmarks."""
 
-import os as _os
+from auv_ros.entry import limit_blas_threads as _limit_blas_threads
 
-# One BLAS thread: the suite's matrices are at most 10 x 10, and OpenBLAS worker threads cost
-# more CPU than they save, most of all on a loaded machine (measured: the kalman observer's
-# Van Loan expm 4.3 ms a call with them beside other work, 0.2 ms without; as in the node
-# packages). Set before numpy is first imported; a value the user exported wins.
-_os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+_limit_blas_threads()          # before numpy is first imported (auv_ros.entry says why)
 
 
 def demo_main() -> int:

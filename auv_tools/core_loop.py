@@ -3,7 +3,8 @@ in the order and with the stamps the lockstep nodes use, so that a run gives the
 estimate, command and applied fin as `auv_tools.inprocess.run_full_loop` bit for bit
 (tests/test_core_loop_equivalence.py), in a fraction of the wall time (benchmarks/README.md).
 
-What runs (the nodes' own objects, built from the same parameter dicts and defaults):
+What runs (the nodes' own objects, built by the nodes' own factories from the same parameter
+dicts and defaults: auv_sim_node.setup, auv_observer_node.setup, auv_controller_node.setup):
 - sim: auv_sim_node.plant.PlantSimulator (thesis eq. 3.2, RK4) under the lockstep protocol of
   auv_sim_node.lockstep (LockstepScheduler, CommandStamps) and the fin check
   auv_model.command.check_command, as auv_sim_node.node.SimNode builds and calls them;
@@ -30,8 +31,9 @@ Not reproduced (wall-time or ROS-graph matters of a lockstep run, none of which 
 is computed): lockstep_timeout, lockstep_min_subscribers, lockstep_start_delay, command_source
 and the real-time watchdog, the process parameters (cpu_affinity, realtime_priority: a core
 run never changes its process's scheduling), /diagnostics, logs, run-time parameter changes.
-The nodes also build every law and observer at start-up to check its parameters; here only the
-values of the others are checked (ParamSpec.validate), the selected ones are built. A
+The nodes also build every law and observer at start-up to check its parameters (check_all);
+here only the values of the others are checked (ParamSpec.validate), the selected ones are
+built. A
 parameter name the node does not declare is refused here (CoreLoopError), where an in-process
 node ignores it.
 
@@ -46,26 +48,20 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from auv_controller_node.laws import LAWS, LawConfigError, make_law
 from auv_controller_node.parameters import PARAMETER_GROUPS as CONTROLLER_GROUPS
-from auv_controller_node.supervisor import (ControllerSupervisor, Decision, Envelope,
-                                            controller_actuator, depth_refusal, guard_refusal,
-                                            reference_refusal, with_actuator)
+from auv_controller_node.setup import controller_from_parameters
+from auv_controller_node.supervisor import ControllerSupervisor, Decision
 from auv_model.command import STERN_PLANE_JOINT, check_command
 from auv_model.frames import pitch_quaternion, quaternion_pitch
-from auv_model.model import DivingPlaneModel
 from auv_model.params import ParamGroups, ParamSpec, ParamValue, declared_parameters
-from auv_model.plausibility import future_tolerance_ns, plausible_range
-from auv_model.profiles import load_profile, perturbation_factors
-from auv_model.reference import ReferenceSpec
-from auv_observer_node.observers import NO_OBSERVER, OBSERVERS, make_observer
+from auv_observer_node.observers import NO_OBSERVER
 from auv_observer_node.parameters import PARAMETER_GROUPS as OBSERVER_GROUPS
-from auv_observer_node.runner import (APPLIED, EstimatorRunner, InputOutcome, check_fin_input,
-                                      initial_estimate)
-from auv_sim_node.lockstep import Answer, CommandStamps, LockstepScheduler, end_step_for
-from auv_sim_node.parameters import (ACTUATOR_TUNABLES, PARAMETER_GROUPS as SIM_GROUPS,
-                                     PLANT_TUNABLES, actuator_refusal)
-from auv_sim_node.plant import PlantConfig, PlantSimulator, actuator_fields
+from auv_observer_node.runner import APPLIED, EstimatorRunner, InputOutcome
+from auv_observer_node.setup import observer_from_parameters
+from auv_sim_node.lockstep import Answer, CommandStamps, LockstepScheduler
+from auv_sim_node.parameters import PARAMETER_GROUPS as SIM_GROUPS
+from auv_sim_node.plant import PlantSimulator
+from auv_sim_node.setup import sim_from_parameters
 
 # Parameters ROS itself declares on every node (lockstep.yaml sets use_sim_time): accepted and
 # not used, the core loop is always lockstep on sim time.
@@ -125,11 +121,6 @@ class NodeParameters:
                 if name.startswith(prefix)}
 
 
-def _refuse(refusal: str | None) -> None:
-    if refusal:
-        raise CoreLoopError(refusal)
-
-
 # --- the three cores, built as the nodes build them -------------------------------------------
 
 @dataclass
@@ -178,38 +169,19 @@ class SimCore:
 
 
 def build_sim(params: NodeParameters) -> SimCore:
-    """The plant and the lockstep schedule as SimNode.__init__ and SimNode._configure build
-    them (the profile scaled by the perturbation factors, the fin from `actuator`)."""
-    p = params.value
-    if not p('lockstep'):
+    """The plant and the lockstep schedule as SimNode builds them (auv_sim_node.setup
+    sim_from_parameters: the profile scaled by the perturbation factors, the fin from
+    `actuator`)."""
+    if not params.value('lockstep'):
         raise CoreLoopError('the core loop is lockstep only (lockstep = false given)')
-    period_ns = round(1e9 / p('sensor_rate'))
-    end_step = end_step_for(p('end_time'), period_ns)
-    if end_step is None:
+    if params.value('end_time') <= 0:
         raise CoreLoopError('the core loop needs an end_time > 0')
     try:
-        nominal = load_profile(p('vehicle_profile'))
-        factors = perturbation_factors(params.values('parameter_scale.'),
-                                       p('parameter_uncertainty_percent'), p('seed'))
-        profile = nominal.scaled(factors)
-        mode = p('actuator')
-        _refuse(actuator_refusal(mode, nominal.name, nominal.actuator,
-                                 {name: p(name) for name in ACTUATOR_TUNABLES}))
-        tunables = {name: p(name) for name in PLANT_TUNABLES}
-        if mode == 'profile':
-            tunables.update(actuator_fields(nominal.actuator))
-        model = DivingPlaneModel.from_profile(profile)
-        plant = PlantSimulator(model, p('initial_state'), PlantConfig(
-            integration_step=p('integration_step'), seed=p('seed'), **tunables),
-            plausible_range(profile))
-    except CoreLoopError:
-        raise
+        setup = sim_from_parameters(params.values(''))
     except ValueError as exc:              # ProfileError is one
         raise CoreLoopError(str(exc)) from exc
-    period = period_ns * 1e-9
-    schedule = LockstepScheduler(period_ns, end_step, p('lockstep_timeout'), 0.0, 0, lambda: 0)
-    return SimCore(plant, schedule, CommandStamps(future_tolerance_ns(True, period),
-                                                  ordered=False), period_ns, period)
+    return SimCore(setup.plant, setup.schedule, setup.command_stamps, setup.period_ns,
+                   setup.period)
 
 
 @dataclass
@@ -227,62 +199,24 @@ class ObserverCore:
 
 
 def build_observer(params: NodeParameters) -> ObserverCore | None:
-    """The EstimatorRunner as ObserverNode.__init__ builds it (None for observer `none`)."""
-    p = params.value
-    name = p('observer')
-    if name == NO_OBSERVER:
+    """The EstimatorRunner as ObserverNode builds it (auv_observer_node.setup
+    observer_from_parameters; None for observer `none`)."""
+    if params.value('observer') == NO_OBSERVER:
         return None
-    if name not in OBSERVERS:
-        raise CoreLoopError(f'unknown observer {name!r}; valid: '
-                            f'{sorted([*OBSERVERS, NO_OBSERVER])}')
-    profile = load_profile(p('vehicle_profile'))
-    model = DivingPlaneModel.from_profile(profile)
-    period = 1.0 / p('publish_rate')
     try:
-        observer = make_observer(name, model, period, params.values(f'{name}.'))
-        start = initial_estimate(p('initialize_from_measurement'), p('initial_estimate'))
-        fin_input = check_fin_input(p('fin_input'))
-    except ValueError as exc:              # ObserverConfigError
+        setup = observer_from_parameters(params.values(''), lockstep=True)
+    except ValueError as exc:              # ObserverConfigError, ProfileError
         raise CoreLoopError(str(exc)) from exc
-    return ObserverCore(EstimatorRunner(observer, plausible_range(profile), start,
-                                        future_tolerance_ns(True, period), fin_input))
+    return ObserverCore(setup.runner)
 
 
 def build_controller(params: NodeParameters) -> ControllerSupervisor:
-    """The supervisor, law and fallback as ControllerNode.__init__ builds them, lockstep."""
-    p = params.value
+    """The supervisor, law and fallback as ControllerNode builds them, lockstep
+    (auv_controller_node.setup controller_from_parameters)."""
     try:
-        profile = load_profile(p('vehicle_profile'))
-        plausible = plausible_range(profile)
-        # The laws design for the chosen actuator, and the supervisor bounds by it.
-        actuator = controller_actuator(p('actuator'), profile.actuator, profile.name)
-        model = with_actuator(DivingPlaneModel.from_profile(profile), actuator)
-        _refuse(depth_refusal('depth_setpoint', p('depth_setpoint'), plausible, profile.name))
-
-        def build(name: str) -> Any:
-            if name not in LAWS:
-                raise CoreLoopError(f'unknown controller {name!r}; valid: {sorted(LAWS)}')
-            if not p('allow_unstable_zero_dynamics'):
-                _refuse(guard_refusal(LAWS[name], model, LAWS.values(), profile.name))
-            return make_law(name, model, params.values(f'{name}.'))
-        law, fallback = build(p('controller')), build(p('fallback_controller'))
-        envelope = Envelope(**params.values('envelope.'))
-        values: dict[str, Any] = params.values('reference.')
-        values['kind'] = values.pop('type')
-        values['waypoints'] = tuple(values['waypoints'])
-        reference = ReferenceSpec(**values).for_model(model)
-        _refuse(reference_refusal(reference, plausible, profile.name))
-    except CoreLoopError:
-        raise
-    except (LawConfigError, ValueError) as exc:      # ProfileError is a ValueError
+        return controller_from_parameters(params.values(''), lockstep=True).supervisor
+    except ValueError as exc:              # LawConfigError, ProfileError
         raise CoreLoopError(str(exc)) from exc
-    period_ns = round(1e9 / p('control_rate'))
-    return ControllerSupervisor(
-        law, fallback, envelope, reference, period_ns=period_ns,
-        stale_periods=p('stale_periods'), fresh_samples=p('fresh_samples'),
-        event_driven=True, depth_reference=p('depth_setpoint'), plausible=plausible,
-        future_tolerance_ns=future_tolerance_ns(True, period_ns * 1e-9),
-        profile_name=profile.name, lockstep=True, model=model)
 
 
 # --- the observer's fin input -----------------------------------------------------------------

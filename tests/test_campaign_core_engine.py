@@ -23,13 +23,15 @@ from auv_bag.reestimate import recorded_parameters
 
 pytestmark = pytest.mark.ros
 
-# 2 laws x 2 observers x one noisy 1 m step on the REMUS 100 fin (5 s: the fin saturates and
+# lqr x 2 observers x one noisy 1 m step on the REMUS 100 fin (5 s: the fin saturates and
 # rate-limits within it), and in the same group (so that the table's columns do not depend on
 # whether a refused run's bag caught the sim's status) the normal-form law the minimum-phase
 # guard refuses on remus_thesis. Sensor noise and fin given explicitly (the defaults are not
 # relied on). The nodes' lockstep_timeout is raised from 1 s: on this loaded 2-core machine a
 # nodes run once missed a sample (the sim held the fin for a command 1 s late), which the
 # lockstep loop, and so the core engine, never does (--check-nodes reports that a mismatch).
+# Other laws (cascade, mpc, ...) are tied to the nodes bit for bit by
+# tests/test_core_loop_equivalence.py; this file checks the engine's bags and report.
 CAMPAIGN = """
 name: engines
 title: engines
@@ -39,7 +41,7 @@ controller: {actuator: profile}
 groups:
   - name: remus_thesis, 1 m noisy
     profile: remus_thesis
-    controllers: [lqr, cascade, feedback_linearization]
+    controllers: [lqr, feedback_linearization]
     observers: [none, luenberger]
     scenarios:
       - name: 1 m noisy
@@ -74,7 +76,7 @@ def test_the_core_engine_records_the_nodes_arrays_bit_for_bit(both_engines):
     assert codes == [1, 1]                    # the refused run is a failure on both
     _, specs = load_campaign(config)
     ran = [spec for spec in specs if spec.law != 'feedback_linearization']
-    assert len(ran) == 4
+    assert len(ran) == 2
     for spec in ran:
         a, b = load_bag(core / 'bags' / spec.name), load_bag(nodes / 'bags' / spec.name)
         for topic, attribute in SIGNALS.items():

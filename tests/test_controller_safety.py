@@ -28,6 +28,7 @@ from auv_ros.messages import (REALTIME_INPUT_DEPTH, SUITE_QOS, odometry_to_state
                               state_to_odometry)
 from auv_tools.monitor import LoopMonitor
 from auv_ros.ros_params import ConfigurationError
+from auv_tools.core_loop import run_core_loop
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, overrides
 
 pytestmark = pytest.mark.ros
@@ -167,28 +168,42 @@ def test_the_actuator_and_the_recovery_envelope_parameters_are_validated():
         assert controller.supervisor.depth_reference == 0.0
 
 
-def test_the_reference_generator_publishes_a_sine_that_lqr_follows():
-    amplitude, period = 0.5, 20.0
+SINE = {'reference.type': 'sine', 'reference.amplitude': 0.5, 'reference.period': 20.0}
+
+
+def _sine(t: np.ndarray) -> np.ndarray:
+    return SINE['reference.amplitude'] * np.sin(2 * math.pi * t / SINE['reference.period'])
+
+
+def test_the_controller_node_publishes_the_generated_sine_setpoint():
     with loop() as harness:
         monitor = harness.add(DiagnosticsMonitor)
-        lockstep_sim(harness, 30.0, **THESIS_SIM, initial_state=[0.0, 0.0, 0.0, 0.0])
+        lockstep_sim(harness, 3.0, **THESIS_SIM, initial_state=[0.0, 0.0, 0.0, 0.0])
         controller_node(harness, **THESIS_CONTROLLER, remap_state_to='ground_truth',
-                        controller='lqr',
-                        **{'reference.type': 'sine', 'reference.amplitude': amplitude,
-                           'reference.period': period})
-        harness.spin_until(lambda: monitor.latest_truth_time() >= 30.0, wall_timeout=600.0)
+                        controller='lqr', **SINE)
+        harness.spin_until(lambda: monitor.latest_truth_time() >= 3.0, wall_timeout=600.0)
     t = np.array(sorted(monitor.setpoints)) * 1e-9
     setpoint = np.array([monitor.setpoints[s] for s in sorted(monitor.setpoints)])
-    np.testing.assert_allclose(setpoint, amplitude * np.sin(2 * math.pi * t / period),
-                               atol=1e-12)
-    stamps, truth = monitor.truth.arrays()
+    assert len(t) >= 290 and t[-1] >= 2.9           # every sample of the run has its setpoint
+    np.testing.assert_allclose(setpoint, _sine(t), atol=1e-12)
+
+
+def test_lqr_follows_the_generated_sine():
+    """The same loop for 30 s in the ROS-free core loop (bit for bit the nodes' loop:
+    tests/test_core_loop_equivalence.py)."""
+    run = run_core_loop(30.0, sim={**THESIS_SIM, 'initial_state': [0.0, 0.0, 0.0, 0.0]},
+                        observer={'observer': 'none'},
+                        controller={**THESIS_CONTROLLER, 'controller': 'lqr', **SINE})
+    reference_stamps, reference = run.reference.arrays()
+    np.testing.assert_allclose(reference[:, 0], _sine(reference_stamps * 1e-9), atol=1e-12)
+    stamps, truth = run.truth.arrays()
     late = stamps * 1e-9 > 20.0
-    reference = amplitude * np.sin(2 * math.pi * stamps[late] * 1e-9 / period)
     # LQR regulates to the moving setpoint without feed-forward: it follows with the full
     # amplitude but lags by about 2.5 s (measured: peak error 0.37 m, peak depth 0.483 m after
     # 20 s); the tracking law of 4.91 is what removes the lag (tests/test_core_laws_*).
-    error = np.abs(truth[late, 0] - reference)
+    error = np.abs(truth[late, 0] - _sine(stamps[late] * 1e-9))
     assert error.max() < 0.45
+    amplitude = SINE['reference.amplitude']
     assert 0.9 * amplitude < np.abs(truth[late, 0]).max() < 1.05 * amplitude
 
 

@@ -95,9 +95,28 @@ def test_thesis_conditions_file_is_generated_from_the_constants() -> None:
             '/**/auv_controller': THESIS_CONTROLLER}
 
 
+def monte_carlo_campaign(path) -> bool:
+    """A `monte_carlo:` campaign (auv_bag montecarlo, auv_tools.montecarlo.spec), not groups."""
+    return 'monte_carlo' in (yaml.safe_load(path.read_text()) or {})
+
+
 def campaign_runs() -> list[tuple[str, object]]:
     return [(path.stem, run) for path in sorted(CAMPAIGNS.glob('*.yaml'))
-            for run in load_campaign(path)[1]]
+            if not monte_carlo_campaign(path) for run in load_campaign(path)[1]]
+
+
+def test_the_monte_carlo_campaigns_run_the_real_fin_with_noise() -> None:
+    """Every `monte_carlo:` file loads, and states the REMUS fin on the sim and the
+    controller and the sensor noise (docs/robustness.md)."""
+    from auv_tools.montecarlo.spec import load_spec
+
+    paths = [path for path in sorted(CAMPAIGNS.glob('*.yaml')) if monte_carlo_campaign(path)]
+    assert {path.stem for path in paths} >= {'robustness', 'robustness_smc_lqr'}
+    for path in paths:
+        block = yaml.safe_load(path.read_text())['monte_carlo']
+        assert load_spec(path).total > 0
+        assert block['sim']['actuator'] == block['controller']['actuator'] == 'profile', path
+        assert block['noise'] in ('on', True), path
 
 
 RUNS = campaign_runs()

@@ -1,9 +1,11 @@
-"""Lockstep determinism across processes: the thesis campaign's high-gain observer runs
-(config/campaigns/thesis.yaml: the reduced-order HGO with eps 0.005 under the robust law, and
-the full-order HGO 0.5 m off under v = -0.3 xi1 - 0.8 xi2, which diverges), each run twice with
-the sim, observer and controller as separate processes from their entry points on a ROS
-domain of their own, give the same ground_truth, state_estimate, stern_plane and
-stern_plane_cmd series bit for bit, every sample from t = 0."""
+"""Lockstep determinism across processes: a thesis campaign run (config/campaigns/thesis.yaml:
+the full-order HGO 0.5 m off under v = -0.3 xi1 - 0.8 xi2, which diverges, so that the least
+difference in what a node received would grow), run twice with the sim, observer and
+controller as separate processes from their entry points on a ROS domain of their own, gives
+the same ground_truth, state_estimate, stern_plane and stern_plane_cmd series bit for bit,
+every sample from t = 0. (The reduced-order HGO run with eps 0.005 was a second case; it tested
+the same lockstep machinery at 18 s of CI time, and the campaign's `--check-nodes` compares
+core-engine runs with the nodes on every `make vehicle-results`.)"""
 
 from __future__ import annotations
 
@@ -23,8 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 THESIS = ROOT / 'config' / 'campaigns' / 'thesis.yaml'
 DURATION = 3.0                   # s of vehicle time
 PERIOD_NS = 10_000_000           # the campaign's 100 Hz
-RUNS = {'hgo_reduced': 'robust_optimal_tracking + hgo_reduced eps 0.005',
-        'hgo_full': 'v = -0.3 xi1 - 0.8 xi2 + hgo_full 0.5 m off'}
+RUNS = {'hgo_full': 'v = -0.3 xi1 - 0.8 xi2 + hgo_full 0.5 m off'}
 SERIES = ('truth', 'estimate', 'fin', 'command')
 
 

@@ -256,12 +256,13 @@ def test_a_node_whose_callback_raises_keeps_spinning(capfd):
 
 def test_a_parameter_request_rclpy_cannot_decode_is_answered_with_a_refusal():
     # rclpy's parameter service raises ValueError on a type id it does not know (255): the
-    # request would never be answered and `ros2 param set` would hang. Now it is refused.
+    # request would never be answered and `ros2 param set` would hang. It is refused before
+    # rclpy decodes it, as bad input (rejected_requests), not a callback error.
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node('answering', context=context)
     try:
-        node.callback_errors = Counter()
+        node.callback_errors, node.rejected_requests = Counter(), Counter()
         node.declare_parameter('gain', 1.0)
         answer_every_request(node, CallbackGuard(node))
         services = {service.srv_name: service for service in node.services}
@@ -271,12 +272,14 @@ def test_a_parameter_request_rclpy_cannot_decode_is_answered_with_a_refusal():
         response = services['answering/set_parameters'].callback(
             request, SetParameters.Response())
         assert [r.successful for r in response.results] == [False, False]
-        assert response.results[0].reason.startswith('request refused: ValueError: 255')
+        assert response.results[0].reason.startswith(
+            "request refused: parameter 'gain' has type id 255")
         atomic = services['answering/set_parameters_atomically'].callback(
             SetParametersAtomically.Request(parameters=[bad]),
             SetParametersAtomically.Response())
         assert not atomic.result.successful
-        assert node.callback_errors == {'ValueError': 2}
+        assert node.callback_errors == {}
+        assert node.rejected_requests == {'parameter_type_unknown': 2}
         assert node.get_parameter('gain').value == 1.0
     finally:
         node.destroy_node()

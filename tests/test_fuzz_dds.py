@@ -205,6 +205,15 @@ def run_fuzz(tmp_path: Path, sim: dict, controller: dict, fuzz_args: tuple = (),
     assert fuzzed, f'{run.outcome.failed}\nfuzzer: {fuzz_log[-2000:]}'
     for name, output in logs.items():
         assert 'Traceback' not in output, f'{name}:\n{output[-4000:]}'
+    # No callback raised: every bad input was refused and counted as such. The one
+    # ValueError each node counted before was the fuzzer's out-of-enum parameter type id,
+    # on which rclpy's parameter service raises while decoding the request (now refused
+    # first: rejected_requests 'parameter_type_unknown'; tests/test_core_fuzz_valueerror.py).
+    for name in ('auv_sim_node', 'auv_observer_node', 'auv_controller_node'):
+        stopped = [line for line in logs[name].splitlines() if 'stopped' in line][-1:]
+        failed = [line for line in logs[name].splitlines() if 'callback failed' in line]
+        assert stopped and 'callback errors {}' in stopped[0] and not failed, (
+            name, stopped, failed[:3])
     assert fuzzer.returncode == 0, fuzz_log[-3000:]
     report = json.loads(report_path.read_text())
     # The fuzzer did what it says: every topic matched and covered, every node answered.

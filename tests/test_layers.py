@@ -17,7 +17,9 @@ CORE, ROS_HELPERS, NODES, ORCHESTRATION, BAG_TOOLS = range(5)
 # Modules of higher packages that are ROS-free and held to the core's rules (no ROS, only core
 # imports): the lockstep loop without the nodes, and the console scripts' lazy start that the
 # node packages' __init__ call (auv_ros/entry.py imports only the standard library).
-ROS_FREE_TOOLS = frozenset({'auv_tools.core_loop', 'auv_ros.entry'})
+ROS_FREE_TOOLS = frozenset({'auv_tools.core_loop', 'auv_tools.batch_loop', 'auv_ros.entry',
+                            *(f'auv_tools.montecarlo.{name}' for name in
+                              ('spec', 'draws', 'metrics', 'engine', 'report'))})
 # Third-party packages that make a module a ROS module (rclpy and the message packages).
 ROS_IMPORTS = {'rclpy', 'rosgraph_msgs', 'diagnostic_msgs', 'geometry_msgs', 'nav_msgs',
                'rcl_interfaces', 'sensor_msgs', 'std_msgs', 'builtin_interfaces'}

@@ -55,12 +55,14 @@ def test_pole_placement_on_ground_truth_converges():
 def test_two_lockstep_runs_with_the_same_seed_are_identical():
     sim = {**THESIS_SIM, 'depth_noise_std': 0.01, 'pitch_noise_std': 0.001,
            'input_uncertainty': 0.1, 'seed': 7}
-    first = run_full_loop(5.0, sim=sim, controller=THESIS_CONTROLLER)
-    second = run_full_loop(5.0, sim=sim, controller=THESIS_CONTROLLER)
-    other_seed = run_full_loop(5.0, sim={**sim, 'seed': 8}, controller=THESIS_CONTROLLER)
+    # 2 s: 201 samples, each with its noise and input-uncertainty draws
+    first = run_full_loop(2.0, sim=sim, controller=THESIS_CONTROLLER)
+    second = run_full_loop(2.0, sim=sim, controller=THESIS_CONTROLLER)
+    other_seed = run_full_loop(2.0, sim={**sim, 'seed': 8}, controller=THESIS_CONTROLLER)
     for a, b in ((first.truth, second.truth), (first.estimate, second.estimate),
                  (first.command, second.command), (first.fin, second.fin)):
         assert a.values == b.values                     # bit for bit, stamps included
+    assert len(first.truth.values) == 201
     assert first.truth.values != other_seed.truth.values
 
 

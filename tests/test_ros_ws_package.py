@@ -36,6 +36,8 @@ IMPORTS = {
     'mcap': ('mcap', PIP),
     'casadi': ('casadi', PIP),
     'osqp': ('osqp', PIP),
+    'pyarrow': ('pyarrow', PIP),
+    'distributed': ('distributed', PIP),
     'rclpy': ('ros-rclpy', 'rclpy'),
     'ament_index_python': ('ros-ament-index-python', 'ament_index_python'),
     'builtin_interfaces': ('ros-builtin-interfaces', 'builtin_interfaces'),

@@ -1,10 +1,13 @@
 """Every bad start-up input an adversarial user types into the three node entry points (out-of-
 range and wrong-type `-p`, malformed or missing params files, a file for another node, hostile
 vehicle profiles, garbage ROS arguments, bad remaps, a bad ROS_DOMAIN_ID) ends in exit code 2
-and ONE line that names the key, file or argument, never a traceback. The entry points run as
-subprocesses, two at a time (2 cores); all of them refuse before their node spins, most before
-rclpy.init. The ROS-free pieces of the refusal (rcl's messages reworded, params-file sections
-matched as rclpy matches them) are unit-tested at the end."""
+and ONE line that names the key, file or argument, never a traceback. All of them refuse before
+their node spins, most before rclpy.init. Each case runs the entry point's `main` with its argv
+and environment in a child forked from one interpreter that has imported the node modules
+(tests/forkserver.py: the imports are most of a refusal's 1.2 s), two at a time; the cases in
+CONSOLE_SCRIPT_CASES run as real processes of the installed console scripts as well, and must
+give the same line. The ROS-free pieces of the refusal (rcl's messages reworded, params-file
+sections matched as rclpy matches them) are unit-tested at the end."""
 
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from auv_ros.ros_params import (PARAMS_FILE_MAX_BYTES, ConfigurationError,
                                 params_file_arguments, params_file_sections,
                                 read_params_files, section_applies, unknown_parameter_reason)
 from auv_tools.launching import entry_point, node_environment
+from forkserver import Request, run_forked          # tests/forkserver.py
 
 pytestmark = pytest.mark.ros
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
@@ -215,23 +219,61 @@ def _run(command: list[str], env: dict[str, str]) -> Outcome:
     return Outcome(done.returncode, done.stdout)
 
 
+# One case of each kind (after rclpy.init, before it, through the environment, a remap) also
+# through the console scripts, as a user starts them.
+CONSOLE_SCRIPT_CASES = ('double_out_of_range', 'params_file_missing', 'domain_id_too_large',
+                        'remap_invalid_node_name', 'profile_binary_observer')
+
+
 @pytest.fixture(scope='module')
-def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Outcome]:
-    """Every case run once, two processes at a time."""
+def inputs_directory(tmp_path_factory: pytest.TempPathFactory) -> Path:
     directory = tmp_path_factory.mktemp('startup_inputs')
     for name, content in FILES.items():
         path = directory / name
         path.write_bytes(content) if isinstance(content, bytes) else path.write_text(content)
-    commands = {case.name: ([entry_point(case.executable),
-                             *(a.replace('{dir}', str(directory)) for a in case.args)],
-                            node_environment(**case.env)) for case in CASES}
+    return directory
+
+
+def _command(case: Case, directory: Path) -> list[str]:
+    return [entry_point(case.executable), *(a.replace('{dir}', str(directory)) for a in case.args)]
+
+
+@pytest.fixture(scope='module')
+def outcomes(inputs_directory: Path) -> dict[str, Outcome]:
+    """Every case run once by the fork server, two at a time."""
+    results = run_forked({case.name: Request(case.executable, _command(case, inputs_directory),
+                                             node_environment(**case.env)) for case in CASES},
+                         timeout=TIMEOUT)
+    return {name: Outcome(result.code, result.output) for name, result in results.items()}
+
+
+@pytest.fixture(scope='module')
+def console_script_outcomes(inputs_directory: Path) -> dict[str, Outcome]:
+    """The CONSOLE_SCRIPT_CASES run as processes of the console scripts, two at a time."""
+    cases = {case.name: case for case in CASES if case.name in CONSOLE_SCRIPT_CASES}
     with ThreadPoolExecutor(max_workers=2) as pool:
-        futures = {name: pool.submit(_run, *command) for name, command in commands.items()}
+        futures = {name: pool.submit(_run, _command(case, inputs_directory),
+                                     node_environment(**case.env))
+                   for name, case in cases.items()}
         return {name: future.result() for name, future in futures.items()}
 
 
 def test_the_cases_are_distinct():
     assert len({case.name for case in CASES}) == len(CASES) >= 50
+    assert set(CONSOLE_SCRIPT_CASES) <= {case.name for case in CASES}
+
+
+@pytest.mark.parametrize('name', CONSOLE_SCRIPT_CASES)
+def test_the_console_script_refuses_with_the_same_line_and_code(
+        name: str, outcomes: dict[str, Outcome], console_script_outcomes: dict[str, Outcome]):
+    """A real process gives what the forked main gave: the fork server hides no difference."""
+    def line(outcome: Outcome) -> str:
+        return ''.join(part for part in outcome.output.splitlines() if part.strip())
+
+    real = console_script_outcomes[name]
+    assert real.code == outcomes[name].code == EXIT_REFUSED, real.output[-3000:]
+    # The log line's time stamp differs; the reason after it does not.
+    assert line(real).split('cannot start: ')[1] == line(outcomes[name]).split('cannot start: ')[1]
 
 
 @pytest.mark.parametrize('case', CASES, ids=lambda case: case.name)

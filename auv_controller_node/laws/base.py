@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import functools
+import threading
 from abc import ABC, abstractmethod
 from typing import ClassVar, Mapping
 
 import numpy as np
 
-from auv_controller_node.laws.bounded import BoundedStateFeedback, fin_limit, simulate_step
-from auv_model.model import DivingPlaneModel
+from auv_controller_node.laws.bounded import (ARRAY_OPS, SCALAR_OPS, BoundedStateFeedback, Ops,
+                                              fin_limit, simulate_step)
+from auv_model.model import Batchable, DivingPlaneModel
 from auv_model.params import ParamSpec, ParamValue, defaults
 from auv_model.reference import Reference
 
@@ -67,15 +69,80 @@ class ControlLaw(ABC):
         model.actuator, true state, 100 Hz hold, from rest) and refused when the pitch passes
         90 deg or the depth does not settle in the 2 % band within 120 s; the reason quotes
         what the simulation measured. Cached per (law, model, step to the mm): the first call
-        for a step costs up to a few seconds of CPU. Only for laws with refusal_by_simulation
-        (the chapter-3 and chapter-4 laws); None for the others."""
-        if (not cls.refusal_by_simulation or fin_limit(model) is None
-                or round(abs(step_m), 3) == 0.0):
+        for a step costs up to a few seconds of CPU (`known_step_refusal` says whether a call
+        would). Only for laws with refusal_by_simulation (the chapter-3 and chapter-4 laws);
+        None for the others. Safe to call from another thread (the controller's worker)."""
+        step = _flown_step(cls, model, step_m)
+        if step is None:
             return None
-        return _simulated_refusal(cls, model, round(abs(step_m), 3))
+        known, refusal = _REFUSALS.get(cls, model, step)
+        if known:
+            return refusal
+        return _REFUSALS.put(cls, model, step, _simulated_refusal(cls, model, step))
+
+    @classmethod
+    def known_step_refusal(cls, model: DivingPlaneModel,
+                           step_m: float) -> tuple[bool, str | None]:
+        """(True, step_refusal(model, step_m)) when that call flies no step (a law without
+        refusal_by_simulation, whose step_refusal is cheap; the ideal fin; no step; a step
+        already flown), else (False, None): the verdict still costs a simulation."""
+        if not cls.refusal_by_simulation:
+            return True, cls.step_refusal(model, step_m)
+        if getattr(cls.step_refusal, '__func__', None) is not _STEP_REFUSAL:
+            return False, None                # its own simulation: never known in advance
+        step = _flown_step(cls, model, step_m)
+        if step is None:
+            return True, None
+        return _REFUSALS.get(cls, model, step)
+
+    @classmethod
+    def remember_step_refusal(cls, model: DivingPlaneModel, step_m: float,
+                              refusal: str | None) -> None:
+        """Cache `refusal`, what step_refusal(model, step_m) returned in another process
+        (the controller's worker), so that known_step_refusal knows it here too."""
+        if getattr(cls.step_refusal, '__func__', None) is not _STEP_REFUSAL:
+            return
+        step = _flown_step(cls, model, step_m)
+        if step is not None:
+            _REFUSALS.put(cls, model, step, refusal)
 
 
-@functools.lru_cache(maxsize=256)
+def _flown_step(cls: type[ControlLaw], model: DivingPlaneModel, step_m: float) -> float | None:
+    """The step (m, to the mm) step_refusal flies, None when it flies none."""
+    step = round(abs(step_m), 3)
+    if not cls.refusal_by_simulation or fin_limit(model) is None or step == 0.0:
+        return None
+    return step
+
+
+class _RefusalCache:
+    """step_refusal's verdicts per (law, model, step to the mm): at most `size`, the oldest
+    dropped first; one lock, as the controller's worker thread fills it."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._verdicts: dict[tuple, str | None] = {}
+        self._lock = threading.Lock()
+
+    def get(self, cls: type[ControlLaw], model: DivingPlaneModel,
+            step: float) -> tuple[bool, str | None]:
+        with self._lock:
+            key = (cls, model, step)
+            return (True, self._verdicts[key]) if key in self._verdicts else (False, None)
+
+    def put(self, cls: type[ControlLaw], model: DivingPlaneModel, step: float,
+            refusal: str | None) -> str | None:
+        with self._lock:
+            self._verdicts[(cls, model, step)] = refusal
+            while len(self._verdicts) > self.size:
+                del self._verdicts[next(iter(self._verdicts))]
+        return refusal
+
+
+_REFUSALS = _RefusalCache(256)
+_STEP_REFUSAL = ControlLaw.step_refusal.__func__
+
+
 def _simulated_refusal(cls: type[ControlLaw], model: DivingPlaneModel,
                        step: float) -> str | None:
     try:
@@ -111,11 +178,30 @@ class LinearStateFeedback(ControlLaw, ABC):
         limit = fin_limit(self.model)
         return None if limit is None else BoundedStateFeedback(self.model, self.gain, limit)
 
+    @functools.cached_property
+    def _rest(self) -> tuple[float, float]:
+        """(w_eq, d_eq) of DivingPlaneModel.equilibrium, the same at every depth."""
+        rest, d_eq = self.model.equilibrium(0.0)
+        return float(rest[2]), d_eq
+
     def command(self, x: np.ndarray, reference: Reference) -> float:
-        if self.bounded is not None:
-            return self.bounded.command(x, reference)
-        x_eq, d_eq = self.model.equilibrium(reference.depth)
-        return float(d_eq - self.gain @ (x - x_eq))
+        return float(self._law(SCALAR_OPS, np.asarray(x, dtype=float), reference.depth,
+                               reference.rate))
+
+    def command_batch(self, x: np.ndarray, depth: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """`command` for each row of x (N, 4) with the reference depth and rate (N,) of that
+        row: the same formula on arrays (auv_tools.batch_loop), each row bit for bit the
+        value `command` gives it (tests/test_batch_loop.py)."""
+        return self._law(ARRAY_OPS, x, depth, rate)
+
+    def _law(self, ops: Ops, x: np.ndarray, depth: Batchable, rate: Batchable) -> Batchable:
+        """d = d_eq - F (x - x_eq) (thesis 3.11/3.12) with the ideal fin, else the saturated
+        successive loops of BoundedStateFeedback.command_on (laws/bounded.py), on one state
+        (SCALAR_OPS, floats) or a batch (ARRAY_OPS, one row of x per run)."""
+        w_eq, d_eq = self._rest
+        if self.bounded is None:
+            return d_eq - ops.dot(self.gain, ops.minus_equilibrium(x, depth, w_eq))
+        return self.bounded.command_on(ops, x, depth, rate, w_eq, d_eq)
 
     def describe(self) -> str:
         a, b = self.model.linearize()

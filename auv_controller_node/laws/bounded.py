@@ -49,7 +49,7 @@ import numpy as np
 
 from auv_model.design import format_eigenvalues
 from auv_model.integrate import rk4_step, substeps
-from auv_model.model import DivingPlaneModel
+from auv_model.model import Batchable, DivingPlaneModel
 from auv_model.reference import (ACCELERATION_SHARE, DEFAULT_MAX_PITCH, Reference,
                                  fin_depth_acceleration)
 
@@ -76,6 +76,55 @@ def steady_pitch_rate_per_fin(model: DivingPlaneModel) -> float:
         return 0.0
 
 
+class Ops:
+    """The operations of BoundedStateFeedback.command_on and LinearStateFeedback (laws/base.py)
+    on floats (math, the nodes) or on arrays of a batch of runs (numpy, elementwise): the
+    same values bit for bit. numpy's arcsin differs from math.asin in the last bit, so the
+    array asin is math's elementwise (only for a non-zero reference rate: asin(+-0) is that
+    zero)."""
+
+    def __init__(self, batch: bool) -> None:
+        self.batch = batch
+        self.minimum = np.minimum if batch else min
+        self.sqrt = np.sqrt if batch else math.sqrt
+        self.copysign = np.copysign if batch else math.copysign
+
+    def clip(self, value: Batchable, limit: float) -> Batchable:
+        """laws.bounded.clip: max(-limit, min(limit, value))."""
+        if self.batch:
+            return np.maximum(-limit, np.minimum(limit, value))
+        return max(-limit, min(limit, value))
+
+    def asin(self, value: Batchable) -> Batchable:
+        if not self.batch:
+            return math.asin(value)
+        return value.copy() if not np.any(value) else _ASIN(value).astype(float)
+
+    def minus_equilibrium(self, x: np.ndarray, depth: Batchable, w_eq: float) -> np.ndarray:
+        """x - x_eq(depth), x_eq = [depth, 0, w_eq, 0] (DivingPlaneModel.equilibrium)."""
+        if not self.batch:
+            return x - np.array([float(depth), 0.0, w_eq, 0.0])
+        x_eq = np.zeros_like(x)
+        x_eq[:, 0], x_eq[:, 2] = depth, w_eq
+        return x - x_eq
+
+    def columns(self, x: np.ndarray) -> tuple[Batchable, Batchable, Batchable, Batchable]:
+        """(z, theta, w, q): floats of one state, or the columns of a batch (N, 4)."""
+        if not self.batch:
+            return float(x[0]), float(x[1]), float(x[2]), float(x[3])
+        return x[:, 0], x[:, 1], x[:, 2], x[:, 3]
+
+    def dot(self, gain: np.ndarray, error: np.ndarray) -> Batchable:
+        """gain @ error, per row of a batch (a stacked matmul: numpy's 1-D dot bit for bit)."""
+        if not self.batch:
+            return gain @ error
+        return np.matmul(error[:, None, :], gain[:, None])[:, 0, 0]
+
+
+_ASIN = np.frompyfunc(math.asin, 1, 1)      # math's asin elementwise
+SCALAR_OPS, ARRAY_OPS = Ops(False), Ops(True)
+
+
 class BoundedStateFeedback:
     """The saturated successive-loop form of d = d_eq - F (x - x_eq) (module docstring)."""
 
@@ -99,23 +148,39 @@ class BoundedStateFeedback:
                        and self.pitch_rate_limit > 0.0 and np.all(np.real(self.rate_poles) < 0.0))
         self.mode = ('cascade' if outer_ok and rate_ok else 'pitch' if outer_ok else 'clip')
 
+    def pitch_reference(self, ops: Ops, error: Batchable, rate: Batchable) -> Batchable:
+        """theta_ref = sat(theta_ff + sign(e) min(k_z |e|, sqrt(q_max |e| / u)), +-max_pitch)
+        (module docstring) for the depth error e and the reference's depth rate (the glide
+        pitch theta_ff = -asin(rate / u); the equilibrium pitch is 0)."""
+        glide = -ops.asin(ops.clip(rate / self.model.u, 1.0))
+        outer = ops.minimum(self.k_z * abs(error),
+                            ops.sqrt(self.pitch_rate_limit * abs(error) / self.model.u))
+        return ops.clip(0.0 + glide + ops.copysign(outer, error), self.max_pitch)
+
     def command(self, x: np.ndarray, reference: Reference) -> float:
-        x_eq, d_eq = self.model.equilibrium(reference.depth)
+        """The saturated successive-loop command for the state x (module docstring)."""
+        rest, d_eq = self.model.equilibrium(reference.depth)
+        return float(self.command_on(SCALAR_OPS, np.asarray(x, dtype=float), reference.depth,
+                                     reference.rate, float(rest[2]), d_eq))
+
+    def command_on(self, ops: Ops, x: np.ndarray, depth: Batchable, rate: Batchable,
+                   w_eq: float, d_eq: float) -> Batchable:
+        """`command` on one state (SCALAR_OPS) or a batch of states (ARRAY_OPS, x (N, 4),
+        depth and rate per row), with the equilibrium's heave velocity w_eq and fin d_eq: the
+        one implementation of the bounded form (LinearStateFeedback and auv_tools.batch_loop
+        call it)."""
         if self.mode == 'clip':
-            return clip(float(d_eq - self.gain @ (x - x_eq)), self.limit)
-        error = float(x[0]) - reference.depth
-        glide = -math.asin(clip(reference.rate / self.model.u, 1.0))
-        outer = min(self.k_z * abs(error),
-                    math.sqrt(self.pitch_rate_limit * abs(error) / self.model.u))
-        theta_ref = clip(float(x_eq[1]) + glide + math.copysign(outer, error), self.max_pitch)
-        w_error = float(x[2]) - float(x_eq[2])
+            return ops.clip(d_eq - ops.dot(self.gain, ops.minus_equilibrium(x, depth, w_eq)),
+                            self.limit)
+        z, theta, w, q = ops.columns(x)
+        theta_ref = self.pitch_reference(ops, z - depth, rate)
+        w_error = w - w_eq
         if self.mode == 'pitch':
-            d = (d_eq - self.k_theta * (float(x[1]) - theta_ref) - self.k_q * float(x[3])
-                 - self.k_w * w_error)
-            return clip(float(d), self.limit)
-        q_ref = clip(-self.k_theta / self.k_q * (float(x[1]) - theta_ref), self.pitch_rate_limit)
-        d = d_eq - self.k_q * (float(x[3]) - q_ref) - self.k_w * w_error
-        return clip(float(d), self.limit)
+            d = d_eq - self.k_theta * (theta - theta_ref) - self.k_q * q - self.k_w * w_error
+            return ops.clip(d, self.limit)
+        q_ref = ops.clip(-self.k_theta / self.k_q * (theta - theta_ref), self.pitch_rate_limit)
+        d = d_eq - self.k_q * (q - q_ref) - self.k_w * w_error
+        return ops.clip(d, self.limit)
 
     def governed_error(self, x: np.ndarray, reference: Reference) -> tuple[np.ndarray, float]:
         """(e_g, d_eq): the state error with its depth component governed so that
@@ -128,12 +193,8 @@ class BoundedStateFeedback:
         error = np.asarray(x, dtype=float) - x_eq
         if self.mode == 'clip':
             return error, float(d_eq)
-        depth_error = float(x[0]) - reference.depth
-        glide = -math.asin(clip(reference.rate / self.model.u, 1.0))
-        outer = min(self.k_z * abs(depth_error),
-                    math.sqrt(self.pitch_rate_limit * abs(depth_error) / self.model.u))
-        theta_ref = clip(float(x_eq[1]) + glide + math.copysign(outer, depth_error),
-                         self.max_pitch)
+        theta_ref = self.pitch_reference(SCALAR_OPS, float(x[0]) - reference.depth,
+                                         reference.rate)
         pitch_loop = float(x[1]) - theta_ref
         if self.mode == 'cascade':
             pitch_loop = clip(pitch_loop, self.k_q / self.k_theta * self.pitch_rate_limit)

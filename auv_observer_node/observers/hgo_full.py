@@ -38,7 +38,7 @@ from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import ObserverConfigError
 from auv_observer_node.observers.hgo_common import (DESIGNED_EPS, SampledHighGainObserver,
                                                     hgo_noise_parameter, hurwitz_roots)
-from auv_observer_node.observers.kalman import DEPTH_NOISE_STD
+from auv_model.sensors import DEPTH_NOISE_STD
 
 
 # The thesis's eps for the full-order HGO (its Figures 4.14/4.15; the default before the

@@ -22,10 +22,9 @@ import numpy as np
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import ObserverConfigError
+from auv_model.sensors import DEPTH_NOISE_STD, PITCH_NOISE_STD, PITCH_RATE_NOISE_STD
 from auv_observer_node.observers.hgo_common import (DESIGNED_EPS, SampledHighGainObserver,
                                                     hgo_noise_parameter)
-from auv_observer_node.observers.kalman import (DEPTH_NOISE_STD, PITCH_NOISE_STD,
-                                                PITCH_RATE_NOISE_STD)
 
 # |cos(pitch)| used in w = (xi2 + u sin theta) / cos theta is kept >= this (pitch beyond
 # ~84 deg): there the depth rate no longer carries the heave velocity.

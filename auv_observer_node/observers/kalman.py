@@ -43,17 +43,13 @@ from auv_model.design import all_finite, spectral_radius
 from auv_model.integrate import rk4_step, substeps
 from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
+# Default sensor noise: the sensors' (auv_model.sensors; docs/observers.md, "Sensor noise
+# levels"), the noise the sim adds by default.
+from auv_model.sensors import DEPTH_NOISE_STD, PITCH_NOISE_STD, PITCH_RATE_NOISE_STD
 from auv_observer_node.observers.base import ObserverConfigError, StateObserver, rounded_default
 
 PREDICTION_STEP = 0.001      # s, largest RK4 step of the prediction (as the HGOs')
 MEASURED = (0, 1, 3)         # the states y measures: depth, pitch, pitch rate
-
-# Default sensor noise (docs/observers.md, "Sensor noise levels"): a pressure depth sensor of
-# a 100 m rated vehicle, an AHRS pitch and a MEMS gyro's pitch rate at the 100 Hz node rate.
-DEPTH_NOISE_STD = 0.02                      # m (assumed: 0.01-0.05 % of a 100 m range)
-PITCH_NOISE_STD = math.radians(0.2)         # rad (Xsens MTi-300: 0.2 deg RMS pitch)
-# Gyro noise density 0.01 deg/s/sqrt(Hz) (Xsens MTi-300) over the 50 Hz Nyquist band of 100 Hz.
-PITCH_RATE_NOISE_STD = math.radians(0.01) * math.sqrt(50.0)     # rad/s
 
 
 class KalmanObserver(StateObserver):

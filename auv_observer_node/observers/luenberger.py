@@ -16,16 +16,29 @@ import numpy as np
 
 from auv_model.design import (FASTEST_POLE, DesignError, all_finite, is_hurwitz,
                               luenberger_gain, spectral_radius, zoh_discretize)
-from auv_model.model import DivingPlaneModel, Measurement
+from auv_model.model import Batchable, DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import (ObserverConfigError, StateObserver,
                                               noise_parameter, steady_error_covariance)
-from auv_observer_node.observers.kalman import DEPTH_NOISE_STD
+from auv_model.sensors import DEPTH_NOISE_STD
 from auv_observer_node.observers.zoh import ZohDiscretization
 
 
 _JITTER = 0.1      # a sample interval within +-10 % of the period counts as one period
 _MAX_CACHED = 64   # discretisations for whole numbers of periods kept besides the nominal one
+
+
+def zoh_update(phi: np.ndarray, gamma: np.ndarray, x: np.ndarray, command: Batchable,
+               depth: Batchable) -> np.ndarray:
+    """x_hat_(k+1) = Phi x_hat_k + Gamma [d; y] (thesis 3.21 discretised, module docstring)
+    for one estimate x (4,) or a batch (N, 4) with command and depth (N,): the batch as a
+    stacked matmul, which gives each row the 1-D product's value bit for bit
+    (tests/test_batch_loop.py)."""
+    if x.ndim == 1:
+        return phi @ x + gamma @ np.array([command, depth])
+    inputs = np.stack([command, depth], axis=-1)
+    return (np.matmul(phi, x[:, :, None])[:, :, 0]
+            + np.matmul(gamma, inputs[:, :, None])[:, :, 0])
 
 
 class LuenbergerObserver(StateObserver):
@@ -96,16 +109,21 @@ class LuenbergerObserver(StateObserver):
             self._x = np.array(initial_estimate, dtype=float)
 
     def update(self, measurement: Measurement, command: float, dt: float) -> None:
+        # d is the command held over the interval; y is held at the newest depth, the sample
+        # that ends the interval (its stamp is the estimate's stamp). Phi does not depend on
+        # which samples are held, so stability is that of exp((A - L C) dt).
+        phi, gamma = self.discretization(dt)
+        self._x = zoh_update(phi, gamma, self._x, command, measurement.depth)
+
+    def discretization(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi, Gamma) of the update over dt (s), as `update` uses them (auv_tools.batch_loop
+        takes the lockstep period's for a batch of runs)."""
         if abs(dt - self.sample_period) <= _JITTER * self.sample_period:
             # Real-time stamps jitter around the period, but the sim integrates exactly one
             # period per sample: use the nominal discretisation (and do not compute an expm
             # per sample for jitter).
             dt = self.sample_period
-        # d is the command held over the interval; y is held at the newest depth, the sample
-        # that ends the interval (its stamp is the estimate's stamp). Phi does not depend on
-        # which samples are held, so stability is that of exp((A - L C) dt).
-        phi, gamma = self._discretization(dt)
-        self._x = phi @ self._x + gamma @ np.array([command, measurement.depth])
+        return self._discretization(dt)
 
     def estimate(self) -> np.ndarray:
         return self._x.copy()

@@ -21,8 +21,11 @@ intro: >-
   laws and their errata in docs/control_laws.md, the observers in docs/observers.md.
 duration: 30.0
 # The thesis's conditions (auv_sim_node.parameters.THESIS_SIM, auv_controller_node.parameters
-# .THESIS_CONTROLLER; tests/test_campaign_conditions.py checks them against these).
-sim: {actuator: ideal, depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_noise_std: 0.0}
+# .THESIS_CONTROLLER; tests/test_default_conditions.py checks them against these). The
+# lockstep timeout is raised from 1 s so that a loaded machine cannot make the sim hold a fin
+# for a late command (a lockstep miss changes the run); it changes nothing when none is late.
+sim: {actuator: ideal, depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_noise_std: 0.0,
+      lockstep_timeout: 60.0}
 controller: {actuator: ideal}
 groups:
   - name: Figures 3.10 / 3.11 - linear designs, state feedback and with the Luenberger observer
@@ -207,7 +210,11 @@ groups:
     claims:
       - {text: "(not in the thesis)"}
     findings: >-
-      With the fin limited, pole placement (gains of 11 and 38 per metre and radian)
-      saturates, goes unstable and is not saved by the envelope's fallback to LQR, which
-      engages too late. LQR alone settles in about 9.5 s with the limit active at the start;
-      the observer, which uses the commanded (not the applied) angle, still converges.
+      With the fin limited on the sim only (`stern_plane_limit`; the controller designs for
+      the ideal fin), both laws lose the vehicle. Pole placement (gains of 11 and 38 per metre
+      and radian) saturates and is not saved by the envelope's fallback to LQR, which engages
+      too late; LQR alone is lost too. Earlier reports showed LQR settling here in about
+      9.5 s: that held only while the observer was fed the commanded, unclipped angle (with
+      the true state, or with the applied angle the observers now use, `fin_input: applied`,
+      the same run is lost: issue 10). With the controller told the fin (`actuator: profile`)
+      every law is in docs/vehicle_results.md.

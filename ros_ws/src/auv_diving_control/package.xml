@@ -34,8 +34,10 @@
        casadi (auv_model/min_time.py; its wheel bundles IPOPT) is pip-installed too: rosdistro's
        key casadi-pip (ros/rosdistro 000730d) would install whatever version is newest, not the
        pinned one. osqp (auv_controller_node/laws/mpc.py) likewise: rosdistro's python3-osqp is
-       not on every platform and would not be the pinned version.
-       pip: mcap zstandard lz4 casadi osqp -->
+       not on every platform and would not be the pinned version. pyarrow (the Monte Carlo
+       campaigns' Parquet files) and distributed (their Dask scheduler, auv_tools/montecarlo)
+       are pinned with pip for the same reason.
+       pip: mcap zstandard lz4 casadi osqp pyarrow distributed -->
 
   <test_depend>python3-pytest</test_depend>
   <!-- Optional linters: only used when installed (ament_flake8, ament_pep257). -->
