@@ -22,11 +22,6 @@ STATES = ('z', 'theta', 'w', 'q')
 PARAMETERS = {('auv_controller', 'controller'), ('auv_observer', 'observer'),
               ('auv_sim', 'stern_plane_limit'), ('auv_controller', 'depth_setpoint'),
               ('auv_sim', 'vehicle_profile'), ('auv_controller', 'vehicle_profile')}
-# A run diverged when its depth is not finite, or its final |depth error| exceeds
-# DIVERGED_FACTOR times the largest of the initial error, the reference's half range and
-# DIVERGED_ERROR: a lagging tracker or a slow regulator is not called diverged.
-DIVERGED_ERROR = 0.5        # m
-DIVERGED_FACTOR = 5.0
 UNKNOWN = 'unknown'
 
 
@@ -240,16 +235,6 @@ def _health(data: BagData, result: Analysis) -> None:
         result.rejected = '; '.join(rejected) or '0'
 
 
-def diverged(depth: np.ndarray, reference: np.ndarray) -> bool:
-    """Not finite, or a final |error| beyond DIVERGED_FACTOR x max(|initial error|, half the
-    reference's range, DIVERGED_ERROR)."""
-    if not np.all(np.isfinite(depth)):
-        return True
-    error = depth - reference
-    scale = max(abs(error[0]), float(np.ptp(reference)) / 2.0, DIVERGED_ERROR)
-    return bool(abs(error[-1]) > DIVERGED_FACTOR * scale)
-
-
 def plant_limit(data: BagData) -> float:
     """The fin angle limit the sim applied (rad, 0 = none): its /diagnostics
     `stern_plane_limit` (the plant's, also with `actuator: profile`, where the parameter stays
@@ -308,7 +293,7 @@ def analyze_data(data: BagData) -> Analysis:
     result.iae = metrics.iae(t, error)
     result.ise = metrics.ise(t, error)
     result.max_pitch_deg = float(np.degrees(np.nanmax(np.abs(truth.values[:, 1]))))
-    result.diverged = diverged(depth, reference)
+    result.diverged = metrics.diverged(depth, reference)
     lost = data.diagnostics.get('auv_sim', {}).get('vehicle_lost')
     if lost:                          # the sim froze the state at the bound it left
         result.diverged = True

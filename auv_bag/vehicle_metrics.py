@@ -29,19 +29,6 @@ if TYPE_CHECKING:
     from auv_model.min_time import MinTimeResult
 
 AT_LIMIT_TOLERANCE = 1e-6       # rad: a fin this close to its angle limit is at the limit
-MIN_TIME_REFINEMENTS = 2        # refined_manoeuvre's grids: 50, 100, 200 intervals
-
-
-def peak_rate(t: np.ndarray, d: np.ndarray) -> float:
-    """max |d_{i+1} - d_i| / (t_{i+1} - t_i) over consecutive samples (rad/s); NaN with fewer
-    than two samples."""
-    t = np.asarray(t, dtype=float)
-    d = np.asarray(d, dtype=float)
-    dt = np.diff(t)
-    valid = dt > 0.0
-    if not valid.any():
-        return math.nan
-    return float(np.max(np.abs(np.diff(d)[valid] / dt[valid])))
 
 
 def time_at_angle_limit(t: np.ndarray, d: np.ndarray, limit: float) -> float:
@@ -84,12 +71,9 @@ def minimum_time(profile: str, actuator: ActuatorSpec, step: float) -> 'MinTimeR
     """The minimum-time manoeuvre from rest at 0 m to rest in the 2 % band of `step` (m) on the
     finest grid of `refined_manoeuvre`; None when it is not defined (no angle limit: T* -> 0,
     or a zero step). Solved once per arguments in a process (seconds each)."""
-    from auv_model.min_time import refined_manoeuvre   # CasADi: loaded only when needed
+    from auv_model.min_time import step_minimum_time   # CasADi: loaded only when needed
 
-    if not math.isfinite(actuator.angle_limit) or step == 0.0 or not math.isfinite(step):
-        return None
-    model = nominal_model(profile, actuator)
-    return refined_manoeuvre(model, actuator, step, refinements=MIN_TIME_REFINEMENTS)[-1]
+    return step_minimum_time(nominal_model(profile, actuator), actuator, step)
 
 
 def recoverable_margins(region: RecoverableRegion, states: np.ndarray,
@@ -167,7 +151,7 @@ def vehicle_metrics(analysis, region: RecoverableRegion | None, step: float | No
     if len(data.fin):
         fin_t, fin = data.fin.t, data.fin.values[:, 0]
         result.peak_fin = metrics.peak_abs(fin)
-        result.peak_fin_rate = peak_rate(fin_t, fin)
+        result.peak_fin_rate = metrics.peak_rate(fin_t, fin)
         result.time_at_limit = time_at_angle_limit(fin_t, fin, result.angle_limit)
         if region is not None and not region.infinite:
             applied = np.interp(t, fin_t, fin)

@@ -40,6 +40,35 @@ def peak_abs(u: np.ndarray) -> float:
     return float(np.max(np.abs(np.asarray(u, dtype=float)))) if len(u) else math.nan
 
 
+def peak_rate(t: np.ndarray, d: np.ndarray) -> float:
+    """max |d_{i+1} - d_i| / (t_{i+1} - t_i) over consecutive samples (rad/s); NaN with fewer
+    than two samples."""
+    t = np.asarray(t, dtype=float)
+    d = np.asarray(d, dtype=float)
+    dt = np.diff(t)
+    valid = dt > 0.0
+    if not valid.any():
+        return math.nan
+    return float(np.max(np.abs(np.diff(d)[valid] / dt[valid])))
+
+
+# A run diverged when its depth is not finite, or its final |depth error| exceeds
+# DIVERGED_FACTOR times the largest of the initial error, the reference's half range and
+# DIVERGED_ERROR: a lagging tracker or a slow regulator is not called diverged.
+DIVERGED_ERROR = 0.5        # m
+DIVERGED_FACTOR = 5.0
+
+
+def diverged(depth: np.ndarray, reference: np.ndarray) -> bool:
+    """Not finite, or a final |error| beyond DIVERGED_FACTOR x max(|initial error|, half the
+    reference's range, DIVERGED_ERROR)."""
+    if not np.all(np.isfinite(depth)):
+        return True
+    error = depth - reference
+    scale = max(abs(error[0]), float(np.ptp(reference)) / 2.0, DIVERGED_ERROR)
+    return bool(abs(error[-1]) > DIVERGED_FACTOR * scale)
+
+
 def rms(values: np.ndarray) -> float:
     values = np.asarray(values, dtype=float)
     return float(np.sqrt(np.mean(values ** 2))) if values.size else math.nan

@@ -322,6 +322,19 @@ def minimum_time_manoeuvre(model: DivingPlaneModel, actuator: ActuatorSpec,
     return _as_result(depth_step, problem, actuator, solution)
 
 
+REPORT_REFINEMENTS = 2      # the reports' T*: grids of 50, 100 and 200 intervals
+
+
+def step_minimum_time(model: DivingPlaneModel, actuator: ActuatorSpec,
+                      step: float) -> 'MinTimeResult | None':
+    """The minimum-time manoeuvre from rest at 0 m to rest in the 2 % band of `step` (m) on the
+    finest of refined_manoeuvre's REPORT_REFINEMENTS grids, as the campaign reports give T*;
+    None when it is not defined (no angle limit: T* -> 0, or a zero or non-finite step)."""
+    if not math.isfinite(actuator.angle_limit) or step == 0.0 or not math.isfinite(step):
+        return None
+    return refined_manoeuvre(model, actuator, step, refinements=REPORT_REFINEMENTS)[-1]
+
+
 def refined_manoeuvre(model: DivingPlaneModel, actuator: ActuatorSpec, depth_step: float,
                       max_pitch: float = DEFAULT_MAX_PITCH, band: float = DEFAULT_BAND,
                       intervals: int = DEFAULT_INTERVALS, refinements: int = 2,

@@ -81,7 +81,7 @@ def test_thesis_cost_on_an_exponential():
 
 
 def test_divergence_rule_spares_a_lagging_tracker():
-    from auv_bag.analyze import diverged
+    from auv_model.metrics import diverged
 
     t = np.linspace(0.0, 40.0, 4001)
     reference = np.sin(2 * math.pi * t / 20.0)

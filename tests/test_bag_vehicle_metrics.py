@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from auv_bag.analyze import Analysis, BagData, ParameterChange, Signal, plant_limit
-from auv_bag.vehicle_metrics import (AT_LIMIT_TOLERANCE, peak_rate, recoverable_margins,
+from auv_bag.vehicle_metrics import (AT_LIMIT_TOLERANCE, recoverable_margins,
                                      recoverable_region, run_actuator, time_at_angle_limit,
                                      vehicle_metrics)
+from auv_model.metrics import peak_rate
 from auv_model.actuator import ActuatorSpec
 from auv_model.profiles import load_profile
 

@@ -4,8 +4,9 @@ loop and the core loop (one run, `core_trace`) go through one function. ROS-free
 
 success = not lost, not diverged, and the depth settled in the 2 % band of the step
 (auv_model.metrics.settling_time) at least `hold` s before the end and stayed there.
-diverged mirrors auv_bag.analyze.diverged: the depth is not finite, or the final |error|
-exceeds DIVERGED_FACTOR x max(|initial error|, DIVERGED_ERROR)."""
+diverged is auv_model.metrics.diverged (auv_bag analyze's rule) for the constant reference:
+the depth is not finite, or the final |error| exceeds DIVERGED_FACTOR x max(|initial error|,
+DIVERGED_ERROR)."""
 
 from __future__ import annotations
 
@@ -17,8 +18,6 @@ import numpy as np
 
 from auv_model import metrics
 
-DIVERGED_ERROR = 0.5        # m (auv_bag.analyze.DIVERGED_ERROR)
-DIVERGED_FACTOR = 5.0       # (auv_bag.analyze.DIVERGED_FACTOR)
 BAND = 0.02                 # the 2 % settling band
 
 # The metric columns of a run, in order (the Parquet file's, after the draw's columns).
@@ -101,16 +100,12 @@ def run_metrics(trace: Any, k: int, target: float, hold: float,
                            'lost_reason': _lost_reason(trace, k) if lost else '',
                            'samples': int(len(t))}
     finite = bool(np.all(np.isfinite(truth))) and len(t) > 1
-    error0 = abs(float(depth[0]) - target) if len(t) else math.nan
     final = float(depth[-1] - target) if len(t) else math.nan
     row['final_error'] = final
-    row['diverged'] = bool(not finite or abs(final) > DIVERGED_FACTOR * max(
-        error0, DIVERGED_ERROR))
+    row['diverged'] = bool(not finite or metrics.diverged(depth, np.full(len(t), target)))
     row['peak_pitch_deg'] = float(np.degrees(np.nanmax(np.abs(pitch)))) if len(t) else math.nan
     row['peak_fin'] = metrics.peak_abs(fin)
-    dt = np.diff(t)
-    rates = np.abs(np.diff(fin)) / np.where(dt > 0.0, dt, np.nan)
-    row['peak_fin_rate'] = float(np.nanmax(rates)) if rates.size else math.nan
+    row['peak_fin_rate'] = metrics.peak_rate(t, fin)
     settling = metrics.settling_time(t, depth, target, BAND) if finite else math.nan
     row['overshoot_percent'] = metrics.overshoot_percent(depth, target) if finite \
         else math.nan

@@ -19,7 +19,6 @@ from auv_tools.montecarlo.spec import MonteCarloSpec
 
 CONFIDENCE = 0.95
 WORST = 3
-MIN_TIME_REFINEMENTS = 2        # as auv_bag.vehicle_metrics: grids of 50, 100, 200 intervals
 
 
 def z_value(confidence: float = CONFIDENCE) -> float:
@@ -47,19 +46,17 @@ def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE
 @functools.lru_cache(maxsize=None)
 def t_star(profile: str, step: float) -> float:
     """T* (s) of a step from rest with the profile's fin and a 30 deg pitch limit, on the
-    finest grid of refined_manoeuvre (as auv_bag.vehicle_metrics.minimum_time); NaN when
+    finest grid of auv_model.min_time.step_minimum_time (as the campaign reports); NaN when
     not defined or not solved."""
-    from auv_model.min_time import refined_manoeuvre
+    from auv_model.min_time import step_minimum_time
     from auv_model.model import DivingPlaneModel
     from auv_model.profiles import load_profile
 
     nominal = load_profile(profile)
     actuator = nominal.actuator
-    if not math.isfinite(actuator.angle_limit) or step == 0.0:
-        return math.nan
     model = dataclasses.replace(DivingPlaneModel.from_profile(nominal), actuator=actuator)
-    result = refined_manoeuvre(model, actuator, step, refinements=MIN_TIME_REFINEMENTS)[-1]
-    return float(result.T) if result.success else math.nan
+    result = step_minimum_time(model, actuator, step)
+    return float(result.T) if result is not None and result.success else math.nan
 
 
 def add_t_star(spec: MonteCarloSpec, rows: Sequence[dict[str, Any]],
