@@ -52,7 +52,7 @@ vehicle-results: $(STAMP)
 # shared 2-core machine; `--scheduler ADDRESS` runs it on a Dask cluster.
 robustness: $(STAMP)
 	$(VENV)/bin/auv_bag montecarlo config/campaigns/robustness.yaml -j 2 --check-nodes 4 \
-		--output-dir runs/robustness --report runs/robustness/report.md
+		--output-dir runs/robustness --report docs/robustness_results.md
 
 # Re-resolve the pinned closure from requirements.in (needs the package registry).
 lock:

@@ -141,7 +141,7 @@ def check_run(spec: MonteCarloSpec, index: int, output: Path,
     nodes = nodes_row(spec, index, output)
     tolerance = 0.0
     if fast.get('loop') == 'batch':
-        tolerance = float(getattr(engine._batch_module(), 'BATCH_TOLERANCE', BATCH_TOLERANCE))
+        tolerance = float(getattr(engine.batch_loop, 'BATCH_TOLERANCE', BATCH_TOLERANCE))
     differences = [*([nodes['error']] if nodes.get('error') else []),
                    *_differences(wire, nodes, ('core', 'nodes')),
                    *_differences(fast, plant, (str(fast.get('loop')), 'core'), tolerance)]
@@ -247,10 +247,12 @@ def run(options) -> int:
     if options.scheduler and options.jobs != 1:
         return _error('give either -j N or --scheduler ADDRESS')
     path = Path(options.report) if options.report else output / 'report.md'
-    if not options.report:
-        output.mkdir(parents=True, exist_ok=True)
-    if not path.parent.is_dir():
+    if not path.parent.is_dir() and path.parent.resolve() != output.resolve():
         return _error(f'{path.parent} is not a directory')
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return _error(f'--output-dir {output}: {exc.strerror or exc}')
     start = time.monotonic()
     try:
         rows = engine.run_campaign(spec, output, options.jobs, options.scheduler,

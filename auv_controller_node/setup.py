@@ -23,12 +23,10 @@ from auv_controller_node.supervisor import (ControllerSupervisor, Envelope, cont
                                             depth_refusal, guard_refusal, reference_refusal,
                                             with_actuator)
 from auv_model.model import DivingPlaneModel
-from auv_model.params import ParamValue, declared_values, group_values
+from auv_model.params import TRIGGERS, ParamValue, declared_values, group_values
 from auv_model.plausibility import PlausibleRange, future_tolerance_ns, plausible_range
 from auv_model.profiles import VehicleProfile, load_profile
 from auv_model.reference import ReferenceSpec
-
-TRIGGERS = ('input', 'timer')
 
 
 def controller_values(values: Mapping[str, object] | None = None) -> dict[str, ParamValue]:

@@ -15,6 +15,9 @@ ParamValue = Union[bool, int, float, str, list]
 KINDS = ('double', 'double_array', 'integer', 'bool', 'string')
 MAX_ARRAY_LENGTH = 64          # elements of a double array without a stated length
 MAX_STRING_LENGTH = 256        # characters of a string parameter
+# The `trigger` values of the observer and the controller: estimate / command on each new input,
+# or on a timer at their publish_rate / control_rate.
+TRIGGERS = ('input', 'timer')
 
 
 @dataclass(frozen=True)

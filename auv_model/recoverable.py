@@ -43,17 +43,24 @@ is 1 everywhere. So is a model without an open-loop unstable mode. A model with 
 unstable eigenvalue or a complex pair is refused (ValueError): the region is then not an
 interval on one coordinate.
 
+`travel_cost`, `interval`, `modal`, `coordinate`, `margin` and `recovering_fin` take floats and
+one state (the controller node) or arrays with one entry (row of x) per run of a batch
+(auv_tools.batch_loop): one formula, branch-free through auv_model.actuator's `where`, each
+element the float's value bit for bit. `exp` is math's (elementwise on arrays) unless a caller
+that needs only a decision passes np.exp (within 2 ulp; batch_loop's screening).
+
 Layer 1: no rclpy."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import scipy.linalg
 
-from auv_model.actuator import ActuatorSpec
+from auv_model.actuator import ActuatorSpec, Batchable, clip, exact_exp, where
 from auv_model.model import DivingPlaneModel
 
 # 1/s: eigenvalues with a real part above this are open-loop unstable (the double zero of
@@ -61,19 +68,23 @@ from auv_model.model import DivingPlaneModel
 UNSTABLE_TOLERANCE = 1e-9
 
 
-def travel_cost(e0: float, growth: float, rate_limit: float, time_constant: float) -> float:
+Exp = Callable[[Batchable], Batchable]
+
+
+def travel_cost(e0: Batchable, growth: float, rate_limit: float, time_constant: float,
+                exp: Exp = exact_exp) -> Batchable:
     """E(e0) = int_0^inf exp(-growth s) e(s) ds for the fin's distance e(s) to its target
     when it starts e0 >= 0 away and moves as fast as the actuator lets it: at rate_limit
-    while e > rate_limit * time_constant, then as the first-order lag."""
-    if e0 <= 0.0:
-        return 0.0
+    while e > rate_limit * time_constant, then as the first-order lag (0 for e0 <= 0)."""
     lam, r, tau = growth, rate_limit, time_constant
-    if math.isinf(r) or e0 <= r * tau:
-        return e0 * tau / (1.0 + lam * tau)
-    t1 = (e0 - r * tau) / r                 # the rate-limited stretch
-    decay = math.exp(-lam * t1)
-    ramp = e0 * (1.0 - decay) / lam - r * (1.0 - decay * (1.0 + lam * t1)) / lam ** 2
-    return ramp + r * tau * decay * tau / (1.0 + lam * tau)
+    cost = e0 * tau / (1.0 + lam * tau)     # the lag alone
+    if not math.isinf(r):
+        ramp = e0 > r * tau
+        t1 = where(ramp, (e0 - r * tau) / r, 0.0)       # the rate-limited stretch
+        decay = exp(-lam * t1)
+        cost = where(ramp, e0 * (1.0 - decay) / lam - r * (1.0 - decay * (1.0 + lam * t1))
+                     / lam ** 2 + r * tau * decay * tau / (1.0 + lam * tau), cost)
+    return where(e0 <= 0.0, 0.0, cost)
 
 
 @dataclass(frozen=True)
@@ -129,44 +140,56 @@ class RecoverableRegion:
     def _fin_rest(self) -> float:
         return self.model.equilibrium(0.0)[1]
 
-    def interval(self, fin: float | None = None) -> tuple[float, float]:
+    def interval(self, fin: Batchable | None = None,
+                 exp: Exp = exact_exp) -> tuple[Batchable, Batchable]:
         """(lo, hi): the modal coordinate ell^T (x - x_eq) is recoverable iff lo < it < hi,
-        with the fin at angle `fin` (rad; None: at rest, d_eq)."""
+        with the fin at angle `fin` (rad, or an array of them; None: at rest, d_eq)."""
         if self.infinite:
             return -math.inf, math.inf
         lam, act = self.eigenvalue, self.actuator
         limit, rest = act.angle_limit, self._fin_rest()
-        delta = rest if fin is None else min(limit, max(-limit, float(fin)))
+        if fin is None:
+            delta = rest
+        else:
+            delta = clip(fin if isinstance(fin, np.ndarray) else float(fin), limit)
         down, up = limit + rest, limit - rest          # fin travel from d_eq to -D and +D
 
-        def cost(e0: float) -> float:
-            return travel_cost(e0, lam, act.rate_limit, act.time_constant)
+        def cost(e0: Batchable) -> Batchable:
+            return travel_cost(e0, lam, act.rate_limit, act.time_constant, exp)
 
         hi = self.input_gain * (down / lam - cost(delta + limit))
         lo = -self.input_gain * (up / lam - cost(limit - delta))
         return lo, hi
 
-    def modal(self, x: np.ndarray, depth_ref: float = 0.0) -> float:
-        """xi = ell^T (x - x_eq(depth_ref)): the plain unstable-mode coordinate."""
+    def modal(self, x: np.ndarray, depth_ref: Batchable = 0.0) -> Batchable:
+        """xi = ell^T (x - x_eq(depth_ref)): the plain unstable-mode coordinate; for a batch
+        x (N, 4) and depth_ref (N,) per row (a stacked matmul: the 1-D product bit for bit)."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1:
+            if self.eigenvalue is None:
+                return 0.0
+            x_eq, _ = self.model.equilibrium(depth_ref)
+            return float(self.left_eigenvector @ (x - x_eq))
         if self.eigenvalue is None:
-            return 0.0
-        x_eq, _ = self.model.equilibrium(depth_ref)
-        return float(self.left_eigenvector @ (np.asarray(x, dtype=float) - x_eq))
+            return np.zeros(x.shape[0])
+        x_eq = np.zeros_like(x)
+        x_eq[:, 0], x_eq[:, 2] = depth_ref, self.model.equilibrium(0.0)[0][2]
+        return np.matmul((x - x_eq)[:, None, :], self.left_eigenvector[:, None])[:, 0, 0]
 
-    def coordinate(self, x: np.ndarray, depth_ref: float = 0.0,
-                   fin: float | None = None) -> float:
+    def coordinate(self, x: np.ndarray, depth_ref: Batchable = 0.0,
+                   fin: Batchable | None = None, exp: Exp = exact_exp) -> Batchable:
         """The unstable-mode coordinate less the centre of its recoverable interval for the
         fin at `fin` (None: at rest); without a rate limit the augmented coordinate
         ell^T (x - x_eq) + b tau (fin - d_eq) / (1 + lambda tau)."""
         xi = self.modal(x, depth_ref)
         if self.infinite:
             return xi
-        lo, hi = self.interval(fin)
+        lo, hi = self.interval(fin, exp)
         return xi - 0.5 * (lo + hi)
 
-    def bound_at(self, fin: float | None = None) -> float:
+    def bound_at(self, fin: Batchable | None = None, exp: Exp = exact_exp) -> Batchable:
         """Half-width of the recoverable interval with the fin at `fin` (None: at rest)."""
-        lo, hi = self.interval(fin)
+        lo, hi = self.interval(fin, exp)
         return 0.5 * (hi - lo)
 
     @property
@@ -175,22 +198,30 @@ class RecoverableRegion:
         without a rate limit, less with one; inf for an infinite region."""
         return self.bound_at(None)
 
-    def margin(self, x: np.ndarray, depth_ref: float = 0.0,
-               fin: float | None = None) -> float:
+    def margin(self, x: np.ndarray, depth_ref: Batchable = 0.0,
+               fin: Batchable | None = None, exp: Exp = exact_exp) -> Batchable:
         """1 - |coordinate| / bound_at(fin): 1 at the equilibrium (fin at rest), 0 on the
-        boundary, < 0 where no admissible fin can bring the vehicle back; 1 when infinite."""
+        boundary, < 0 where no admissible fin can bring the vehicle back (-inf if the bound
+        is not positive); 1 when infinite."""
         if self.infinite:
-            return 1.0
-        bound = self.bound_at(fin)
-        if bound <= 0.0:
-            return -math.inf
-        return 1.0 - abs(self.coordinate(x, depth_ref, fin)) / bound
+            return 1.0 if np.ndim(x) == 1 else np.ones(np.shape(x)[0])
+        lo, hi = self.interval(fin, exp)
+        bound = 0.5 * (hi - lo)
+        xi = self.modal(x, depth_ref) - 0.5 * (lo + hi)
+        empty = bound <= 0.0
+        return where(empty, -math.inf, 1.0 - abs(xi) / where(empty, 1.0, bound))
 
-    def recovering_fin(self, x: np.ndarray, depth_ref: float = 0.0,
-                       fin: float | None = None) -> float:
+    def push_back(self, coordinate: Batchable) -> Batchable:
+        """-D sign(coordinate) (0 at 0): the bang-bang command against the unstable mode."""
+        limit = self.actuator.angle_limit
+        if isinstance(coordinate, np.ndarray):
+            return np.where(coordinate != 0.0, -np.copysign(limit, coordinate), 0.0)
+        return -math.copysign(limit, coordinate) if coordinate else 0.0
+
+    def recovering_fin(self, x: np.ndarray, depth_ref: Batchable = 0.0,
+                       fin: Batchable | None = None, exp: Exp = exact_exp) -> Batchable:
         """The best-effort (bang-bang) command -D sign(b) sign(coordinate): it pushes the
         unstable mode back as fast as the fin allows (0 when the region is infinite)."""
         if self.infinite:
-            return 0.0
-        xi = self.coordinate(x, depth_ref, fin)
-        return -math.copysign(self.actuator.angle_limit, xi) if xi else 0.0
+            return 0.0 if np.ndim(x) == 1 else np.zeros(np.shape(x)[0])
+        return self.push_back(self.coordinate(x, depth_ref, fin, exp))

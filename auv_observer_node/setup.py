@@ -16,14 +16,12 @@ from dataclasses import dataclass
 from typing import Mapping
 
 from auv_model.model import DivingPlaneModel
-from auv_model.params import ParamValue, declared_values, group_values
+from auv_model.params import TRIGGERS, ParamValue, declared_values, group_values
 from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.profiles import VehicleProfile, load_profile
 from auv_observer_node.observers import NO_OBSERVER, OBSERVERS, StateObserver, make_observer
 from auv_observer_node.parameters import PARAMETER_GROUPS
 from auv_observer_node.runner import EstimatorRunner, check_fin_input, initial_estimate
-
-TRIGGERS = ('input', 'timer')
 
 
 def observer_values(values: Mapping[str, object] | None = None) -> dict[str, ParamValue]:

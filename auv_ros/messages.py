@@ -181,6 +181,13 @@ COVARIANCE_BLOCKS = (((0, 1), 'pose', (2, 4)), ((2, 3), 'twist', (2, 4)))
 # value so large that a fusing filter (robot_localization's convention) ignores them, where a
 # 0 would claim they are known exactly. 1e6 is (1 km)^2 or (1000 rad)^2: no information.
 UNESTIMATED_VARIANCE = 1e6
+# COVARIANCE_BLOCKS as flat indices: (field, its 36-entry positions, P's 16-entry positions),
+# and a field with only the unestimated diagonal (a fill by index costs a tenth of np.ix_'s).
+_UNESTIMATED_FIELD = np.diag([UNESTIMATED_VARIANCE] * 6).ravel()
+_COVARIANCE_INDICES = tuple(
+    (name, np.array([6 * i + j for i in indices for j in indices]),
+     np.array([4 * s + t for s in states for t in states]))
+    for states, name, indices in COVARIANCE_BLOCKS)
 
 
 def fill_odometry_covariance(msg: Odometry, covariance: np.ndarray | None) -> Odometry:
@@ -199,10 +206,11 @@ def fill_odometry_covariance(msg: Odometry, covariance: np.ndarray | None) -> Od
     p = np.asarray(covariance, dtype=float)
     if p.shape != (4, 4):
         raise ValueError(f'covariance of shape {p.shape}: must be 4 x 4 on [z, theta, w, q]')
-    for states, name, indices in COVARIANCE_BLOCKS:
-        block = np.diag([UNESTIMATED_VARIANCE] * 6)
-        block[np.ix_(indices, indices)] = p[np.ix_(states, states)]
-        (pose if name == 'pose' else twist)[:] = block.ravel()
+    flat = p.ravel()
+    for name, target, source in _COVARIANCE_INDICES:
+        block = _UNESTIMATED_FIELD.copy()
+        block[target] = flat[source]
+        (pose if name == 'pose' else twist)[:] = block
     return msg
 
 

@@ -10,17 +10,18 @@ coefficient per run (each run's perturbed vehicle), auv_sim_node.plant.fin_step 
 limit, lag), PlantSimulator.draws (each run's own seeded generators, drawn ahead: the same
 values), auv_observer_node.observers.luenberger.zoh_update (thesis 3.21-3.23) and
 LinearStateFeedback.command_batch (lqr, pole_placement: thesis 3.11/3.12, the fin-bounded
-loops of laws/bounded.py). numpy's float64 sin and cos give math's values (this suite's
-machines: numpy calls libm; tests/test_batch_loop.py checks it); its atan2, exp and arcsin do
-not (last bit), so where a value matters those are math's, elementwise (`_atan2`, `_exp`);
-where only a decision does (the recoverable margin against the envelope's thresholds, the
+loops of laws/bounded.py), the supervisor's fin_after (auv_model.actuator.lagged_fin) and
+recoverable margin (auv_model.recoverable), the wire's quaternion round trip
+(auv_model.frames). numpy's float64 sin and cos give math's values (this suite's machines:
+numpy calls libm; tests/test_batch_loop.py checks it); its atan2, exp and arcsin do not (last
+bit), so where a value matters those functions use math's, elementwise; where only a decision
+does (the recoverable margin against the envelope's thresholds, the
 sign of the recovering fin) numpy's, and math's again for the rows near the threshold
 (`_screened`). No tolerance anywhere: every run's trace is run_core_loop's, bit for bit.
 
 The supervisor's lockstep path is applied per sample: every input plausible, each estimate
 answered at once, the fin estimate and the recoverable margin of ControllerSupervisor
-(auv_model.recoverable, on arrays: `_fin_after`, `_margin`, each element equal to fin_after /
-region.margin, tests/test_batch_loop.py) with the recovering fin and its hysteresis, the
+(fin_after, RecoverableRegion.margin on arrays) with the recovering fin and its hysteresis, the
 envelope's latched fallback when the fallback is a linear law too (lqr, the default), the
 command bounded by the actuator's angle limit. A run that leaves that path - a rejected or
 implausible input, estimate or command, a fallback that is not linear - is marked and, after
@@ -44,8 +45,9 @@ the other observers (kalman: a Riccati step per run; hgo_*), fin_input command, 
 reference kinds.
 
 Cost (benchmarks/batch_loop_speed.py, benchmarks/README.md): memory 2 x N x S x 4 doubles for
-truth and estimate (2500 runs of 30 s: 480 MB), so run large campaigns in chunks; the time
-goes to the RK4 of eq. 3.2 (libm's cos and sin, 8 per run per substep)."""
+truth and estimate (2500 runs of 30 s: 480 MB; stored sample-major, the trace's arrays are
+views), so run large campaigns in chunks; the time goes to the RK4 of eq. 3.2 (libm's cos and
+sin, 8 per run per substep), for the runs not lost only (a lost run's state is frozen)."""
 
 from __future__ import annotations
 
@@ -57,7 +59,8 @@ import numpy as np
 
 from auv_controller_node.laws.base import LinearStateFeedback
 from auv_controller_node.parameters import PARAMETER_GROUPS as CONTROLLER_GROUPS
-from auv_controller_node.supervisor import ControllerSupervisor
+from auv_controller_node.supervisor import ControllerSupervisor, fin_after
+from auv_model.frames import pitch_quaternion, quaternion_pitch
 from auv_model.integrate import rk4_step, substeps
 from auv_model.model import DivingPlaneModel
 from auv_model.params import declared_parameters
@@ -81,17 +84,6 @@ _SIM_SPECS = declared_parameters(SIM_GROUPS)
 _SCREEN = 1e-9
 # The controller parameters in which the runs of one batch may differ (the step).
 PER_RUN_CONTROLLER = frozenset({'depth_setpoint', 'reference.depth'})
-
-
-def _exp(values: np.ndarray) -> np.ndarray:
-    """math.exp elementwise (numpy's exp differs from it in the last bit)."""
-    return np.fromiter(map(math.exp, values.tolist()), float, values.size)
-
-
-def _atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """math.atan2 elementwise (numpy's arctan2 differs from it in the last bit)."""
-    return np.fromiter(map(math.atan2, y.ravel().tolist(), x.ravel().tolist()), float,
-                       y.size).reshape(y.shape)
 
 
 class BatchError(ValueError):
@@ -184,96 +176,7 @@ def trace_from_core_run(run: CoreLoopRun, depth_setpoint: float | None = None) -
                       [None])
 
 
-# --- the supervisor's fin estimate and recoverable margin, on arrays --------------------------
-
-def _fin_after(fin: np.ndarray, command: np.ndarray, region: RecoverableRegion,
-               dt: float) -> np.ndarray:
-    """supervisor.fin_after (auv_model.actuator.lagged_fin) elementwise for one dt > 0."""
-    act = region.actuator
-    limit, tau, rate = act.angle_limit, act.time_constant, act.rate_limit
-    target = np.minimum(limit, np.maximum(-limit, command))
-    error = target - fin
-    sign = np.where(error > 0.0, 1.0, -1.0)
-    with np.errstate(invalid='ignore'):
-        slow = np.abs(error) - rate * tau
-    ramp = slow > 0.0
-    at_rate = ramp & (dt * rate <= slow)
-    if tau == 0.0:
-        settled = target
-    else:
-        rest = np.full_like(fin, dt)
-        tail = error.copy()
-        late = ramp & ~at_rate
-        if np.any(late):
-            rest[late] = dt - slow[late] / rate
-            tail[late] = sign[late] * rate * tau
-        decay = np.full_like(fin, math.exp(-dt / tau))
-        if np.any(late):
-            decay[late] = _exp(-rest[late] / tau)
-        settled = target - tail * decay
-    moved = np.where(at_rate, fin + sign * rate * dt, settled)
-    return np.where(error == 0.0, fin, moved)
-
-
-def _travel_cost(e0: np.ndarray, region: RecoverableRegion, exp: Any = _exp) -> np.ndarray:
-    """auv_model.recoverable.travel_cost elementwise (`exp` np.exp: to the last bits)."""
-    lam, act = region.eigenvalue, region.actuator
-    r, tau = act.rate_limit, act.time_constant
-    lag = e0 * tau / (1.0 + lam * tau)
-    if math.isinf(r):
-        return np.where(e0 <= 0.0, 0.0, lag)
-    ramp = e0 > r * tau
-    cost = lag.copy()
-    if np.any(ramp):
-        e = e0[ramp]
-        t1 = (e - r * tau) / r
-        decay = exp(-lam * t1)
-        cost[ramp] = (e * (1.0 - decay) / lam - r * (1.0 - decay * (1.0 + lam * t1)) / lam ** 2
-                      + r * tau * decay * tau / (1.0 + lam * tau))
-    return np.where(e0 <= 0.0, 0.0, cost)
-
-
-def _interval(region: RecoverableRegion, fin: np.ndarray,
-              exp: Any = _exp) -> tuple[np.ndarray, np.ndarray]:
-    """RecoverableRegion.interval(fin) per element (a finite region): (lo, hi); `exp`
-    np.exp: to the last bits (_screened)."""
-    lam, limit = region.eigenvalue, region.actuator.angle_limit
-    rest = region.model.equilibrium(0.0)[1]
-    delta = np.minimum(limit, np.maximum(-limit, fin))
-    down, up = limit + rest, limit - rest
-    hi = region.input_gain * (down / lam - _travel_cost(delta + limit, region, exp))
-    lo = -region.input_gain * (up / lam - _travel_cost(limit - delta, region, exp))
-    return lo, hi
-
-
-def _modal(region: RecoverableRegion, x: np.ndarray, depth_ref: np.ndarray) -> np.ndarray:
-    """RecoverableRegion.modal(x, depth_ref) per row: ell^T (x - x_eq(depth_ref))."""
-    x_eq = np.zeros_like(x)
-    x_eq[:, 0], x_eq[:, 2] = depth_ref, float(region.model.equilibrium(0.0)[0][2])
-    return np.matmul((x - x_eq)[:, None, :], region.left_eigenvector[:, None])[:, 0, 0]
-
-
-def _margin(region: RecoverableRegion, x: np.ndarray, depth_ref: np.ndarray,
-            fin: np.ndarray, interval: tuple[np.ndarray, np.ndarray] | None = None
-            ) -> np.ndarray:
-    """RecoverableRegion.margin(x, depth_ref, fin) per row (a finite region); `interval`:
-    _interval(region, fin) if already computed."""
-    lo, hi = interval or _interval(region, fin)
-    bound = 0.5 * (hi - lo)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        margin = 1.0 - np.abs(_modal(region, x, depth_ref) - 0.5 * (lo + hi)) / bound
-    return np.where(bound <= 0.0, -math.inf, margin)
-
-
-def _recovering_fin(region: RecoverableRegion, x: np.ndarray, depth_ref: np.ndarray,
-                    fin: np.ndarray, interval: tuple[np.ndarray, np.ndarray] | None = None
-                    ) -> np.ndarray:
-    """RecoverableRegion.recovering_fin(x, depth_ref, fin) per row (a finite region)."""
-    lo, hi = interval or _interval(region, fin)
-    xi = _modal(region, x, depth_ref) - 0.5 * (lo + hi)
-    limit = region.actuator.angle_limit
-    return np.where(xi != 0.0, -np.copysign(limit, xi), 0.0)
-
+# --- the supervisor's recoverable margin and recovering fin, screened --------------------------
 
 def _screened(region: RecoverableRegion, envelope: Any, x: np.ndarray, depth_setpoint: np.ndarray,
               reference: np.ndarray, fin: np.ndarray, recovering: np.ndarray
@@ -284,35 +187,25 @@ def _screened(region: RecoverableRegion, envelope: Any, x: np.ndarray, depth_set
     only on which side of a threshold (the margins of the envelope, 0 for the fin's sign) a
     value lies: computed with numpy's exp (within ~1e-15 of math's), and again with math's
     for the rows within _SCREEN of a threshold, the decisions are those of the exact values."""
-    interval = _interval(region, fin, np.exp)
-    margin = _margin(region, x, depth_setpoint, fin, interval)
+    margin = region.margin(x, depth_setpoint, fin, np.exp)
     low, high = envelope.min_recoverable_margin, envelope.release_recoverable_margin
     near = np.flatnonzero((np.abs(margin - low) < _SCREEN) | (np.abs(margin - high) < _SCREEN))
     if near.size:
-        margin[near] = _margin(region, x[near], depth_setpoint[near], fin[near])
+        margin[near] = region.margin(x[near], depth_setpoint[near], fin[near])
     recovering = np.where(recovering, margin <= high, margin < low)
     if not np.any(recovering):
         return recovering, np.zeros_like(fin)
-    lo, hi = interval
-    xi = _modal(region, x, reference) - 0.5 * (lo + hi)
+    xi = region.coordinate(x, reference, fin, np.exp)
     near = np.flatnonzero(np.abs(xi) < _SCREEN)
     if near.size:
-        lo_near, hi_near = _interval(region, fin[near])
-        xi[near] = _modal(region, x[near], reference[near]) - 0.5 * (lo_near + hi_near)
-    limit = region.actuator.angle_limit
-    return recovering, np.where(xi != 0.0, -np.copysign(limit, xi), 0.0)
-
-
-def _wire_pitch(pitch: np.ndarray) -> np.ndarray:
-    """core_loop.wire_pitch elementwise: frames.pitch_quaternion then quaternion_pitch with
-    x = z = 0 (the same operations; numpy's sin and cos are math's)."""
-    y, w = np.sin(0.5 * pitch), np.cos(0.5 * pitch)
-    return _atan2(2.0 * (w * y - 0.0 * 0.0), 1.0 - 2.0 * (0.0 * 0.0 + y * y))
+        xi[near] = region.coordinate(x[near], reference[near], fin[near])
+    return recovering, region.push_back(xi)
 
 
 def _wire(state: np.ndarray) -> np.ndarray:
+    """core_loop.wire_state per row: the pitch after the quaternion round trip."""
     out = state.copy()
-    out[:, 1] = _wire_pitch(state[:, 1])
+    out[:, 1] = quaternion_pitch(*pitch_quaternion(state[:, 1]))
     return out
 
 
@@ -479,12 +372,20 @@ class _Batch:
                                 p.bounds.pitch_rate] for p in plants])
         self.noise_std = per_run([[c.depth_noise_std, c.pitch_noise_std,
                                    c.pitch_rate_noise_std] for c in cfgs])
-        draws = [p.draws(self.samples) for p in plants]
-        self.noisy = np.array([d[0] is not None for d in draws])
-        self.noise = np.stack([np.zeros((self.samples, 3)) if d[0] is None else d[0]
-                               for d in draws], axis=1)              # (S, N, 3)
-        self.disturbance = np.stack([np.zeros(self.samples - 1) if d[1] is None else d[1]
-                                     for d in draws], axis=1)        # (S - 1, N)
+        # Each plant's draws ahead, one run at a time into the batch's arrays (no copy of all).
+        self.noisy = np.zeros(n, dtype=bool)
+        self.noise = np.zeros((self.samples, n, 3))
+        self.disturbance = np.zeros((self.samples - 1, n))
+        for index, plant in enumerate(plants):
+            noise, disturbance = plant.draws(self.samples)
+            if noise is not None:
+                self.noisy[index] = True
+                self.noise[:, index] = noise
+            if disturbance is not None:
+                self.disturbance[:, index] = disturbance
+        # The runs still integrated (not lost) and their vehicles (_advance).
+        self.active = np.arange(n)
+        self.active_model = self.model
         self.lost = np.zeros(n, dtype=bool)
         self.lost_time = np.full(n, math.nan)
         self.lost_reason: list[str | None] = [None] * n
@@ -505,18 +406,23 @@ class _Batch:
 
     def _leave(self, mask: np.ndarray, k: int, why: str) -> None:
         """Runs in `mask` leave the nominal path at sample k (re-run by run_core_loop)."""
+        if not mask.any():
+            return
         for n in np.flatnonzero(mask):
             if self.reasons[n] is None:
                 self.reasons[n] = f'{why} at t = {k * self.period:.2f} s'
 
     def run(self) -> tuple[BatchTrace, list[str | None]]:
         n, samples = len(self.state), self.samples
+        # Sample-major storage (each sample's rows contiguous); the trace holds (N, S) views.
+        truth, estimates = np.empty((samples, n, 4)), np.empty((samples, n, 4))
+        fins, commands, references = (np.empty((samples, n)) for _ in range(3))
         trace = BatchTrace(
-            t=np.arange(samples) * self.period_ns * 1e-9, truth=np.empty((n, samples, 4)),
-            estimate=np.empty((n, samples, 4)), fin=np.empty((n, samples)),
-            command=np.empty((n, samples)), reference=np.empty((n, samples)),
-            lost=self.lost, lost_time=self.lost_time, lost_reason=self.lost_reason,
-            rerun=np.zeros(n, dtype=bool), rerun_reason=[None] * n)
+            t=np.arange(samples) * self.period_ns * 1e-9, truth=truth.swapaxes(0, 1),
+            estimate=estimates.swapaxes(0, 1), fin=fins.T, command=commands.T,
+            reference=references.T, lost=self.lost, lost_time=self.lost_time,
+            lost_reason=self.lost_reason, rerun=np.zeros(n, dtype=bool),
+            rerun_reason=[None] * n)
         runner, supervisor = self.runner, self.supervisor
         observer_bounds = np.array([runner.bounds.depth, runner.bounds.pitch,
                                     runner.bounds.heave_velocity, runner.bounds.pitch_rate])
@@ -544,8 +450,8 @@ class _Batch:
                 depth = np.where(self.noisy, state[:, 0] + std[:, 0] * noise[:, 0], state[:, 0])
                 rate = np.where(self.noisy, state[:, 3] + std[:, 2] * noise[:, 2], state[:, 3])
                 pitch = np.where(self.noisy, state[:, 1] + std[:, 1] * noise[:, 1], state[:, 1])
-                trace.truth[:, k] = state
-                trace.fin[:, k] = self.fin
+                truth[k] = state
+                fins[k] = self.fin
                 # The observer: the readings' plausibility (imu pitch: the wire's, |.| <= pi
                 # when finite), then reset (k = 0) or update with the applied fin.
                 self._leave(~(np.abs(depth) <= observer_bounds[0]), k, 'depth rejected')
@@ -562,13 +468,14 @@ class _Batch:
                     estimate = zoh_update(self.phi, self.gamma, estimate, self.fin, depth)
                 self._leave(~np.all(np.abs(estimate) <= observer_bounds, axis=1), k,
                             'estimate implausible')
-                trace.estimate[:, k] = estimate
+                estimates[k] = estimate
                 received = _wire(estimate)
                 # The controller (ControllerSupervisor.on_state, event-driven, fresh).
                 self._leave(~np.all(np.abs(received) <= controller_bounds, axis=1), k,
                             'state rejected')
                 if self.region is not None and k > 0:
-                    fin_estimate = _fin_after(fin_estimate, held, self.region, self.period)
+                    fin_estimate = fin_after(fin_estimate, held, supervisor.actuator,
+                                             self.period)
                 if checks_envelope:
                     # Envelope.violation of a linear law: |pitch| beyond max_pitch
                     leaving = ~fallen & (np.abs(received[:, 1]) > envelope.max_pitch)
@@ -590,8 +497,8 @@ class _Batch:
                 command = np.where(np.abs(command) <= limit, command,
                                    np.copysign(limit, command))
                 held = command
-                trace.command[:, k] = command
-                trace.reference[:, k] = self.reference
+                commands[k] = command
+                references[k] = self.reference
                 if k == samples - 1:
                     break
                 # The sim checks the command (check_command) and integrates one period.
@@ -602,24 +509,39 @@ class _Batch:
         return trace, self.reasons
 
     def _advance(self, command: np.ndarray, k: int) -> None:
-        """PlantSimulator.advance for every run not lost; a run leaving the plausible range
-        keeps its last state and fin (lost at t_(k+1))."""
-        target = command + self.disturbance[k]
-        target = np.maximum(-self.target_bound, np.minimum(self.target_bound, target))
-        x = tuple(self.state.T)
-        fin = self.fin
-        rhs = self.model.derivatives
+        """PlantSimulator.advance for every run not lost (only those are integrated: the
+        others keep their state and fin); a run leaving the plausible range keeps its last
+        state and fin (lost at t_(k+1))."""
+        active = self.active
+        if active.size == 0:
+            return
+        every = active.size == self.state.shape[0]
+
+        def mine(values: np.ndarray) -> np.ndarray:
+            return values if every else values[active]
+        target = mine(command) + mine(self.disturbance[k])
+        bound = mine(self.target_bound)
+        target = np.maximum(-bound, np.minimum(bound, target))
+        x = tuple(mine(self.state).T)
+        fin = mine(self.fin)
+        decay, max_change = mine(self.decay), mine(self.max_change)
+        rhs = self.active_model.derivatives
         for _ in range(self.steps):
-            fin = fin_step(fin, target, self.decay, self.max_change)
+            fin = fin_step(fin, target, decay, max_change)
             x = rk4_step(rhs, x, fin, self.h)
         new = np.stack(x, axis=1)
-        inside = np.all(np.abs(new) <= self.bounds, axis=1)     # a NaN is outside too
-        newly = ~inside & ~self.lost
-        for n in np.flatnonzero(newly):
+        inside = np.all(np.abs(new) <= mine(self.bounds), axis=1)     # a NaN is outside too
+        kept = active[inside]
+        self.state[kept] = new[inside]
+        self.fin[kept] = fin[inside]
+        if inside.all():
+            return
+        for n, row in zip(active[~inside], new[~inside]):
             bounds = self.setup.sims[n].plant.bounds
-            self.lost_reason[n] = state_outside(bounds, new[n]) or 'integration failed'
+            self.lost_reason[n] = state_outside(bounds, row) or 'integration failed'
             self.lost_time[n] = (k + 1) * self.period_ns * 1e-9
-        self.lost |= newly
-        keep = ~self.lost
-        self.state = np.where(keep[:, None], new, self.state)
-        self.fin = np.where(keep, fin, self.fin)
+            self.lost[n] = True
+        self.active = kept
+        model = self.model
+        self.active_model = DivingPlaneModel(*(getattr(model, name)[kept] for name in (
+            'u', 'A31', 'A32', 'B31', 'A41', 'A42', 'B41')))

@@ -4,8 +4,9 @@ hydrodynamic coefficient (parameter_uncertainty_percent 20), a step from rest to
 (auv_bag.campaign_spec's `step`: reference.type constant), split over `--processes` worker
 processes, each running its share in chunks of `--chunk` runs. Reported: the wall time, runs
 per second per core (runs / (wall time x processes)) and per CPU second, how many runs were
-lost or re-run by run_core_loop, and the speed-up over run_core_loop one run at a time (its
-CPU time per run, measured on `--single` runs of the same kind). `--laws` repeats a smaller
+lost or re-run by run_core_loop, the peak resident memory of a worker process, and the
+speed-up over run_core_loop one run at a time (its CPU time per run, measured on `--single`
+runs of the same kind). `--laws` repeats a smaller
 batch for each supported law (the observer is luenberger, the only one vectorised).
 
     .venv/bin/python benchmarks/batch_loop_speed.py                     # 10^4 x 30 s, lqr
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
+import resource
 import time
 
 import numpy as np
@@ -54,7 +56,8 @@ def worker(task: tuple[int, int, int, float, str]) -> dict[str, float]:
         errors.append(np.abs(trace.truth[:, -1, 0] - trace.reference[:, -1]))
     final = np.concatenate(errors)
     return {'cpu': time.process_time() - start_cpu, 'lost': lost, 'rerun': rerun,
-            'median_final_error': float(np.median(final)), 'runs': count}
+            'median_final_error': float(np.median(final)), 'runs': count,
+            'peak_rss_gb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20}
 
 
 def batch_timing(runs: int, processes: int, chunk: int, duration: float,
@@ -68,7 +71,8 @@ def batch_timing(runs: int, processes: int, chunk: int, duration: float,
     wall = time.perf_counter() - start
     return {'wall': wall, 'cpu': sum(p['cpu'] for p in parts),
             'lost': sum(p['lost'] for p in parts), 'rerun': sum(p['rerun'] for p in parts),
-            'median_final_error': float(np.median([p['median_final_error'] for p in parts]))}
+            'median_final_error': float(np.median([p['median_final_error'] for p in parts])),
+            'peak_rss_gb': max(p['peak_rss_gb'] for p in parts)}
 
 
 def single_cpu_per_run(count: int, duration: float, law: str) -> float:
@@ -101,10 +105,10 @@ def main() -> None:
                      f'{result["wall"]:.1f} s', f'{per_core:.1f}', f'{per_cpu:.1f}',
                      f'{single:.2f} s', f'{single * per_cpu:.0f}x',
                      f'{result["lost"]}', f'{result["rerun"]}',
-                     f'{result["median_final_error"]:.3g} m'])
+                     f'{result["median_final_error"]:.3g} m', f'{result["peak_rss_gb"]:.2f} GB'])
     print_table(['law', 'observer', 'runs', 'vehicle time', 'wall', 'runs/s/core',
                  'runs/CPU-s', 'core_loop CPU/run', 'speed-up', 'lost', 're-run',
-                 'median final |z - r|'], rows)
+                 'median final |z - r|', 'peak RSS/process'], rows)
     print(f'load average after: {os.getloadavg()}')
 
 

@@ -4,13 +4,14 @@ Needs stress-ng (Debian package: `apt-get install -y stress-ng`); without it the
 and exits 0 without measuring.
 
 For each load factor f (default 1, 2 and 4) the machine is loaded with f x nproc stress-ng CPU
-workers plus f other real-time loops (the suite's three nodes with default parameters, each
+workers plus f other real-time loops (the suite's three nodes with their default parameters, each
 loop on a ROS domain of its own), as in issue 9's reproduction. Under that load, one after the
 other, each in a fresh process on a private domain:
 - relay: benchmarks/relay_nodes.py --realtime, hop a in that process in place of the sim, b and
   c as processes, with the suite's real-time input QoS (best effort, keep-last 1);
-- loop: auv_sim in that process (the entry point's SimNode), auv_observer_node (luenberger)
-  and auv_controller_node (lqr) from their entry points, default parameters, real time, from
+- loop: auv_sim in that process (the entry point's SimNode), auv_observer_node (--observer)
+  and auv_controller_node (--controller) from their entry points (by default the observer and
+  the law the nodes declare as their defaults), default parameters otherwise, real time, from
   the sim's default initial state (1 m depth error), as auv_tools.run starts it.
 With --realtime-priority N both runs are repeated with every thread of the measuring process and
 of its node processes under SCHED_FIFO N (auv_model.process.apply_process_policy, applied to
@@ -44,7 +45,10 @@ from typing import Callable
 
 import numpy as np
 
+from auv_controller_node.parameters import CONTROLLER_NODE_PARAMETERS
+from auv_model.params import ParamSpec
 from auv_model.process import ProcessPolicy, apply_process_policy, format_cpu_list
+from auv_observer_node.parameters import OBSERVER_NODE_PARAMETERS
 from auv_tools.launching import NodeProcess, isolate_this_process
 from auv_tools.run import LoopRun, LoopSpec, Session, first_exit
 from bench_common import (cpu_seconds, print_machine_info, print_table, start_background_loop,
@@ -58,6 +62,21 @@ CONVERGED_WINDOW = 5.0         # s of wall time at the end of a run that must st
 START_TIMEOUT = 30.0           # s of wall time for the first command under load
 RESULT_PREFIX = 'RESULT '
 NAN = float('nan')
+# s measured per run by default. In lockstep (auv_tools.core_loop.run_core_loop, 40 s, the
+# nodes' defaults: kalman and lqr, the real fin, sensor noise) |z| stays below the band from
+# 9.1 s of vehicle time on (0.0101 m at most over 10-15 s, 0.0030 over 15-20 s); the window
+# ends 1 s (skip) + 20 s after the first command, so its last 5 s begin about 16 s in: 7 s of
+# margin for a loop slowed by its latency.
+DEFAULT_SECONDS = 20.0
+
+
+def declared_default(specs: tuple[ParamSpec, ...], name: str) -> str:
+    """The default a node declares for its parameter `name`."""
+    return str(next(spec.default for spec in specs if spec.name == name))
+
+
+DEFAULT_OBSERVER = declared_default(OBSERVER_NODE_PARAMETERS, 'observer')
+DEFAULT_CONTROLLER = declared_default(CONTROLLER_NODE_PARAMETERS, 'controller')
 
 
 @dataclass
@@ -148,8 +167,10 @@ def apply_policy(policy: ProcessPolicy, processes: list[NodeProcess],
 
 
 def run_episode(kind: str, seconds: float, skip: float, policy: ProcessPolicy,
-                log_dir: Path) -> RunResult:
-    """One run of `kind` (relay or loop) on a private domain of this process."""
+                log_dir: Path, observer: str = DEFAULT_OBSERVER,
+                controller: str = DEFAULT_CONTROLLER) -> RunResult:
+    """One run of `kind` (relay or loop; the loop with `observer` and `controller`) on a
+    private domain of this process."""
     isolate_this_process()
     result = RunResult(kind, policy='normal' if policy == ProcessPolicy() else describe(policy))
     reports = apply_policy(policy, [], this_process=True)
@@ -170,7 +191,7 @@ def run_episode(kind: str, seconds: float, skip: float, policy: ProcessPolicy,
             stop_all(processes, session)
             session.close()
         return result
-    spec = LoopSpec(controller='lqr', observer='luenberger', duration=None, lockstep=False,
+    spec = LoopSpec(controller=controller, observer=observer, duration=None, lockstep=False,
                     in_process=frozenset({'sim'}))
     with LoopRun(spec, log_dir) as loop:
         if not loop.start():
@@ -215,6 +236,7 @@ def episode_process(kind: str, args: argparse.Namespace, policy: ProcessPolicy,
     log_dir.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, str(HERE), '--episode', kind, '--seconds', str(args.seconds),
                '--skip', str(args.skip), '--log-dir', str(log_dir),
+               '--observer', args.observer, '--controller', args.controller,
                '--realtime-priority', str(policy.realtime_priority),
                '--cpu-affinity', format_cpu_list(policy.cpus or frozenset())]
     with open(log_dir / 'episode.log', 'w') as log:
@@ -242,7 +264,8 @@ def run_level(factor: int, args: argparse.Namespace, policies: list[ProcessPolic
     try:
         stress = start_cpu_stress(level.workers, log_dir / 'load')
         background += [stress] if stress else []
-        spec = LoopSpec(lockstep=False, duration=None)
+        # the nodes' own defaults (no observer or controller named)
+        spec = LoopSpec(controller=None, observer=None, lockstep=False, duration=None)
         parameters = {'auv_sim_node': spec.node_parameters('sim', 0),
                       'auv_observer_node': spec.node_parameters('observer', 0),
                       'auv_controller_node': spec.node_parameters('controller', 0)}
@@ -305,9 +328,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--loads', type=int, nargs='+', default=[1, 2, 4],
                         help='load factors: f x nproc CPU workers plus f other loops '
                              '(default 1 2 4)')
-    parser.add_argument('--seconds', type=float, default=15.0,
-                        help='s of wall time measured per run (default 15; LQR settles in '
-                             'about 8 s)')
+    parser.add_argument('--seconds', type=float, default=DEFAULT_SECONDS,
+                        help=f's of wall time measured per run (default {DEFAULT_SECONDS:g}: '
+                             'the default loop stays in the band from 9.1 s on in lockstep)')
     parser.add_argument('--skip', type=float, default=1.0,
                         help='s after the first command left out (default 1)')
     parser.add_argument('--settle', type=float, default=3.0,
@@ -317,6 +340,12 @@ def main(argv: list[str] | None = None) -> int:
                              '(1-99; default 0: normal scheduling only)')
     parser.add_argument('--cpu-affinity', default='',
                         help="with --realtime-priority: also pin them to these CPUs ('0-1')")
+    parser.add_argument('--observer', default=DEFAULT_OBSERVER,
+                        help=f'the measured loop\'s observer (default {DEFAULT_OBSERVER}, the '
+                             'observer node\'s)')
+    parser.add_argument('--controller', default=DEFAULT_CONTROLLER,
+                        help=f'the measured loop\'s law (default {DEFAULT_CONTROLLER}, the '
+                             'controller node\'s)')
     parser.add_argument('--episode', choices=['relay', 'loop'], help=argparse.SUPPRESS)
     parser.add_argument('--log-dir', type=Path, default=None)
     args = parser.parse_args(argv)
@@ -325,7 +354,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         parser.error(str(exc))
     if args.episode:
-        result = run_episode(args.episode, args.seconds, args.skip, policy, args.log_dir)
+        result = run_episode(args.episode, args.seconds, args.skip, policy, args.log_dir,
+                             args.observer, args.controller)
         print(RESULT_PREFIX + json.dumps(asdict(result)), flush=True)
         return 0
     if stress_ng_path() is None:
@@ -334,8 +364,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     log_root = args.log_dir or Path(tempfile.mkdtemp(prefix='auv_bench_load_'))
     policies = [ProcessPolicy()] + ([policy] if policy != ProcessPolicy() else [])
-    print(f'real time under load: loads {args.loads} x nproc; per run {args.seconds:g} s after '
-          f'the first command (+{args.skip:g} s skipped); logs in {log_root}')
+    print(f'real time under load: loads {args.loads} x nproc; loop: observer {args.observer}, '
+          f'controller {args.controller}; per run {args.seconds:g} s after the first command '
+          f'(+{args.skip:g} s skipped); logs in {log_root}')
     print('machine:')
     print_machine_info()
     levels = [run_level(factor, args, policies, log_root) for factor in args.loads]

@@ -1,9 +1,9 @@
 """auv_tools.batch_loop runs a batch of lockstep runs on arrays and gives each run what
 run_core_loop gives it, bit for bit (np.array_equal, no tolerance); run_core_loop gives what the
 nodes give (tests/test_core_loop_equivalence.py), so batch == core_loop == nodes. The batch
-calls the nodes' own functions on arrays; the elementwise pieces are checked here against the
-scalar ones they replace (numpy's sin and cos against math's, the supervisor's fin estimate and
-recoverable margin, the wire's pitch, the law, the observer update, the plant's draws)."""
+calls the nodes' own functions on arrays; each is checked here on arrays against its float
+path (numpy's sin and cos against math's, the supervisor's fin estimate and recoverable margin,
+the wire's pitch, the law, the observer update, the plant's draws)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,8 @@ import pytest
 from auv_controller_node.laws import make_law
 from auv_controller_node.parameters import THESIS_CONTROLLER
 from auv_controller_node.supervisor import fin_after
-from auv_model.actuator import IDEAL_ACTUATOR
+from auv_model.actuator import IDEAL_ACTUATOR, exact_exp
+from auv_model.frames import pitch_quaternion, quaternion_pitch
 from auv_model.model import DivingPlaneModel
 from auv_model.profiles import load_profile
 from auv_model.recoverable import RecoverableRegion
@@ -148,7 +149,7 @@ def test_supported_and_shared_parameters() -> None:
         run_batch(0.05, [RunParameters(), RunParameters({}, {}, {'lqr.r': 2.0})])
 
 
-# --- the elementwise pieces against the scalar functions they stand for ----------------------
+# --- the functions the batch calls on arrays against their float path ----------------------
 
 def test_elementwise_pieces_are_the_scalar_ones() -> None:
     rng = np.random.default_rng(11)
@@ -167,15 +168,31 @@ def test_elementwise_pieces_are_the_scalar_ones() -> None:
         stepped = fin_step(fin, command, 0.99, max_change)
         assert np.array_equal(stepped, [fin_step(float(f), float(c), 0.99, max_change)
                                         for f, c in zip(fin, command)])
-    # the supervisor's fin estimate and recoverable margin, the wire's pitch
-    assert np.array_equal(batch_loop._fin_after(fin, command, region, 0.01),
-                          [fin_after(f, c, region.actuator, 0.01) for f, c in zip(fin, command)])
-    assert np.array_equal(batch_loop._margin(region, x, depth, fin),
-                          [region.margin(r, d, f) for r, d, f in zip(x, depth, fin)])
-    assert np.array_equal(batch_loop._recovering_fin(region, x, depth, fin),
-                          [region.recovering_fin(r, d, f) for r, d, f in zip(x, depth, fin)])
-    assert np.array_equal(batch_loop._wire_pitch(x[:, 1] * 5.0),
-                          [wire_pitch(p) for p in x[:, 1] * 5.0])
+    # the supervisor's fin estimate (over 0.01 s and over 0.1 s: at the rate limit, the lag
+    # after the ramp (measured: 1.5 % of these with dt 0.01 s, 14 % with 0.1 s), the lag alone
+    # or the fin already there) and recoverable margin (also beyond the angle limit, and
+    # unrecoverable states: 5 x the state), the wire's pitch
+    fins = np.concatenate([fin, command[:50], [0.5, -0.5]])
+    commands = np.concatenate([command, command[:50], [0.4, 0.4]])
+    for dt in (0.01, 0.1):
+        assert np.array_equal(fin_after(fins, commands, region.actuator, dt), [
+            fin_after(f, c, region.actuator, dt) for f, c in zip(fins, commands)])
+    big = np.concatenate([x, 5.0 * x[:100]])
+    fins, depths = np.concatenate([fin, 2.0 * fin[:100]]), np.concatenate([depth, depth[:100]])
+    margins = region.margin(big, depths, fins)
+    assert np.array_equal(margins, [region.margin(r, d, f)
+                                    for r, d, f in zip(big, depths, fins)])
+    assert np.any(margins < 0.0) and np.any(margins > 0.5)
+    assert np.array_equal(region.recovering_fin(big, depths, fins), [
+        region.recovering_fin(r, d, f) for r, d, f in zip(big, depths, fins)])
+    # numpy's exp for the screened decisions (batch_loop._SCREEN 1e-9): measured at most
+    # 7.1e-15 from the exact margins here
+    assert np.max(np.abs(region.margin(big, depths, fins, np.exp) - margins)) < 1e-13
+    values = np.concatenate([rng.normal(size=200), np.full(50, -0.1)])
+    assert np.array_equal(exact_exp(values), [math.exp(v) for v in values])
+    pitch = x[:, 1] * 5.0
+    assert np.array_equal(quaternion_pitch(*pitch_quaternion(pitch)),
+                          [wire_pitch(p) for p in pitch])
     # the laws (fin-bounded and the thesis's printed one) and the observer's update
     rate = np.where(rng.random(n) < 0.5, 0.0, rng.normal(0.0, 0.5, n))
     for law_model in (model, dataclasses.replace(model, actuator=IDEAL_ACTUATOR)):

@@ -145,6 +145,12 @@ def test_travel_cost_matches_quadrature() -> None:
             fin = fin_step(fin, e0, act, h)
         assert travel_cost(e0, lam, act.rate_limit, act.time_constant) == pytest.approx(
             total, rel=1e-3, abs=1e-7)
+    # On an array (a batch, auv_tools.batch_loop): each element the float's value bit for bit,
+    # both sides of rate_limit * time_constant, e0 <= 0, and without a rate limit.
+    e0 = np.array([-0.1, 0.0, 0.03, 0.05, 0.2, 0.47])
+    for rate in (act.rate_limit, math.inf):
+        assert np.array_equal(travel_cost(e0, lam, rate, act.time_constant), [
+            travel_cost(float(e), lam, rate, act.time_constant) for e in e0])
 
 
 @pytest.mark.parametrize('profile', PROFILES)

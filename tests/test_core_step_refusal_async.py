@@ -13,8 +13,8 @@ import threading
 import numpy as np
 
 from auv_controller_node.laws import ControlLaw, make_law
-from auv_controller_node.supervisor import (ControllerSupervisor, Envelope, EventKind,
-                                            RefusalWorker, with_actuator)
+from auv_controller_node.refusal_worker import RefusalWorker
+from auv_controller_node.supervisor import ControllerSupervisor, Envelope, EventKind, with_actuator
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.plausibility import future_tolerance_ns, plausible_range
 from auv_model.reference import Reference, ReferenceSpec
@@ -167,7 +167,9 @@ def test_a_real_law_is_judged_in_the_child_process_then_known_at_once():
     """pole_placement on remus_min_phase with the profile's fin diverges on a 1.234 m step
     (measured: pitch past 90 deg at 4.45 s, 0.15 s of CPU): judged the first time by the
     worker's child process (the default RefusalWorker), whose verdict this process caches;
-    from that cache (ControlLaw.known_step_refusal) at once the next time."""
+    from that cache (ControlLaw.known_step_refusal) at once the next time. Then the
+    depth_setpoint parameter's deferred path through the same child: set back after a refusal,
+    kept after a verdict that it is survived."""
     profile = load_profile('remus_min_phase')
     model = with_actuator(DivingPlaneModel.from_profile(profile), profile.actuator)
     law = make_law('pole_placement', model)
@@ -191,6 +193,34 @@ def test_a_real_law_is_judged_in_the_child_process_then_known_at_once():
     assert sup.pending_setpoint is None and sup.counts['setpoint_verdicts_deferred'] == 1
     assert again.text == event.text.replace("{'setpoint_step_refused': 1}",
                                             "{'setpoint_step_refused': 2}")
+    # The depth_setpoint parameter's path as the node's parameter callback takes it
+    # (setpoint_verdict, then on_setpoint_parameter), judged by the same child: a verdict not
+    # known yet accepts the parameter without taking it; a refusal sets it back, with the log
+    # line (the event) and the counter /diagnostics carries; a step the law survives is kept.
+    assert sup.setpoint_verdict(1.567) == (False, None)       # accepted: no refusal known
+    assert sup.on_setpoint_parameter(1.567).events == () and sup.depth_reference == 0.0
+    sup.pending_setpoint.future.result(WAIT)
+    assert sup.take_parameter_revert() is None                 # not before the next tick
+    (event,) = sup.on_tick(T0 + 2).events
+    assert event.kind is EventKind.SETPOINT_REJECTED and event.key == 'setpoint_step_refused'
+    assert event.text.startswith('refused the depth_setpoint parameter 1.567 m (set back to '
+                                 '0 m): pole_placement with its default parameters does not '
+                                 'survive a 1.567 m setpoint step')
+    assert sup.take_parameter_revert() == 0.0 and sup.take_parameter_revert() is None
+    assert sup.depth_reference == 0.0
+    assert sup.status().values['rejected_inputs'] == {'setpoint_step_refused': 3}
+    # lqr survives a 0.543 m step on this vehicle and fin (measured: 0.18 s of CPU).
+    lqr = make_law('lqr', model)
+    sup.select(lqr)
+    assert sup.setpoint_verdict(0.543) == (False, None)
+    assert sup.on_setpoint_parameter(0.543).events == () and sup.depth_reference == 0.0
+    sup.pending_setpoint.future.result(WAIT)
+    assert sup.on_tick(T0 + 3).events == () and sup.depth_reference == 0.543
+    sup.on_state((0.0, 0.0, 0.0, 0.0), T0 + PERIOD_NS, T0 + PERIOD_NS)
+    assert sup.on_tick(T0 + PERIOD_NS + 1).events == () and sup.depth_reference == 0.543
+    assert sup.take_parameter_revert() is None and sup.pending_setpoint is None
+    assert type(lqr).known_step_refusal(model, 0.543) == (True, None)    # cached here
+    assert sup.counts['setpoint_verdicts_deferred'] == 3
     worker = sup.refusal_worker
     assert worker.process and worker._child.poll() is None and worker.thread_calls == 0
     sup.refusal_worker.close()

@@ -71,7 +71,8 @@ def test_resumed_campaign_equals_uninterrupted(campaign):
     ran = []
     rest = engine.run_campaign(spec, output, loop='core', progress=False,
                                on_chunk=lambda chunk: ran.extend(r['index'] for r in chunk))
-    assert sorted(ran) == list(range(4, 8))          # the finished runs are not run again
+    # the finished runs are not run again
+    assert sorted(ran) == sorted(set(range(8)) - {r['index'] for r in first})
     assert comparable(rest) == comparable(rows)
     assert comparable(pq.read_table(output / engine.RUNS_FILE).to_pylist()) == \
         comparable(rows)
@@ -137,3 +138,9 @@ def test_the_batch_loop_gives_the_core_loops_rows(tmp_path):
         comparable([{**r, 'loop': ''} for r in core])
     # `auto` leaves a group this small to the core loop (engine.MIN_AUTO_BATCH)
     assert {r['loop'] for r in engine.run_chunk(spec, indices, 'auto')} == {'core'}
+    # The campaign's tasks hold the runs of one cell (condition 0: 0, 2, 4; condition 1: 1, 3,
+    # 5), spec.chunk_size (2) to a task for the core loop, at least MIN_AUTO_BATCH where the
+    # batch loop takes the cell, so that a campaign's batch runs reach the batch loop.
+    assert engine.campaign_chunks(spec, indices, 'core') == [[0, 2], [1, 3], [4], [5]]
+    assert engine.campaign_chunks(spec, indices, 'auto') == [[0, 2, 4], [1, 3, 5]]
+    assert engine.campaign_chunks(spec, [2, 4], 'batch') == [[2, 4]]

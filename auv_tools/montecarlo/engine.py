@@ -16,7 +16,7 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -81,6 +81,23 @@ def period_ns(run: RunDraw) -> int:
 # slower than the core loop and one of 10 about as fast (measured 2026-12-16, lqr +
 # luenberger, 40 s runs, loaded machine: 27 s against 2 s; 34.5 s against 35.1 s).
 MIN_AUTO_BATCH = 16
+# dask.distributed settings that keep the cluster's own monitoring out of the cores the runs
+# need: idle, 2 LocalCluster workers with the defaults took 1.04-1.11 s of CPU each per 20 s
+# (5 % of a core: the 10 ms statistical profiler, the 100 ms memory and 500 ms system monitors)
+# and the scheduler's process 1.75 s (its 20 ms event-loop tick); with these 0.10 s and 0.24 s
+# (measured 2026-12-16, loaded machine). dask.config.set(LEAN_DASK_CONFIG) where the cluster
+# starts, or dask_environment()'s variables for `dask scheduler` and `dask worker`.
+LEAN_DASK_CONFIG = {'distributed.admin.tick.interval': '1s',
+                    'distributed.admin.system-monitor.interval': '5s',
+                    'distributed.worker.memory.monitor-interval': '1s',
+                    'distributed.worker.profile.enabled': False}
+WARM_UP_DURATION = 0.1       # s of vehicle time of warm_up's run of each law and observer
+
+
+def batchable(run: RunDraw) -> bool:
+    """Whether auv_tools.batch_loop takes this run (its law, observer and fin_input)."""
+    fin_input = run.observer_params.get('fin_input', 'applied')
+    return batch_loop.batch_supported(run.law, run.observer, 'constant', fin_input)
 
 
 def run_chunk(spec: MonteCarloSpec, indices: Sequence[int],
@@ -95,8 +112,7 @@ def run_chunk(spec: MonteCarloSpec, indices: Sequence[int],
         pending = []
         groups: dict[tuple[str, str], list[RunDraw]] = {}
         for run in draws:
-            fin_input = run.observer_params.get('fin_input', 'applied')
-            if batch_loop.batch_supported(run.law, run.observer, 'constant', fin_input):
+            if batchable(run):
                 groups.setdefault((run.law, run.observer), []).append(run)
             else:
                 pending.append(run)
@@ -185,6 +201,58 @@ def chunks(indices: Iterable[int], size: int) -> list[list[int]]:
     return [ordered[k:k + size] for k in range(0, len(ordered), size)]
 
 
+def campaign_chunks(spec: MonteCarloSpec, indices: Iterable[int],
+                    loop: str = 'auto') -> list[list[int]]:
+    """The tasks of runs `indices`: the runs of one cell (condition, law, observer) together,
+    in draw order, spec.chunk_size to a task; where the batch loop takes the cell (loop auto or
+    batch), at least MIN_AUTO_BATCH to a task (a short last one joins the one before), so that
+    the batch loop runs on the workers too (consecutive indices are of different cells: chunks
+    of them never reach MIN_AUTO_BATCH). Ordered by first draw, then index: an interrupted
+    campaign has every cell's low draws, as in index order."""
+    cells: dict[tuple[int, int, int], list[int]] = {}
+    for index in sorted(indices):
+        condition, law, observer, _ = spec.cell(index)
+        cells.setdefault((condition, law, observer), []).append(index)
+    tasks = []
+    for runs in cells.values():
+        size = spec.chunk_size
+        batch = loop != 'core' and batchable(run_draw(spec, runs[0]))
+        if batch:
+            size = max(size, MIN_AUTO_BATCH)
+        parts = [runs[k:k + size] for k in range(0, len(runs), size)]
+        if batch and len(parts) > 1 and len(parts[-1]) < MIN_AUTO_BATCH:
+            parts[-2:] = [parts[-2] + parts[-1]]
+        tasks.extend(parts)
+    return sorted(tasks, key=lambda task: (spec.cell(task[0])[3], task[0]))
+
+
+def dask_environment(config: dict[str, Any] | None = None) -> dict[str, str]:
+    """LEAN_DASK_CONFIG (or `config`) as the DASK_* environment variables dask reads at start
+    (a process started with them, such as a LocalCluster's workers, gets the settings)."""
+    return {'DASK_' + key.upper().replace('.', '__').replace('-', '_'): str(value)
+            for key, value in (LEAN_DASK_CONFIG if config is None else config).items()}
+
+
+def warm_up(spec: MonteCarloSpec) -> dict[str, Any]:
+    """This process ready for `spec`'s tasks (a Dask worker before its first one): the imports
+    and first-use work of every law and observer of the campaign (one core-loop run of
+    WARM_UP_DURATION s of each, its first draw in the first condition), so that no worker's
+    first task pays them. Never raises (a law a node refuses fails in its own runs); returns
+    {pid, seconds of wall time, the BLAS thread variables, error}."""
+    start = time.monotonic()
+    error = ''
+    short = replace(spec, duration=min(WARM_UP_DURATION, spec.duration))
+    for index in range(min(spec.total, len(spec.laws) * len(spec.observers))):
+        try:
+            core_run(run_draw(short, index))
+        except Exception as exc:               # the campaign's own runs report it
+            error = error or f'{type(exc).__name__}: {exc}'
+    blas = {name: os.environ.get(name, '') for name in
+            ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')}
+    return {'pid': os.getpid(), 'seconds': time.monotonic() - start, 'blas': blas,
+            'error': error}
+
+
 class Progress:
     """A one-line progress bar on stderr."""
 
@@ -230,7 +298,8 @@ def run_campaign(spec: MonteCarloSpec, output: Path, jobs: int = 1,
                  scheduler: str | Any | None = None, loop: str = 'auto',
                  max_chunks: int | None = None, progress: bool = True,
                  on_chunk: Callable[[list[dict]], None] | None = None) -> list[dict[str, Any]]:
-    """Every run of `spec` not yet in `output`, in chunks of spec.chunk_size: on `jobs` local
+    """Every run of `spec` not yet in `output`, in tasks of spec.chunk_size runs of one cell
+    (campaign_chunks: more where the batch loop takes them): on `jobs` local
     processes (1: in this process), or on the dask.distributed cluster at `scheduler` (an
     address, or a distributed.Client); each chunk's rows written to OUTPUT/parts/ as it
     finishes. `max_chunks` stops after that many chunks (an interrupted campaign). Returns
@@ -239,7 +308,7 @@ def run_campaign(spec: MonteCarloSpec, output: Path, jobs: int = 1,
         raise ValueError(f'loop must be one of {LOOPS}, not {loop!r}')
     _prepare(spec, output)
     done = finished_rows(output, spec.total)
-    todo = chunks(set(range(spec.total)) - set(done), spec.chunk_size)
+    todo = campaign_chunks(spec, set(range(spec.total)) - set(done), loop)
     if max_chunks is not None:
         todo = todo[:max_chunks]
     bar = Progress(spec.total, len(done), failed=sum(
@@ -295,6 +364,8 @@ def _run_dask(spec: MonteCarloSpec, todo: list[list[int]], scheduler: str | Any,
 
     client, owned = client_for(scheduler)
     try:
+        if todo:
+            client.run(warm_up, spec)          # no worker's first task pays the imports
         futures = {client.submit(run_chunk, spec, chunk, loop, pure=False): tuple(chunk)
                    for chunk in todo}
         for future in dask_completed(list(futures)):
