@@ -110,11 +110,16 @@ class DivingPlaneModel:
         w_eq, d_eq = np.linalg.solve(m, np.zeros(2))
         return float(w_eq), float(d_eq)
 
-    def equilibrium(self, depth: float) -> tuple[np.ndarray, float]:
-        """Equilibrium (x_eq, d_eq) with depth x1 = `depth`.
+    def equilibrium(self, depth: float | np.ndarray) -> tuple[np.ndarray, float]:
+        """Equilibrium (x_eq, d_eq) with depth x1 = `depth`; for an array of N depths (a batch
+        of runs, auv_tools.batch_loop) x_eq is (N, 4), one row per depth.
 
         From x' = 0: q = 0 (eq. 3.2, row 2); rows 3-4 give [A31 B31; A41 B41] [w; d] = 0, so
         w = d = 0 unless that matrix is singular; row 1 then gives sin(theta) = 0, theta = 0.
         """
         w_eq, d_eq = self._heave_and_fin_at_rest
+        if isinstance(depth, np.ndarray):
+            x_eq = np.zeros((depth.size, 4))
+            x_eq[:, 0], x_eq[:, 2] = depth.ravel(), w_eq
+            return x_eq, d_eq
         return np.array([float(depth), 0.0, w_eq, 0.0]), d_eq

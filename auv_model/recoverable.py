@@ -172,8 +172,8 @@ class RecoverableRegion:
             return float(self.left_eigenvector @ (x - x_eq))
         if self.eigenvalue is None:
             return np.zeros(x.shape[0])
-        x_eq = np.zeros_like(x)
-        x_eq[:, 0], x_eq[:, 2] = depth_ref, self.model.equilibrium(0.0)[0][2]
+        x_eq, _ = self.model.equilibrium(np.broadcast_to(np.asarray(depth_ref, dtype=float),
+                                                         x.shape[:1]))
         return np.matmul((x - x_eq)[:, None, :], self.left_eigenvector[:, None])[:, 0, 0]
 
     def coordinate(self, x: np.ndarray, depth_ref: Batchable = 0.0,

@@ -195,12 +195,6 @@ def finished_rows(output: Path, total: int) -> dict[int, dict[str, Any]]:
     return rows
 
 
-def chunks(indices: Iterable[int], size: int) -> list[list[int]]:
-    """Consecutive runs in chunks of `size`."""
-    ordered = sorted(indices)
-    return [ordered[k:k + size] for k in range(0, len(ordered), size)]
-
-
 def campaign_chunks(spec: MonteCarloSpec, indices: Iterable[int],
                     loop: str = 'auto') -> list[list[int]]:
     """The tasks of runs `indices`: the runs of one cell (condition, law, observer) together,
