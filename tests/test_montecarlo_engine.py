@@ -117,6 +117,16 @@ def test_cli_resumes_and_writes_report_and_parquet(campaign, capsys):
     assert all(math.isnan(r['t_star']) for r in stored)       # min_time: false
     assert main(['montecarlo', str(path), '--output-dir', str(output), '-j', '0']) == 2
     assert 'jobs must be at least 1' in capsys.readouterr().err
+    # A report in a directory that does not exist (and is not the output) is refused before
+    # anything is created; an output directory that does not exist yet is made, with the
+    # report inside it (`make robustness` on a fresh clone).
+    fresh = directory / 'new' / 'deeper'
+    assert main(['montecarlo', str(path), '--output-dir', str(fresh), '--report',
+                 str(directory / 'nowhere' / 'r.md')]) == 2
+    assert 'is not a directory' in capsys.readouterr().err and not fresh.exists()
+    assert main(['montecarlo', str(path), '--output-dir', str(fresh), '--report',
+                 str(fresh / 'r.md'), '--loop', 'core']) == 0
+    assert report.table(rows).splitlines()[2] in (fresh / 'r.md').read_text()
 
 
 def test_the_batch_loop_gives_the_core_loops_rows(tmp_path):
