@@ -3,6 +3,7 @@ its own (so concurrent runs on one machine never see each other), and stop them 
 
 from __future__ import annotations
 
+import atexit
 import fcntl
 import os
 import shutil
@@ -17,6 +18,14 @@ from typing import IO, Mapping, Sequence
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'auv_ros_domains'
 _DOMAIN_RANGE = range(1, 102)          # 0-101 are safe on Linux; 0 is everyone's default
 _held_locks: list[IO] = []
+
+
+@atexit.register
+def _release_domains() -> None:
+    """Close the held domain locks at exit (releasing them, as the exit would), so that no
+    'unclosed file' ResourceWarning reaches the log."""
+    while _held_locks:
+        _held_locks.pop().close()
 
 
 def allocate_domain_id() -> int:
