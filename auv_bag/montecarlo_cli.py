@@ -210,7 +210,8 @@ def add_parser(verbs) -> None:
                         help='the report (default OUTPUT/report.md), figures beside it in '
                         'REPORT_figures/')
     parser.add_argument('--check-nodes', type=int, default=0, metavar='K',
-                        help='run K drawn runs again through the lockstep nodes and compare')
+                        help='run K drawn runs again through the lockstep nodes and compare '
+                        '(K >= the number of runs: every run)')
     parser.add_argument('--check-seed', type=int, default=1,
                         help='seed of the --check-nodes draw (default 1)')
     parser.add_argument('--loop', choices=engine.LOOPS, default='auto',

@@ -146,3 +146,13 @@ def test_the_robustness_campaign_parses():
                      / 'robustness.yaml')
     assert (spec.total, [c.level for c in spec.conditions]) == (400, [10.0, 20.0])
     assert spec.conditions[0].steps == tuple(float(s) for s in range(1, 11))
+
+
+def test_check_nodes_draws_a_reproducible_sample_or_every_run():
+    # `--check-nodes K`: K distinct runs drawn by --check-seed; K >= the campaign's runs: all.
+    from auv_bag.montecarlo_cli import check_indices
+    spec = spec_with(runs=4)
+    sample = check_indices(spec, 3, 1)
+    assert len(set(sample)) == 3 and sample == check_indices(spec, 3, 1)
+    assert set(sample) <= set(range(spec.total))
+    assert check_indices(spec, spec.total + 5, 1) == list(range(spec.total))
