@@ -35,7 +35,6 @@ from auv_controller_node.supervisor import guard_refusal
 from auv_model.model import DivingPlaneModel
 from auv_model.profiles import load_profile
 from auv_observer_node.observers import NO_OBSERVER, OBSERVERS
-from auv_tools import batch_loop
 from auv_tools.montecarlo import engine
 from auv_tools.montecarlo.draws import run_draw
 from auv_tools.montecarlo.spec import MonteCarloSpec, load_spec
@@ -57,15 +56,9 @@ def valid_laws(profile: str) -> tuple[list[str], dict[str, str]]:
 
 
 def cell_indices(spec: MonteCarloSpec, law: int, observer: int, count: int) -> list[int]:
-    """Run indices of draws 0..count-1 of (condition 0, law, observer): spec.cell's order."""
-    return [draw * spec.cells + law * len(spec.observers) + observer for draw in range(count)]
-
-
-def uses_batch(spec: MonteCarloSpec, index: int) -> bool:
-    """Whether run_chunk (loop auto) would take this run's cell to the batch loop."""
-    run = run_draw(spec, index)
-    return batch_loop.batch_supported(run.law, run.observer, 'constant',
-                                      run.observer_params.get('fin_input', 'applied'))
+    """Run indices of draws 0..count-1 of (condition 0, law, observer), by spec.cell."""
+    return [index for index in range(spec.total)
+            if spec.cell(index)[:3] == (0, law, observer)][:count]
 
 
 def measure(task: tuple[MonteCarloSpec, int, int, int, int]) -> dict[str, object]:
@@ -127,7 +120,7 @@ def main() -> None:
     tasks = []
     for law in range(len(laws)):
         for observer in range(len(observers)):
-            batch = uses_batch(spec, cell_indices(spec, law, observer, 1)[0])
+            batch = engine.batchable(run_draw(spec, cell_indices(spec, law, observer, 1)[0]))
             tasks.append((spec, law, observer,
                           options.batch_runs if batch else options.runs, options.runs))
     print_machine_info()
