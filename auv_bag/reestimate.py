@@ -270,5 +270,7 @@ def _run(bag: BagData, runner: EstimatorRunner, result: Reestimate, namespace: s
                 continue
             for stamp, estimate in outcome.estimates:
                 publish(message.log_time, stamp, estimate)
+            if outcome.estimates:              # as ObserverNode._publish
+                runner.prepare_next()
     finally:
         writer.close()

@@ -2,9 +2,11 @@
 for state feedback) and `depth_setpoint`, with the law chosen by the `controller` parameter.
 
 With `trigger: input` (the default, and always with use_sim_time) each new estimate is answered
-at once, so commands come at the estimate rate; with `trigger: timer` a timer at
-`control_rate` computes from the latest estimate. Either way the command's stamp is the stamp
-of the estimate it was computed from, and the law goes neutral when the estimate is older
+at once, so commands come at the estimate rate (in real time every estimate re-arms the
+staleness timer, which then fires only after a control period without one); with `trigger:
+timer` a timer at `control_rate` computes from the latest estimate. Either way the command's
+stamp is the stamp of the estimate it was computed from, and the law goes neutral when the
+estimate is older
 than `stale_periods` control periods (a neutral command is stamped with the current time in
 lockstep, with the newest estimate's stamp in real time, so the sim, which refuses commands
 older than the newest it applied, accepts the law's commands that follow), and resumes it
@@ -131,8 +133,11 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         # trigger timer: the control tick. trigger input: the same timer (on the sim clock in
-        # lockstep) only checks staleness; commands are sent on each new estimate.
-        self.create_timer(period_ns * 1e-9, self._on_timer)
+        # lockstep) only checks staleness; commands are sent on each new estimate. In real
+        # time every estimate re-arms it, so it wakes the executor only after a period without
+        # one (issue 9: no timer wake-up competing with the estimates on the control path).
+        self._tick_timer = self.create_timer(period_ns * 1e-9, self._on_timer)
+        self._rearm_tick = event_driven and not lockstep
         clock = 'sim time' if self.get_parameter('use_sim_time').value else 'wall clock'
         self.get_logger().info(f'{law.describe()}; actuator {p("actuator")}; trigger '
                                f'{"input" if event_driven else "timer"}, '
@@ -216,6 +221,10 @@ class ControllerNode(Node):
             self.supervisor.rejected['stale_on_arrival'] += 1    # the tick goes neutral
             return
         self._carry_out(self.supervisor.on_state(odometry_to_state(msg), stamp, now))
+        if self._rearm_tick:
+            if self.supervisor.pending_setpoint is not None:
+                self._on_timer()              # a step verdict the worker may have computed
+            self._tick_timer.reset()
 
     def _on_setpoint(self, msg: PointStamped) -> None:
         # A step the law must fly to judge: in real time judged by the supervisor's worker.

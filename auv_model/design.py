@@ -208,6 +208,61 @@ def luenberger_gain(a: np.ndarray, c: np.ndarray, poles: Sequence[float]) -> np.
     return ackermann(a.T, c.T, poles).T
 
 
+def output_injection_gain(a: np.ndarray, c: np.ndarray, poles: Sequence[float],
+                          sweeps: int = 10) -> np.ndarray:
+    """L (n x p) with eig(A - L C) = poles for the p outputs y = C x (thesis 3.22). One output:
+    luenberger_gain (Ackermann's dual, the thesis's). Several: L is not unique; this is the
+    eigenstructure assignment of Kautsky, Nichols and Van Dooren (1985, method 0) on the dual:
+    each left eigenvector t_i of A - L C satisfies t_i (A - p_i I) = g_i C, so it lies in the
+    left null space of [A - p_i I; C]; the t_i are chosen in turn as near orthogonal to the
+    others as their spaces allow (`sweeps` rounds), which keeps T = [t_i] well conditioned and
+    L = T^-1 G small, and L follows. DesignError unless (A, C) is observable, no pole repeats
+    more often than there are outputs, L is finite and the computed A - L C is Hurwitz."""
+    if c.shape[0] == 1:
+        return luenberger_gain(a, c, poles)
+    n, outputs = a.shape[0], c.shape[0]
+    values = check_poles(poles, n)
+    if np.linalg.matrix_rank(observability_matrix(a, c)) < n:
+        raise DesignError('the pair (A, C) is not observable: no observer gain exists')
+    if max(np.sum(values == value) for value in values) > outputs:
+        raise DesignError(f'poles {values.tolist()}: a pole may repeat at most {outputs} '
+                          f'times with {outputs} outputs')
+    # Orthonormal bases of the allowed left eigenvectors, one per pole.
+    spaces = [scipy.linalg.orth(scipy.linalg.null_space(
+        np.vstack([a - value * np.eye(n), c]).T)[:n]) for value in values]
+    seen: dict[float, int] = {}
+    vectors = []
+    for value, space in zip(values, spaces):
+        k = seen.get(float(value), 0)
+        seen[float(value)] = k + 1
+        vectors.append(space[:, min(k, space.shape[1] - 1)])
+    t = np.array(vectors)
+    for _ in range(sweeps):
+        for i, space in enumerate(spaces):
+            others = np.delete(t, i, axis=0)
+            normal = scipy.linalg.null_space(others)[:, 0]   # orthogonal to the others
+            candidate = space @ (space.T @ normal)
+            size = np.linalg.norm(candidate)
+            if size > 1e-12:
+                t[i] = candidate / size
+    g = np.array([t[i] @ (a - value * np.eye(n)) @ np.linalg.pinv(c)
+                  for i, value in enumerate(values)])
+    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+        try:
+            gain = np.linalg.solve(t, g)
+        except np.linalg.LinAlgError as exc:
+            raise DesignError(f'poles {values.tolist()}: no independent eigenvectors ({exc})'
+                              ) from exc
+    if not all_finite(gain):
+        raise DesignError(f'poles {values.tolist()} give a gain that is not finite; choose '
+                          'poles nearer the origin')
+    unstable = hurwitz_violation(a - gain @ c)
+    if unstable:
+        raise DesignError(f'poles {values.tolist()} come out as eigenvalues {unstable} of the '
+                          'observer error, not all < 0; choose poles of moderate magnitude')
+    return gain
+
+
 def is_hurwitz(matrix: np.ndarray) -> bool:
     return hurwitz_violation(matrix) is None
 

@@ -236,6 +236,8 @@ class ObserverNode(Node):
             for stamp, estimate in estimates:
                 fill_odometry_covariance(msg, self.runner.covariance_at(stamp))
                 self.estimate_pub.publish(fill_odometry(msg, estimate, stamp))
+            if estimates:                 # off the critical path: while the next sample comes
+                self.runner.prepare_next()
 
     def _on_timer(self) -> None:
         if self.observer_name == NO_OBSERVER:

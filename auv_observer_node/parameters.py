@@ -9,10 +9,13 @@ from auv_model.process import PROCESS_PARAMETERS
 from auv_observer_node.observers import NO_OBSERVER, OBSERVERS, hgo_full, hgo_reduced
 from auv_observer_node.runner import APPLIED, FIN_INPUTS
 
-# The thesis's high-gain parameters where the default eps is designed from the sensor noise
-# (issue 10; config/thesis_conditions.yaml, with the sim's THESIS_SIM).
+# The thesis's observers where the defaults are the vehicle's (issue 10;
+# config/thesis_conditions.yaml, with the sim's THESIS_SIM): the high-gain parameters where the
+# default eps is designed from the sensor noise, and the Luenberger observer from depth alone
+# (thesis 3.21) where it measures pitch and pitch rate too by default.
 THESIS_OBSERVER: dict[str, object] = {'hgo_reduced.eps': hgo_reduced.THESIS_EPS,
-                                      'hgo_full.eps': hgo_full.THESIS_EPS}
+                                      'hgo_full.eps': hgo_full.THESIS_EPS,
+                                      'luenberger.use_imu': False}
 
 OBSERVER_NODE_PARAMETERS = (
     # kalman by default: the sim's sensors are noisy by default (issue 10), and under that noise

@@ -511,6 +511,24 @@ class EstimatorRunner:
             return None
         return self.last_stamp_ns, self._estimate
 
+    def prepare_next(self) -> None:
+        """After an estimate went out: let the observer precompute what its next update needs
+        that does not depend on the sample (StateObserver.prepare), for the interval
+        _incorporate computes for the next nominal sample (gap * 1e-9, gap = its sample period
+        in ns). Nothing when the next sample re-initialises. An exception of prepare leaves
+        nothing prepared and is not counted here: the next update computes the same from the
+        same posterior and, if that fails, counts 'observer_failed' as any step failure."""
+        prepare = getattr(self.observer, 'prepare', None)
+        if prepare is None or self._restart or self._estimate is None \
+                or self.last_stamp_ns is None:
+            return
+        gap = round(self.observer.sample_period * 1e9)
+        try:
+            with np.errstate(over='ignore', invalid='ignore', under='ignore'):
+                prepare(gap * 1e-9)
+        except _OBSERVER_FAILURES:
+            pass
+
     # --- observer switch ------------------------------------------------------------------
     def replace_observer(self, observer: StateObserver) -> None:
         """Switch observer (another one, or the same with new gains): bumpless, the new one

@@ -34,6 +34,18 @@ def _stop_while_importing(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is in the chain of causes or contexts of `exc`."""
+    seen: set[int] = set()
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        if isinstance(current, KeyboardInterrupt):
+            return True
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return False
+
+
 def run_lazily(module: str, function: str = 'main') -> int:
     """Import `module` and return `module.function()`. Interrupted (SIGINT, or SIGTERM, which
     is made to interrupt the same way while importing) before the function takes over: one
@@ -43,6 +55,13 @@ def run_lazily(module: str, function: str = 'main') -> int:
     try:
         target = getattr(importlib.import_module(module), function)
     except KeyboardInterrupt:
+        print(f'{module}: interrupted while starting', file=sys.stderr)
+        return INTERRUPTED_WHILE_STARTING
+    except ImportError as exc:
+        if not _interrupted(exc):
+            raise
+        # The stop came while a C extension initialised (seen: rclpy's _rclpy_pybind11):
+        # Python reports that as an ImportError caused by the KeyboardInterrupt.
         print(f'{module}: interrupted while starting', file=sys.stderr)
         return INTERRUPTED_WHILE_STARTING
     finally:

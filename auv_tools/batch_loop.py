@@ -32,17 +32,17 @@ the plausible range is *lost* as the sim's plant is: its state and fin are froze
 no more input uncertainty, the observer and controller go on with its frozen measurements; it
 is marked lost with the time, never dropped.
 
-What a batch needs (`batch_supported`, `BatchError` otherwise): lqr or pole_placement,
-observer luenberger with fin_input applied, a setpoint (controller depth_setpoint) or a
-constant generated reference (what auv_bag.campaign_spec's `step` sets: reference.type
-constant, reference.depth), the same law parameters, observer and rates in every run; runs
-may differ in every sim parameter but sensor_rate and integration_step (parameter_scale.*,
-parameter_uncertainty_percent, seed, initial_state, noise, input_uncertainty, actuator) and in
-the controller's depth_setpoint / reference.depth. Not vectorised: full_state_smc and cascade
-(their commands are scalar code in laws/full_state_smc.py, laws/cascade.py and laws/bounded.py
-governed_error; batch_supported is False), mpc (a QP per sample) and the normal-form laws,
-the other observers (kalman: a Riccati step per run; hgo_*), fin_input command, the other
-reference kinds.
+What a batch needs (`batch_supported`, `BatchError` otherwise): lqr or pole_placement, observer
+luenberger (from depth alone or with the imu) with fin_input applied, a setpoint (controller
+depth_setpoint) or a constant generated reference (what auv_bag.campaign_spec's `step` sets:
+reference.type constant, reference.depth), the same law parameters, observer and rates in every
+run; runs may differ in every sim parameter but sensor_rate and integration_step
+(parameter_scale.*, parameter_uncertainty_percent, seed, initial_state, noise,
+input_uncertainty, actuator) and in the controller's depth_setpoint / reference.depth. Not
+vectorised: full_state_smc and cascade (their commands are scalar code in
+laws/full_state_smc.py, laws/cascade.py and laws/bounded.py governed_error; batch_supported is
+False), mpc (a QP per sample) and the normal-form laws, the other observers (kalman: a Riccati
+step per run; hgo_*), fin_input command, the other reference kinds.
 
 Cost (benchmarks/batch_loop_speed.py, benchmarks/README.md): memory 2 x N x S x 4 doubles for
 truth and estimate (2500 runs of 30 s: 480 MB; stored sample-major, the trace's arrays are
@@ -392,6 +392,7 @@ class _Batch:
         # The observer (EstimatorRunner, lockstep, fin_input applied).
         self.runner = runner
         self.phi, self.gamma = runner.observer.discretization(self.period)
+        self.uses_imu = runner.observer.uses_imu        # luenberger.use_imu
         # The controller (ControllerSupervisor's nominal lockstep path).
         self.supervisor = supervisor
         self.law: LinearStateFeedback = supervisor.law
@@ -457,13 +458,21 @@ class _Batch:
                 self._leave(~(np.abs(depth) <= observer_bounds[0]), k, 'depth rejected')
                 self._leave(~(np.isfinite(pitch) & (np.abs(rate) <= observer_bounds[3])), k,
                             'imu rejected')
+                # The imu pitch the observer decodes (the message's quaternion round trip).
+                imu_pitch = quaternion_pitch(*pitch_quaternion(pitch)) if self.uses_imu \
+                    else None
                 if k == 0:
                     start = runner.initial_estimate
                     estimate = np.zeros((n, 4))
                     if start is None:
                         estimate[:, 0] = depth
+                        if self.uses_imu:
+                            estimate[:, 1], estimate[:, 3] = imu_pitch, rate
                     else:
                         estimate[:] = np.asarray(start, dtype=float)
+                elif self.uses_imu:
+                    estimate = zoh_update(self.phi, self.gamma, estimate, self.fin, depth,
+                                          imu_pitch, rate)
                 else:
                     estimate = zoh_update(self.phi, self.gamma, estimate, self.fin, depth)
                 self._leave(~np.all(np.abs(estimate) <= observer_bounds, axis=1), k,

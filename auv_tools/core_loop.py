@@ -420,12 +420,14 @@ class _LockstepLoop:
             self._carry_out(self.supervisor.on_setpoint(payload, stamp, now))
 
     def _estimates(self, outcome: InputOutcome | None) -> None:
-        """ObserverNode._publish: each estimate on state_estimate."""
+        """ObserverNode._publish: each estimate on state_estimate, then prepare_next."""
         for stamp, estimate in () if outcome is None else outcome.estimates:
             self.result.covariance.setdefault(
                 stamp, self.estimator.runner.covariance_at(stamp))
             self.result.estimate_sent.add(stamp, (float(v) for v in estimate))
             self.queue.append(('state_estimate', stamp, wire_state(estimate)))
+        if outcome is not None and outcome.estimates:
+            self.estimator.runner.prepare_next()
 
     def _carry_out(self, decision: Decision) -> None:
         """ControllerNode._carry_out: the generated reference, then the command (or the last

@@ -35,14 +35,25 @@
     #   runs normally and logs why) [read-only]
     realtime_priority: 0
     luenberger:
-      # observer poles, eig(A - L C) (1/s): 4 real numbers in [-1000, 0) (thesis 3.6.1);
-      #   refused unless the computed A - L C is Hurwitz and its discretisation at the node
-      #   rate has spectral radius < 1
+      # observer poles, eig(A - L C) (1/s): 4 real numbers in [-1000, 0) (thesis 3.6.1),
+      #   with use_imu none repeated more than 3 times; refused unless the computed A - L C
+      #   is Hurwitz and its discretisation at the node rate has spectral radius < 1
       poles: [-1.5, -2.5, -3.5, -4.5]
+      # measure pitch and pitch rate (the imu) besides depth, y = [z, theta, q], gain by
+      #   robust pole placement; false: depth alone, y = z, the thesis's observer (3.21)
+      use_imu: true
       # standard deviation of the depth measurement (m, white, per sample) assumed by the
       #   published error covariance (steady state of the linearised error dynamics;
       #   docs/observers.md); does not change the estimate; 0: covariance 0
       depth_noise_std: 0.02
+      # standard deviation of the pitch measurement (rad, white, per sample) assumed by the
+      #   published error covariance (steady state of the linearised error dynamics;
+      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      pitch_noise_std: 0.0035
+      # standard deviation of the pitch-rate measurement (rad/s, white, per sample) assumed
+      #   by the published error covariance (steady state of the linearised error dynamics;
+      #   docs/observers.md); does not change the estimate; 0: covariance 0
+      pitch_rate_noise_std: 0.0012
     hgo_reduced:
       # high-gain parameter eps (s): h1 = 2/eps, h2 = 1/eps^2, observer poles -1/eps
       #   (thesis 4.95; the thesis uses 0.001..0.05 without noise); 0: designed from the

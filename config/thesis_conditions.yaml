@@ -18,6 +18,8 @@
       eps: 0.005
     hgo_full:
       eps: 0.05
+    luenberger:
+      use_imu: false
 /**/auv_controller:
   ros__parameters:
     actuator: ideal

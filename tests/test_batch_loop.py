@@ -23,6 +23,7 @@ from auv_model.profiles import load_profile
 from auv_model.recoverable import RecoverableRegion
 from auv_model.reference import Reference
 from auv_observer_node.observers.luenberger import zoh_update
+from auv_observer_node.parameters import THESIS_OBSERVER
 from auv_sim_node.parameters import THESIS_SIM
 from auv_sim_node.plant import PlantConfig, PlantSimulator, fin_step
 from auv_tools import batch_loop
@@ -83,21 +84,40 @@ def test_batch_equals_core_loop_bit_for_bit(vehicle_batch) -> None:
     assert batch.truth.shape == (len(RUNS), round(END_TIME * 100) + 1, 4)
     for n, one in enumerate(singles):
         assert_same(batch, n, one)
-    # All eight stay on the batch's path (none is re-run), the recovering fin included:
-    # measured (6 s runs), six of the eight pass below the 0.3 recoverable margin (the
-    # supervisor's recovering fin, recoveries 1-4 each), runs 3 and 6 keep 0.31 and 0.60.
-    assert not batch.rerun.any(), batch.rerun_reason
-
-
-def test_a_lost_run_is_flagged_frozen_and_kept(vehicle_batch) -> None:
-    batch, _ = vehicle_batch
+    # All but the lost run stay on the batch's path, the recovering fin included: measured
+    # (6 s runs), six of the eight pass below the 0.3 recoverable margin (the supervisor's
+    # recovering fin, recoveries 1-4 each), runs 3 and 6 keep 0.31 and 0.60. The lost
+    # vehicle's pitch passes 180 deg, and the luenberger with the imu (the default) follows
+    # it out of the plausible range (measured: at 3.82 s): that run is re-run one at a time.
+    assert batch.rerun.tolist() == [n == LOST for n in range(len(RUNS))], batch.rerun_reason
+    assert batch.rerun_reason[LOST].startswith('estimate implausible')
     assert batch.lost.tolist() == [n == LOST for n in range(len(RUNS))]
-    assert batch.lost_reason[LOST].startswith('pitch ')
-    lost_at = int(round(batch.lost_time[LOST] / 0.01))
+
+
+DEPTH_ONLY = {'luenberger.use_imu': False}      # the thesis's observer, y = z (3.21)
+
+
+@pytest.fixture(scope='module')
+def depth_only_batch() -> batch_loop.BatchTrace:
+    """Runs 0 and LOST with luenberger from depth alone, whose estimate stays plausible while
+    the vehicle is lost, so the batch's own lost path runs (and equals the core loop's)."""
+    runs = [run._replace(observer=DEPTH_ONLY) for run in (RUNS[0], RUNS[LOST])]
+    batch = run_batch(END_TIME, runs)
+    for n, run in enumerate(runs):
+        assert_same(batch, n, single(run))
+    return batch
+
+
+def test_a_lost_run_is_flagged_frozen_and_kept(depth_only_batch) -> None:
+    batch, lost = depth_only_batch, 1          # the lost run's index in this batch
+    assert not batch.rerun.any(), batch.rerun_reason
+    assert batch.lost.tolist() == [False, True]
+    assert batch.lost_reason[lost].startswith('pitch ')
+    lost_at = int(round(batch.lost_time[lost] / 0.01))
     assert 0 < lost_at < batch.t.size - 1            # measured: lost at 3.48 s
-    frozen = batch.truth[LOST, lost_at:]
-    assert np.all(frozen == frozen[0]) and np.all(batch.fin[LOST, lost_at:]
-                                                  == batch.fin[LOST, lost_at])
+    frozen = batch.truth[lost, lost_at:]
+    assert np.all(frozen == frozen[0]) and np.all(batch.fin[lost, lost_at:]
+                                                  == batch.fin[lost, lost_at])
     assert np.all(np.isfinite(batch.truth)) and np.all(np.isfinite(batch.command))
 
 
@@ -105,9 +125,9 @@ def test_thesis_conditions_fallback_and_a_rerun() -> None:
     """The thesis's ideal fin without noise (no recoverable region, the printed law);
     pole_placement whose lost run leaves the envelope (fallback lqr, on arrays); the same run
     with fallback full_state_smc (not vectorised): re-run one at a time."""
-    thesis = [RunParameters({**THESIS_SIM, 'initial_state': [1.0, 0.0, 0.0, 0.0]}, {},
-                            dict(THESIS_CONTROLLER)),
-              RunParameters({**THESIS_SIM, 'parameter_scale.Mq': 1.3}, {},
+    thesis = [RunParameters({**THESIS_SIM, 'initial_state': [1.0, 0.0, 0.0, 0.0]},
+                            dict(THESIS_OBSERVER), dict(THESIS_CONTROLLER)),
+              RunParameters({**THESIS_SIM, 'parameter_scale.Mq': 1.3}, dict(THESIS_OBSERVER),
                             {**THESIS_CONTROLLER, 'depth_setpoint': 2.0})]
     batch = run_batch(2.0, thesis)
     for n, run in enumerate(thesis):
@@ -116,8 +136,9 @@ def test_thesis_conditions_fallback_and_a_rerun() -> None:
     lost = {**REST, 'seed': 5, 'parameter_scale.Mw': 2.5}
     for fallback, rerun in (('lqr', False), ('full_state_smc', True)):
         law = {'controller': 'pole_placement', 'fallback_controller': fallback, **STEP}
-        runs = [RunParameters({**REST, 'seed': 1}, {}, {**law, 'reference.depth': 2.0}),
-                RunParameters(lost, {}, {**law, 'reference.depth': 10.0})]
+        # from depth alone: with the imu the estimate leaves the plausible range first
+        runs = [RunParameters({**REST, 'seed': 1}, DEPTH_ONLY, {**law, 'reference.depth': 2.0}),
+                RunParameters(lost, DEPTH_ONLY, {**law, 'reference.depth': 10.0})]
         batch = run_batch(END_TIME, runs)
         for n, run in enumerate(runs):
             assert_same(batch, n, single(run))

@@ -64,46 +64,57 @@ def off_period_intervals(rng: np.random.Generator, count: int) -> list[float]:
 @pytest.mark.parametrize('name', USERS)
 def test_default_poles_match_expm_off_the_period(name, profile):
     observer = make_observer(name, model(profile), PERIOD)
-    zoh = observer._off_period
+    zoh = observer._injection._off_period
     assert zoh.diagonal, f'cond(V) {zoh.condition:.3g}: the decomposition is not used'
     worst = 0.0
     for dt in off_period_intervals(np.random.default_rng(1), 500):
-        got = observer._discretization(dt)
+        got = observer._injection._exact(dt)
         worst = max(worst, relative_error(got, expm_zoh(zoh.matrix, zoh.input_matrix, dt)))
     assert worst <= 4 * EPS * zoh.condition, worst
 
 
+# The decomposition's error bound in units of EPS x cond(V): from depth alone 4; with the imu
+# (3 output columns in Gamma) one draw reached 4.6, all are within 6.
+BOUND = {False: 4, True: 6}
+
+
+@pytest.mark.parametrize('use_imu', [False, True])
 @pytest.mark.parametrize('profile', PROFILES)
-def test_random_poles_match_expm_or_fall_back_to_it(profile):
+def test_random_poles_match_expm_or_fall_back_to_it(profile, use_imu):
     rng = np.random.default_rng(2)
     used = fell_back = 0
     for _ in range(80):
         poles = sorted((-10 ** rng.uniform(-1, 2.5) * rng.uniform(0.05, 1.0, 4)).tolist())
-        observer = make_observer('luenberger', model(profile), PERIOD, {'poles': poles})
-        zoh = observer._off_period
+        observer = make_observer('luenberger', model(profile), PERIOD,
+                                 {'poles': poles, 'use_imu': use_imu})
+        zoh = observer._injection._off_period
         for dt in off_period_intervals(rng, 20):
             want = expm_zoh(zoh.matrix, zoh.input_matrix, dt)
-            got = observer._discretization(dt)
+            got = observer._injection._exact(dt)
             if zoh.diagonal:
                 assert zoh.condition <= MAX_CONDITION
-                assert relative_error(got, want) <= 4 * EPS * zoh.condition, poles
+                assert relative_error(got, want) <= BOUND[use_imu] * EPS * zoh.condition, \
+                    poles
             else:               # ill-conditioned: expm itself, bit for bit
                 assert zoh.condition > MAX_CONDITION
                 reference = zoh_discretize(zoh.matrix, zoh.input_matrix, dt)
                 assert all(np.array_equal(g, r) for g, r in zip(got, reference))
         used += zoh.diagonal
         fell_back += not zoh.diagonal
-    assert used >= 20 and fell_back >= 5, (used, fell_back)     # both paths were exercised
+    if use_imu:     # the gain's eigenvectors are chosen well conditioned: never a fallback
+        assert fell_back == 0, fell_back
+    else:
+        assert used >= 20 and fell_back >= 5, (used, fell_back)     # both paths exercised
 
 
 def test_a_defective_matrix_falls_back_to_expm():
     """Repeated poles: A - L C is a Jordan block, no eigenvector basis."""
     observer = make_observer('luenberger', model('remus_thesis'), PERIOD,
-                             {'poles': [-2.0, -2.0, -2.0, -2.0]})
-    zoh = observer._off_period
+                             {'poles': [-2.0, -2.0, -2.0, -2.0], 'use_imu': False})
+    zoh = observer._injection._off_period
     assert not zoh.diagonal
     for dt in (0.0037, 0.0115, 0.0321):
-        got = observer._discretization(dt)
+        got = observer._injection._exact(dt)
         want = zoh_discretize(zoh.matrix, zoh.input_matrix, dt)
         assert all(np.array_equal(g, w) for g, w in zip(got, want))
 
@@ -136,23 +147,24 @@ def test_the_period_and_its_multiples_stay_expm_and_cached(profile):
     computed in between."""
     observer = make_observer('luenberger', model(profile), PERIOD)
     assert isinstance(observer, LuenbergerObserver)
-    nominal = observer._discretization(PERIOD)
-    want = zoh_discretize(observer._error_matrix, observer._input_matrix, PERIOD)
+    nominal = observer._injection._exact(PERIOD)
+    injection = observer._injection
+    want = zoh_discretize(injection.error_matrix, injection.input_matrix, PERIOD)
     assert all(np.array_equal(n, w) for n, w in zip(nominal, want))
     rng = np.random.default_rng(3)
     for k in range(2, 80):          # more whole multiples than the cache holds
         dt = k * PERIOD
-        got = observer._discretization(dt)
-        want = zoh_discretize(observer._error_matrix, observer._input_matrix, dt)
+        got = observer._injection._exact(dt)
+        want = zoh_discretize(injection.error_matrix, injection.input_matrix, dt)
         assert all(np.array_equal(g, w) for g, w in zip(got, want))
-        observer._discretization(off_period_intervals(rng, 1)[0])
-        assert all(a is b for a, b in zip(observer._discretization(PERIOD), nominal))
+        observer._injection._exact(off_period_intervals(rng, 1)[0])
+        assert all(a is b for a, b in zip(observer._injection._exact(PERIOD), nominal))
     # update() snaps an interval within +-10 % of the period to the nominal pair.
     start = np.array([1.0, 0.01, 0.0, 0.0])
     for dt in (PERIOD, 0.0095, 0.0105):
         observer.reset(Measurement(1.0, 0.0, 0.0), start)
         observer.update(Measurement(1.1, 0.0, 0.0), 0.02, dt)
-        expected = nominal[0] @ start + nominal[1] @ np.array([0.02, 1.1])
+        expected = nominal[0] @ start + nominal[1] @ np.array([0.02, 1.1, 0.0, 0.0])
         assert np.array_equal(observer.estimate(), expected)
 
 

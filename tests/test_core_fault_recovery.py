@@ -26,13 +26,15 @@ WATCHDOG = 0.2               # s: the sim's command_timeout (action neutral)
 def run_with_observer_stop(seed: int, t_fault: float, prediction_ns: int,
                            after: float = 8.0) -> tuple[float, str | None]:
     """(the smallest true recoverable margin from the end of the stop on, the plant's
-    `lost`) of the default loop (REMUS fin, sensor noise, luenberger, lqr, 1 m to 0 m)."""
+    `lost`) of the default loop (REMUS fin, sensor noise, lqr, 1 m to 0 m) with luenberger from
+    depth alone (use_imu false: the observer these cases were measured with)."""
     end = t_fault + STOP + after
     sim = build_sim(NodeParameters('auv_sim', SIM_GROUPS, {
         'lockstep': True, 'end_time': end, 'actuator': 'profile', 'seed': seed,
         'depth_noise_std': 0.02, 'pitch_noise_std': 0.0035, 'pitch_rate_noise_std': 0.0012}))
     runner = build_observer(NodeParameters('auv_observer', OBSERVER_GROUPS,
-                                           {'observer': 'luenberger'})).runner
+                                           {'observer': 'luenberger',
+                                            'luenberger.use_imu': False})).runner
     sup: ControllerSupervisor = build_controller(NodeParameters(
         'auv_controller', CONTROLLER_GROUPS, {'controller': 'lqr', 'actuator': 'profile'}))
     sup.lockstep, sup.prediction_ns = False, prediction_ns     # as the real-time node

@@ -354,7 +354,12 @@ ISSUE_REFUSALS = [
     ('law', 'lqr', {'r': 10 ** 400}, r'^lqr\.r = 1000.*must be a finite number'),
     ('observer', 'luenberger', {'poles': [-1e100, -2.5, -3.5, -4.5]},
      r'^luenberger\.poles = .* >= -1000$'),
-    ('observer', 'luenberger', {'poles': [-1e-300] * 4}, r'^luenberger\.poles: .*not all < 0'),
+    ('observer', 'luenberger', {'poles': [-1e-300] * 4, 'use_imu': False},
+     r'^luenberger\.poles: .*not all < 0'),
+    ('observer', 'luenberger', {'poles': [-1e-300] * 4},
+     r'^luenberger\.poles: .*a pole may repeat at most 3 times with 3 outputs'),
+    ('observer', 'luenberger', {'poles': [-1e-300, -2e-300, -3e-300, -4e-300]},
+     r'^luenberger\.poles: .*not all < 0'),
     ('observer', 'hgo_full', {'coefficients': [4e75, 6e150, 4e225, 1e300]},
      r'^hgo_full\.coefficients = .*in \[0, 1e\+06\]$'),
 ]

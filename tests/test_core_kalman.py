@@ -112,20 +112,30 @@ def test_converges_from_a_wrong_initial_estimate(thesis_vehicle: DivingPlaneMode
     assert np.mean(run['nees']['kalman'][500:]) < 4.0
 
 
-def test_lower_rms_error_of_w_and_q_than_luenberger_and_the_hgos(
+def test_lower_rms_error_of_w_and_q_than_depth_only_luenberger_and_the_hgos(
         thesis_vehicle: DivingPlaneModel) -> None:
     """Default noise, seed 1, LQR on the kalman estimate from [1, 0, 0, 0], 10 s, every
-    observer fed the same samples and applied fin angle. RMS of w (m/s) and q (rad/s), measured:
-    kalman 2.3e-3 / 7.2e-4, luenberger 6.7e-3 / 1.5e-2, hgo_reduced 1.87 / 1.17e-3 (its q is
-    the gyro's own noise), hgo_full 1.78 / 1.78. Asserted: kalman below 0.8 of the best other
-    (measured ratios 0.34 for w, 0.62 for q)."""
-    names = ('luenberger', 'hgo_reduced', 'hgo_full', 'kalman')
-    observers = {name: make_observer(name, thesis_vehicle, PERIOD) for name in names}
+    observer fed the same samples and applied fin angle. RMS of w (m/s) and q (rad/s),
+    measured: kalman 2.31e-3 / 7.23e-4, luenberger from depth alone (use_imu false, the
+    thesis's) 6.75e-3 / 1.51e-2, hgo_reduced 7.38e-3 / 1.17e-3 (its q is the gyro's own
+    noise), hgo_full 6.00e-3 / 1.34e-2. Asserted: kalman below 0.8 of the best of these
+    (measured ratios 0.38 for w, 0.62 for q).
+    luenberger with the imu (its default) is better still here: 1.51e-4 / 3.50e-4, 0.065 and
+    0.48 of kalman's (theta 4.32e-4 against 5.32e-4, z 2.74e-3 against 2.41e-3). This plant is
+    the observers' model with no process noise; kalman's default acceleration noise assumes
+    model error it does not meet (NEES 1.64, test above) and so weighs the measurements more.
+    Asserted as measured, so that a change either way is seen: below kalman on w and q."""
+    names = ('luenberger_depth_only', 'hgo_reduced', 'hgo_full', 'luenberger', 'kalman')
+    observers = {name: make_observer(name, thesis_vehicle, PERIOD) for name in names
+                 if name in OBSERVERS}
+    observers['luenberger_depth_only'] = make_observer('luenberger', thesis_vehicle, PERIOD,
+                                                       {'use_imu': False})
     run = closed_loop(thesis_vehicle, observers, 10.0, seed=1, feedback='kalman')
     errors = {name: rms(run[name]) for name in names}
     for index in (2, 3):
-        best_other = min(errors[name][index] for name in names if name != 'kalman')
+        best_other = min(errors[name][index] for name in names[:3])
         assert errors['kalman'][index] < 0.8 * best_other, errors
+        assert errors['luenberger'][index] < errors['kalman'][index], errors
 
 
 # --- consistency ----------------------------------------------------------------------------

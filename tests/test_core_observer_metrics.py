@@ -22,11 +22,13 @@ PERIOD = 0.01
 
 # --- Luenberger observer --------------------------------------------------------------------
 
-def test_luenberger_converges_on_linear_plant(thesis_model: DivingPlaneModel) -> None:
+@pytest.mark.parametrize('use_imu', [True, False])
+def test_luenberger_converges_on_linear_plant(thesis_model: DivingPlaneModel,
+                                              use_imu: bool) -> None:
     """Linear plant x[k+1] = Phi x[k] + Gamma d[k] (exact ZOH), LQR on the true state from
     [1, 0, 0, 0]; observer from a wrong estimate: |x - x_hat| < 1e-3 after 10 s (measured
-    ~2e-5; initial error ~0.5)."""
-    observer = make_observer('luenberger', thesis_model, PERIOD)
+    ~2e-5; initial error ~0.5). With the imu (the default) and from depth alone."""
+    observer = make_observer('luenberger', thesis_model, PERIOD, {'use_imu': use_imu})
     a, b = thesis_model.linearize()
     phi, gamma = zoh_discretize(a, b, PERIOD)
     law = make_law('lqr', thesis_model)
@@ -41,28 +43,45 @@ def test_luenberger_converges_on_linear_plant(thesis_model: DivingPlaneModel) ->
         x = phi @ x + gamma[:, 0] * d
         observer.update(Measurement(x[0], x[1], x[3]), d, PERIOD)
         errors.append(np.max(np.abs(x - observer.estimate())))
-    assert max(errors[-100:]) < 2e-4                      # measured 7.7e-5
+    assert max(errors[-100:]) < 2e-4             # measured 4.6e-5 (imu), 7.7e-5 (depth)
     assert errors[-1] < 1e-2 * initial_error
 
 
-def test_luenberger_error_dynamics_without_input(thesis_model: DivingPlaneModel) -> None:
+@pytest.mark.parametrize('use_imu, rows', [(True, [0, 1, 3]), (False, [0])])
+def test_luenberger_error_dynamics_without_input(thesis_model: DivingPlaneModel,
+                                                 use_imu: bool, rows: list[int]) -> None:
     """With the plant at rest (x = 0, d = 0) the estimate evolves exactly as
-    e[k+1] = expm((A - L C) dt) e[k] (thesis 3.22)."""
-    observer = make_observer('luenberger', thesis_model, PERIOD)
+    e[k+1] = expm((A - L C) dt) e[k] (thesis 3.22), C the measured rows: [z, theta, q] with
+    the imu, z alone (the thesis's C) with use_imu false."""
+    observer = make_observer('luenberger', thesis_model, PERIOD, {'use_imu': use_imu})
     a, _ = thesis_model.linearize()
+    c = np.eye(4)[rows]
+    if not use_imu:
+        np.testing.assert_array_equal(c, thesis_model.C)
+    assert observer.gain.shape == (4, len(rows))
     e = np.array([0.3, -0.1, 0.2, 0.05])
     observer.reset(Measurement(0.0, 0.0, 0.0), e)
-    step = scipy.linalg.expm((a - observer.gain @ thesis_model.C) * PERIOD)
+    step = scipy.linalg.expm((a - observer.gain @ c) * PERIOD)
     for _ in range(50):
         observer.update(Measurement(0.0, 0.0, 0.0), 0.0, PERIOD)
         e = step @ e
     np.testing.assert_allclose(observer.estimate(), e, atol=1e-12)
 
 
-def test_luenberger_reset_from_measurement(thesis_model: DivingPlaneModel) -> None:
-    observer = make_observer('luenberger', thesis_model, PERIOD)
-    observer.reset(Measurement(4.0, 0.1, 0.2), None)
-    np.testing.assert_array_equal(observer.estimate(), [4.0, 0.0, 0.0, 0.0])
+@pytest.mark.parametrize('use_imu, measurement, expected', [
+    (True, Measurement(4.0, 0.1, 0.2), [4.0, 0.1, 0.0, 0.2]),
+    (True, Measurement(4.0, math.nan, 0.2), [4.0, 0.0, 0.0, 0.0]),    # no usable imu
+    (True, Measurement(4.0, 0.1, math.inf), [4.0, 0.0, 0.0, 0.0]),
+    (False, Measurement(4.0, 0.1, 0.2), [4.0, 0.0, 0.0, 0.0]),        # the thesis's
+])
+def test_luenberger_reset_from_measurement(thesis_model: DivingPlaneModel, use_imu: bool,
+                                           measurement: Measurement,
+                                           expected: list[float]) -> None:
+    """From the measurement: depth, and with the imu (use_imu, both readings finite) the
+    measured pitch and pitch rate; heave velocity 0."""
+    observer = make_observer('luenberger', thesis_model, PERIOD, {'use_imu': use_imu})
+    observer.reset(measurement, None)
+    np.testing.assert_array_equal(observer.estimate(), expected)
 
 
 @pytest.mark.parametrize('poles', [
@@ -188,7 +207,7 @@ def test_luenberger_treats_stamp_jitter_as_one_period(thesis_model: DivingPlaneM
         jittered.update(y, 0.1, 0.01 + rng.uniform(-0.0009, 0.0009))
         nominal.update(y, 0.1, 0.01)
     np.testing.assert_array_equal(jittered.estimate(), nominal.estimate())
-    assert len(jittered._discrete) == 1
+    assert len(jittered._injection._discrete) == 1
     one, far = (make_observer('luenberger', thesis_model, 0.01) for _ in range(2))
     for observer in (one, far):
         observer.reset(start, None)

@@ -38,8 +38,13 @@ START = [0.5, 0.0, 0.0, 0.0]         # as the thesis campaign's hgo runs: 0.5 m 
 STERN = ['stern_plane']
 
 
+# luenberger is these tests' observer without an imu: the thesis's, from depth alone (its
+# default, use_imu, measures pitch and pitch rate too).
+WITHOUT_IMU = {'luenberger': {'use_imu': False}}
+
+
 def observer(name: str, params: dict | None = None):
-    return make_observer(name, MODEL, PERIOD, params)
+    return make_observer(name, MODEL, PERIOD, {**WITHOUT_IMU.get(name, {}), **(params or {})})
 
 
 def runner_for(name: str, start=None, lockstep: bool = True,

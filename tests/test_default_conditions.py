@@ -219,16 +219,19 @@ def _check_default_run(stamps: np.ndarray, truth: np.ndarray, fin: np.ndarray,
                        depth_error: np.ndarray) -> None:
     """A default run: the REMUS 100 fin applied, noisy depth, back to the 0 m setpoint."""
     t = stamps * 1e-9
-    assert np.all(np.abs(fin) <= REMUS_100_ANGLE_LIMIT)
-    assert np.max(np.abs(fin)) == pytest.approx(REMUS_100_ANGLE_LIMIT, abs=1e-3)  # 0.23738
-    assert np.max(np.abs(np.diff(fin))) <= REMUS_100_RATE_LIMIT * PERIOD * (1.0 + 1e-9)
+    assert np.all(np.abs(fin) <= REMUS_100_ANGLE_LIMIT)      # measured max 0.201 rad
+    # The fin moves at its rate limit at the start (measured: 0.5 rad/s exactly); ideal: the
+    # first command's jump.
+    rate = np.max(np.abs(np.diff(fin))) / PERIOD
+    assert rate <= REMUS_100_RATE_LIMIT * (1.0 + 1e-9)
+    assert rate == pytest.approx(REMUS_100_RATE_LIMIT, rel=1e-6)
     # The depth sensor's error: std 0.0202 m measured over 20 s (0.02 m set); ideal: 0.
     assert 0.015 < np.std(depth_error) < 0.025
-    # From x0 = [1 m, 0, 0, 0] to the 0 m setpoint (LQR + Luenberger, the envelope's recovery
-    # at the start): measured |z| <= 0.073 m over 15-20 s, rms 0.039 m (the depth noise
-    # through the observer and the law).
-    assert np.max(np.abs(truth[t >= 15.0, 0])) < 0.12
-    assert np.sqrt(np.mean(truth[t >= 15.0, 0] ** 2)) < 0.06
+    # From x0 = [1 m, 0, 0, 0] to the 0 m setpoint (LQR + Luenberger with the imu): measured
+    # |z| <= 0.0032 m over 15-20 s, rms 0.0026 m (the sensor noise through the observer and
+    # the law). From depth alone (luenberger.use_imu false): 0.073 m and 0.039 m.
+    assert np.max(np.abs(truth[t >= 15.0, 0])) < 0.01
+    assert np.sqrt(np.mean(truth[t >= 15.0, 0] ** 2)) < 0.008
 
 
 def test_the_core_loop_with_defaults_only_has_the_real_fin_and_noise() -> None:

@@ -29,6 +29,21 @@ def test_an_interrupted_import_is_one_line_and_exit_0(tmp_path, monkeypatch, cap
     assert capsys.readouterr().err == f'{name}: interrupted while starting\n'
 
 
+def test_an_interrupt_inside_a_c_extensions_import_is_one_line_and_exit_0(
+        tmp_path, monkeypatch, capsys) -> None:
+    """A stop while a C extension initialises comes out as an ImportError caused by the
+    KeyboardInterrupt (seen once in `make test`: rclpy's _rclpy_pybind11 "initialization
+    failed", a traceback); any other ImportError still propagates."""
+    name = _module(tmp_path, monkeypatch, 'interrupted_in_extension',
+                   'try:\n    raise KeyboardInterrupt\nexcept KeyboardInterrupt as exc:\n'
+                   '    raise ImportError("initialization failed") from exc\n')
+    assert run_lazily(name) == INTERRUPTED_WHILE_STARTING
+    assert capsys.readouterr().err == f'{name}: interrupted while starting\n'
+    broken = _module(tmp_path, monkeypatch, 'broken_import', 'import no_such_module_here\n')
+    with pytest.raises(ImportError):
+        run_lazily(broken)
+
+
 def test_an_interrupt_the_program_lets_out_is_one_line_and_exit_130(
         tmp_path, monkeypatch, capsys) -> None:
     name = _module(tmp_path, monkeypatch, 'interrupted_in_main',

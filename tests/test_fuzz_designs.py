@@ -240,7 +240,9 @@ SAMPLE_PERIODS = st.one_of(st.just(0.01), st.just(0.01), st.floats(1.0 / 2000.0,
 def discrete_error_map(observer: object, dt: float) -> np.ndarray:
     """The linearised one-step error map of the discrete observer, from its stored gains."""
     if isinstance(observer, LuenbergerObserver):
-        return scipy.linalg.expm(observer._error_matrix * dt)
+        # The gain of its outputs (with the imu or depth alone, use_imu); a sample without a
+        # usable imu reading goes through the depth-only gain, checked in the fuzz below.
+        return scipy.linalg.expm(observer._injection.error_matrix * dt)
     if isinstance(observer, KalmanObserver):
         return observer.error_map(dt)
     assert isinstance(observer, SampledHighGainObserver)
@@ -266,6 +268,9 @@ def test_every_observer_design_refuses_or_is_finite_and_stable(name: str, profil
         outcomes['accepted'] += 1
         assert not finite_design_values(observer), finite_design_values(observer)
         assert np.max(np.abs(np.linalg.eigvals(discrete_error_map(observer, period)))) < 1.0
+        if isinstance(observer, LuenbergerObserver):
+            fallback = scipy.linalg.expm(observer._depth_only.error_matrix * period)
+            assert np.max(np.abs(np.linalg.eigvals(fallback))) < 1.0
         assert observer.describe().startswith(name)
         samples, commands = plausible_samples(seed, bounds, OBSERVER_STEPS, observer.uses_imu)
         observer.reset(samples[0], None)

@@ -72,7 +72,7 @@ def test_state_estimate_carries_the_luenberger_covariance() -> None:
 def test_zero_noise_is_a_zero_covariance_not_unknown() -> None:
     """0 assumed noise: the estimated entries are 0 ('known exactly'), the unestimated ones
     UNESTIMATED_VARIANCE, so the message is not all zeros (nav_msgs' 'unknown')."""
-    for name, noise in (('luenberger', ['depth']), ('hgo_full', ['depth']),
+    for name, noise in (('luenberger', ['depth', 'pitch', 'pitch_rate']), ('hgo_full', ['depth']),
                         ('hgo_reduced', ['depth', 'pitch', 'pitch_rate'])):
         observer = make_observer(name, MODEL, 0.01, {f'{c}_noise_std': 0.0 for c in noise})
         msg = fill_odometry_covariance(state_to_odometry([0.0] * 4, 0), observer.covariance())

@@ -29,6 +29,9 @@ from auv_ros.ros_params import ConfigurationError
 from auv_tools.monitor import LoopMonitor
 from auv_tools.inprocess import controller_node, lockstep_sim, loop, observer_node
 
+# luenberger from depth alone (the thesis's): these tests feed it depth samples only.
+DEPTH_ONLY = {'luenberger.use_imu': False}
+
 pytestmark = pytest.mark.ros
 
 
@@ -150,7 +153,8 @@ def test_callbacks_republish_duplicates_and_log_rejected_inputs(capfd):
 
 def test_fin_input_command_checks_the_command_as_before(capfd):
     with loop() as harness:
-        node = observer_node(harness, observer='luenberger', fin_input='command')
+        node = observer_node(harness, observer='luenberger', fin_input='command',
+                             **DEPTH_ONLY)              # estimates from depth samples alone
         sent = []
         node.estimate_pub = SimpleNamespace(
             publish=lambda msg: sent.append(stamp_to_ns(msg.header.stamp)))
@@ -188,7 +192,8 @@ def test_the_observer_covariance_is_published_in_state_estimate():
     p = np.array([[1.0, 0.1, 0.2, 0.3], [0.1, 2.0, 0.4, 0.5],
                   [0.2, 0.4, 3.0, 0.6], [0.3, 0.5, 0.6, 4.0]]) * 1e-4
     with loop() as harness:
-        node = observer_node(harness, observer='luenberger')    # estimates from these samples
+        node = observer_node(harness, observer='luenberger',    # estimates from these samples
+                             **DEPTH_ONLY)
         sent = []
         node.estimate_pub = SimpleNamespace(publish=sent.append)
         depth = PointStamped()

@@ -121,6 +121,12 @@ class StateObserver(ABC):
         """Propagate over dt (s) with `command` held since the previous sample, then
         incorporate `measurement` taken at the end of the interval."""
 
+    def prepare(self, dt: float) -> None:
+        """Precompute from the current estimate what the next `update` over `dt` needs that
+        does not depend on the new measurement or input (off the real-time path: the runner
+        calls it after an estimate went out, EstimatorRunner.prepare_next); never changes what
+        update computes for that dt. A no-op by default (kalman implements it)."""
+
     @abstractmethod
     def estimate(self) -> np.ndarray:
         """The current estimate [z, theta, w, q]."""

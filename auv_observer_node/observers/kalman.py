@@ -29,11 +29,24 @@ ValueError and leaves the filter as it was.
 Construction checks the design: the steady-state filter of the linearisation at the origin
 (the discrete algebraic Riccati equation at the node's period) must exist, be finite and give
 a stable error map (I - K H) Phi.
+
+Off the critical path (issue 9): Phi, Q_d, P^- and, for the full measurement (all three rows),
+S, K and P^+ depend only on the posterior (x^+, P^+), dt and the rows measured, not on the new
+sample. prepare(dt) computes them right after an estimate goes out (by the same code as update,
+so the bits are the same) and keeps them with a token of the posterior they came from (its
+bytes: reset, update or any other change of x or P makes them stale). update uses them when they
+were prepared for the current posterior and its interval is within PREPARED_JITTER (10 %) of
+the prepared one: bit-equal in lockstep; in real time (the stamps follow the wall clock) the
+state is still predicted over the true dt, only P and K are those of the prepared (nominal)
+interval (measured in docs/observers.md, "kalman"). A sample without imu rows takes the
+prepared P^- and computes its depth-only K and P^+; any other interval, or a posterior that
+changed, is computed as without prepare.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
@@ -50,6 +63,21 @@ from auv_observer_node.observers.base import ObserverConfigError, StateObserver,
 
 PREDICTION_STEP = 0.001      # s, largest RK4 step of the prediction (as the HGOs')
 MEASURED = (0, 1, 3)         # the states y measures: depth, pitch, pitch rate
+ALL_ROWS = [0, 1, 2]         # the rows of y with the imu there (the full measurement)
+# update takes P and K from prepare() for an interval within this fraction of the prepared one
+# (real-time jitter; docs/observers.md, "kalman", measures what that costs).
+PREPARED_JITTER = 0.1
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    """What prepare(dt) computed from the posterior `token` for the next update over dt:
+    P^- and, for the full measurement (ALL_ROWS), H, R, K and P^+."""
+
+    dt: float
+    token: tuple[bytes, bytes]
+    p_predicted: np.ndarray
+    correction: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 class KalmanObserver(StateObserver):
@@ -110,6 +138,7 @@ class KalmanObserver(StateObserver):
         self.steady_gain, self.spectral_radius = self._steady_state(sample_period)
         self._x = np.zeros(self.size)
         self._p = self.initial_covariance.copy()
+        self._prepared: _Prepared | None = None
 
     # --- model ----------------------------------------------------------------------------
     def jacobians(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -212,25 +241,66 @@ class KalmanObserver(StateObserver):
         self._x = np.concatenate([x, [0.0]]) if self.fin_state else x.copy()
         self._p = self.initial_covariance.copy()
 
+    def _token(self) -> tuple[bytes, bytes]:
+        """The posterior (x^+, P^+) a prepare() came from, bit for bit."""
+        return self._x.tobytes(), self._p.tobytes()
+
+    def _predicted_covariance(self, dt: float) -> np.ndarray:
+        """P^- = Phi P^+ Phi^T + Q_d over dt from the current posterior (module docstring)."""
+        phi, q_d = self.discretize(self._x, dt)
+        return phi @ self._p @ phi.T + q_d
+
+    def _correction(self, p: np.ndarray, rows: list[int]) -> tuple[
+            np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(H, R, K, P^+) of the measured `rows` of y given P^- = p: K = P^- H^T S^-1 with
+        S = H P^- H^T + R symmetrised, P^+ in Joseph form, symmetrised (module docstring)."""
+        h, r = self._h[rows], np.diag(self.measurement_noise[rows])
+        s = h @ p @ h.T + r
+        gain = np.linalg.solve(0.5 * (s + s.T), h @ p).T
+        joseph = np.eye(self.size) - gain @ h
+        p = joseph @ p @ joseph.T + gain @ r @ gain.T
+        return h, r, gain, 0.5 * (p + p.T)
+
+    def prepare(self, dt: float) -> None:
+        """P^- over dt and the full-measurement H, R, K, P^+ from the current posterior, for
+        the next update (module docstring); nothing for a dt that is not finite and > 0. An
+        exception (as update would raise for the same numbers) leaves nothing prepared."""
+        token = self._token()
+        prepared = self._prepared
+        if prepared is not None and prepared.dt == dt and prepared.token == token:
+            return
+        self._prepared = None
+        if not (math.isfinite(dt) and dt > 0.0):
+            return
+        p = self._predicted_covariance(dt)
+        self._prepared = _Prepared(dt, token, p, self._correction(p, ALL_ROWS))
+
+    def _usable_prepared(self, dt: float) -> _Prepared | None:
+        """The prepared values if they came from the current posterior for an interval within
+        PREPARED_JITTER of dt (bit-equal included), else None."""
+        prepared = self._prepared
+        if prepared is None or prepared.token != self._token():
+            return None
+        if dt == prepared.dt or abs(dt - prepared.dt) <= PREPARED_JITTER * prepared.dt:
+            return prepared
+        return None
+
     def update(self, measurement: Measurement, command: float, dt: float) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f'kalman: dt = {dt} s must be a finite number > 0')
         if not (math.isfinite(command) and math.isfinite(measurement.depth)):
             raise ValueError(f'kalman: refused non-finite input (command {command}, depth '
                              f'{measurement.depth})')
-        phi, q_d = self.discretize(self._x, dt)
+        prepared = self._usable_prepared(dt)
         x = self.predict_state(self._x, command, dt)
-        p = phi @ self._p @ phi.T + q_d
         y = np.array([measurement.depth, measurement.pitch, measurement.pitch_rate])
-        rows = [0, 1, 2] if np.all(np.isfinite(y)) else [0]
-        h, r = self._h[rows], np.diag(self.measurement_noise[rows])
-        innovation = y[rows] - h @ x
-        s = h @ p @ h.T + r
-        gain = np.linalg.solve(0.5 * (s + s.T), h @ p).T
-        x = x + gain @ innovation
-        joseph = np.eye(self.size) - gain @ h
-        p = joseph @ p @ joseph.T + gain @ r @ gain.T
-        p = 0.5 * (p + p.T)
+        rows = ALL_ROWS if np.all(np.isfinite(y)) else [0]
+        if prepared is not None and rows == ALL_ROWS:
+            h, _, gain, p = prepared.correction
+        else:                            # no imu rows: the prepared P^- still applies
+            p = self._predicted_covariance(dt) if prepared is None else prepared.p_predicted
+            h, _, gain, p = self._correction(p, rows)
+        x = x + gain @ (y[rows] - h @ x)
         if not all_finite(x, p):
             raise ValueError('kalman: the step gave a non-finite estimate or covariance; '
                              'the filter keeps its previous state')

@@ -10,6 +10,9 @@ duration: 5.0
 profile: remus_thesis
 sim: {actuator: ideal, depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_noise_std: 0.0}
 controller: {actuator: ideal}
+# The thesis's Luenberger observer measures depth alone (3.21); the node's default also
+# measures pitch and pitch rate (docs/observers.md, "luenberger").
+observer: {luenberger.use_imu: false}
 groups:
   - name: Linear designs with the Luenberger observer
     controllers: [pole_placement, lqr]

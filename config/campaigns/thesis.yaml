@@ -27,6 +27,9 @@ duration: 30.0
 sim: {actuator: ideal, depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_noise_std: 0.0,
       lockstep_timeout: 60.0}
 controller: {actuator: ideal}
+# The thesis's Luenberger observer measures depth alone (3.21); the node's default also
+# measures pitch and pitch rate (docs/observers.md, "luenberger").
+observer: {luenberger.use_imu: false}
 groups:
   - name: Figures 3.10 / 3.11 - linear designs, state feedback and with the Luenberger observer
     profile: remus_thesis
