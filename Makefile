@@ -39,8 +39,8 @@ results: $(STAMP)
 # Re-run the vehicle campaign (issue 10: 486 runs with the real fin) on the ROS-free core engine
 # (the nodes' own objects, bit-identical to the lockstep nodes), then 6 of its runs drawn with a
 # seed again through the nodes and compared bit for bit (`--check-nodes`, exit 1 on a
-# mismatch); writes docs/vehicle_results.md. About 70 min on the idle 2-core machine (estimate
-# from 45 runs, docs/bags.md).
+# mismatch); writes docs/vehicle_results.md. 1627 s of runs plus the 6 node checks (35 min in
+# all) on the 2-core machine, 2026-12-17.
 vehicle-results: $(STAMP)
 	$(VENV)/bin/auv_bag campaign config/campaigns/vehicle.yaml --engine core -j 2 \
 		--check-nodes 6 --output-dir runs/vehicle-$$(date +%Y%m%d-%H%M%S) \
@@ -48,8 +48,8 @@ vehicle-results: $(STAMP)
 
 # The Monte Carlo robustness campaign (issue 12, docs/robustness.md): 400 runs of 40 s (5 laws x
 # luenberger/kalman x +-10/+-20 % x 20 draws) on the fast loop, 4 of them again through the
-# nodes (exit 1 on a mismatch); resumable: run it again after an interruption. Hours on the
-# shared 2-core machine; `--scheduler ADDRESS` runs it on a Dask cluster.
+# nodes (exit 1 on a mismatch); resumable: run it again after an interruption. 18.5 min on the
+# 2-core machine (2026-12-17); `--scheduler ADDRESS` runs it on a Dask cluster.
 robustness: $(STAMP)
 	$(VENV)/bin/auv_bag montecarlo config/campaigns/robustness.yaml -j 2 --check-nodes 4 \
 		--output-dir runs/robustness --report docs/robustness_results.md

@@ -25,6 +25,7 @@ import numpy as np
 
 from auv_controller_node.parameters import THESIS_CONTROLLER
 from auv_model.metrics import peak_abs, settling_time, step_metrics
+from auv_observer_node.parameters import THESIS_OBSERVER
 from auv_sim_node.parameters import SENSOR_NOISE, THESIS_SIM
 from auv_tools.launching import isolate_this_process, node_environment
 from auv_tools.monitor import LoopMonitor
@@ -65,10 +66,17 @@ DIVE_RUNS = (
 )
 
 
+# A run fails when the sim's time stands still this long (s of wall time), not after a fixed
+# total: on a loaded machine a lockstep run is slower (measured: a 60 s dive took 227 s beside
+# a campaign on the 2 cores, where a total limit of 300 s had failed the next one at t = 33 s).
+STALL_TIMEOUT = 120.0
+
+
 def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Path,
-                    wall_timeout: float = 300.0, sim_parameters: dict | None = None,
+                    stall_timeout: float = STALL_TIMEOUT, sim_parameters: dict | None = None,
                     bag: Path | None = None, controller_parameters: dict | None = None,
-                    profile: str | None = None, lockstep: bool = True
+                    profile: str | None = None, lockstep: bool = True,
+                    observer_parameters: dict | None = None
                     ) -> tuple[LoopMonitor, LoopOutcome]:
     """Run the loop in lockstep (or real time) until the sim reaches `duration`
     (auv_tools.run), recording it to `bag` if given; returns the monitor (still holding its
@@ -77,7 +85,8 @@ def run_closed_loop(controller: str, observer: str, duration: float, log_dir: Pa
     spec = LoopSpec(controller=controller, observer=observer, duration=duration,
                     profile=profile, sim=sim_parameters or {},
                     controller_params=controller_parameters or {}, bag=bag,
-                    wall_timeout=wall_timeout, lockstep=lockstep)
+                    observer_params=observer_parameters or {},
+                    stall_timeout=stall_timeout, lockstep=lockstep)
     with LoopRun(spec, log_dir) as run:
         monitor = run.add(LoopMonitor)
         if run.start() and lockstep:
@@ -171,7 +180,8 @@ def thesis_demo(args: argparse.Namespace, log_dir: Path, bag: Path | None) -> in
           f'in {log_dir}', flush=True)
     monitor, outcome = run_closed_loop(args.controller, args.observer, args.duration,
                                        log_dir, bag=bag, sim_parameters=THESIS_SIM,
-                                       controller_parameters=THESIS_CONTROLLER)
+                                       controller_parameters=THESIS_CONTROLLER,
+                                       observer_parameters=THESIS_OBSERVER)
     if outcome.failed:
         print(f'demo failed: {outcome.failed}', file=sys.stderr)
         return 1

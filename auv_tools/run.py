@@ -243,6 +243,10 @@ class LoopSpec:
     commands: Mapping[str, Sequence[str]] = field(default_factory=dict)
     namespace: str = ''                  # of every node (and the recorder)
     wall_timeout: float | None = None    # s for the whole run; None: max(60, 10 x duration)
+    # s during which the sim's time may not advance (its /diagnostics) before the run fails;
+    # with wall_timeout None it is then the only limit (a slow run on a loaded machine goes
+    # on as long as it progresses)
+    stall_timeout: float | None = None
 
     @property
     def state_feedback(self) -> bool:
@@ -269,6 +273,8 @@ class LoopSpec:
     def timeout(self) -> float | None:
         if self.wall_timeout is not None:
             return self.wall_timeout
+        if self.stall_timeout is not None:
+            return None
         return max(60.0, self.duration * 10.0) if self.duration else None
 
     def params_file(self, role: str) -> str | None:
@@ -362,6 +368,7 @@ class LoopRun:
         self._start: float | None = None
         self._end: float | None = None
         self._stopped = False
+        self._progress: tuple[object, float] | None = None    # (sim time, when it last moved)
 
     def __enter__(self) -> LoopRun:
         return self
@@ -464,7 +471,24 @@ class LoopRun:
                      self.log_dir / 'auv_bag_record.log', self.env)
 
     def _check(self) -> str | None:
-        return first_exit([*([self.recorder] if self.recorder else []), *self.processes])
+        return first_exit([*([self.recorder] if self.recorder else []), *self.processes]) \
+            or self._stalled()
+
+    def _stalled(self) -> str | None:
+        """A failure when the sim's reported time has not advanced for spec.stall_timeout s
+        (from the start of the run while it has reported none)."""
+        stall, watcher = self.spec.stall_timeout, self.watcher
+        if stall is None or watcher is None or watcher.finished:
+            return None
+        now = time.monotonic()
+        sim_time = watcher.sim_status.get('time') if watcher.sim_status else None
+        if self._progress is None or self._progress[0] != sim_time:
+            self._progress = (sim_time, now)
+            return None
+        if now - self._progress[1] > stall:
+            return f'the sim made no progress for {stall:g} s of wall time ' \
+                   f'({watcher.describe_sim()})'
+        return None
 
     def wait(self, condition: Callable[[], bool], timeout: float | None = None,
              what: str = 'the condition') -> bool:

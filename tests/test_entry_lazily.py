@@ -60,13 +60,21 @@ def test_the_function_runs_and_its_exit_code_is_returned(tmp_path, monkeypatch) 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_a_node_stopped_while_it_starts_exits_0_without_a_traceback(sig, tmp_path) -> None:
-    """Signalled 0.3 s after the start: inside its imports on this machine (measured: the
-    controller's take 3 s), or, on a faster one, in its spin, which stops cleanly too."""
+    """Signalled once numpy's library is mapped into the process: inside the lazy import of
+    the node module (numpy is imported only there, auv_ros.entry; the controller's imports
+    take about 3 s here), or, on a faster machine, in its spin, which stops cleanly too. A
+    fixed 0.3 s delay signalled the interpreter before it ran any of the suite's code on a
+    loaded machine (measured beside a campaign: a fatal error in `site`, or SIGTERM's
+    default action), which no program can handle."""
     process = subprocess.Popen(
         [str(BIN / 'auv_controller_node')], cwd=tmp_path, stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT, text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))   # as a terminal's
-    time.sleep(0.3)
+    maps = Path(f'/proc/{process.pid}/maps')
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and process.poll() is None \
+            and 'numpy' not in maps.read_text(errors='replace'):
+        time.sleep(0.005)
     process.send_signal(sig)
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 0, output

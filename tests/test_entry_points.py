@@ -133,6 +133,30 @@ def test_the_dive_demo_runs_a_law_with_the_real_fin_and_reports_it_against_t_sta
     assert 1.0 < float(cells[7].split()[0]) < 9.0
 
 
+def test_a_stall_timeout_fails_a_run_only_when_the_sim_stands_still(monkeypatch):
+    """The demo's limit (auv_tools.demo.STALL_TIMEOUT): no total wall time, a failure only
+    when the sim's reported time has not moved for stall_timeout s."""
+    from types import SimpleNamespace
+
+    import auv_tools.run as run_module
+    assert LoopSpec(duration=60.0).timeout() == 600.0              # max(60, 10 x duration)
+    spec = LoopSpec(duration=60.0, stall_timeout=5.0)
+    assert spec.timeout() is None
+    clock = [0.0]
+    monkeypatch.setattr(run_module.time, 'monotonic', lambda: clock[0])
+    watcher = SimpleNamespace(finished=False, sim_status={}, describe_sim=lambda: 'at t = 1 s')
+    run = SimpleNamespace(spec=spec, watcher=watcher, _progress=None)
+    stalled = LoopRun._stalled.__get__(run)
+    for t in range(0, 100, 4):            # the sim's time moves every 4 s: never stalled
+        clock[0] = float(t)
+        watcher.sim_status = {'time': str(t)}
+        assert stalled() is None
+    clock[0] += 5.5                        # then stands still for more than 5 s
+    assert 'no progress for 5 s' in stalled()
+    watcher.finished = True                # the end is no stall
+    assert stalled() is None
+
+
 def test_a_loop_whose_nodes_refuse_their_configuration_is_a_failed_outcome(tmp_path):
     outcome, _ = run_loop(LoopSpec(profile='remus_9000', duration=1.0), tmp_path)
     # The first node found dead, with the tail of its log; the others were stopped (those
