@@ -6,11 +6,10 @@ at once, so commands come at the estimate rate (in real time every estimate re-a
 staleness timer, which then fires only after a control period without one); with `trigger:
 timer` a timer at `control_rate` computes from the latest estimate. Either way the command's
 stamp is the stamp of the estimate it was computed from, and the law goes neutral when the
-estimate is older
-than `stale_periods` control periods (a neutral command is stamped with the current time in
-lockstep, with the newest estimate's stamp in real time, so the sim, which refuses commands
-older than the newest it applied, accepts the law's commands that follow), and resumes it
-after `fresh_samples` consecutive fresh estimates.
+estimate is older than `stale_periods` control periods (a neutral command is stamped with the
+current time in lockstep, with the newest estimate's stamp in real time, so the sim, which
+refuses commands older than the newest it applied, accepts the law's commands that follow),
+and resumes it after `fresh_samples` consecutive fresh estimates.
 
 Input: an estimate that is not plausible for the vehicle profile (auv_model.plausibility), or
 stamped further in the future than the tolerance, is rejected and counted; one more than 1 s

@@ -245,8 +245,8 @@ def output_injection_gain(a: np.ndarray, c: np.ndarray, poles: Sequence[float],
             size = np.linalg.norm(candidate)
             if size > 1e-12:
                 t[i] = candidate / size
-    g = np.array([t[i] @ (a - value * np.eye(n)) @ np.linalg.pinv(c)
-                  for i, value in enumerate(values)])
+    c_inverse = np.linalg.pinv(c)
+    g = np.array([t[i] @ (a - value * np.eye(n)) @ c_inverse for i, value in enumerate(values)])
     with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
         try:
             gain = np.linalg.solve(t, g)
