@@ -13,6 +13,10 @@ from __future__ import annotations
 
 import math
 
+# The rows of x = [z, theta, w, q] these sensors measure: depth, pitch and pitch rate (the
+# observers' y with the imu: kalman, luenberger with use_imu).
+MEASURED_STATES = (0, 1, 3)
+
 DEPTH_NOISE_STD = 0.02                      # m (assumed: 0.01-0.05 % of a 100 m range)
 PITCH_NOISE_STD = math.radians(0.2)         # rad (Xsens MTi-300: 0.2 deg RMS pitch)
 # Gyro noise density 0.01 deg/s/sqrt(Hz) (Xsens MTi-300) over the 50 Hz Nyquist band of 100 Hz.

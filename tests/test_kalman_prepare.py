@@ -127,20 +127,23 @@ def test_a_prepare_for_another_posterior_is_not_used(thesis_vehicle: DivingPlane
     reference.update(measurement, fin, dt)
     stale.update(measurement, fin, dt)
     assert same(stale, reference)
-    # An update without prepare: the next one is not given the values prepared before it.
-    skipped, reference = fresh(first), fresh(first)
-    skipped.prepare(DT)
-    for observer in (skipped, reference):
+
+    # Not used once the posterior changed without a prepare: an update in between (the next
+    # one is not given the values prepared before it), or P changed in place.
+    def update_between(observer: KalmanObserver) -> None:
         observer.update(measurement, fin, dt)
         observer.update(measurement2, fin2, dt2)
-    assert same(skipped, reference)
-    # P changed in place after the prepare.
-    poked, reference = fresh(first), fresh(first)
-    poked.prepare(DT)
-    for observer in (poked, reference):
+
+    def change_p_then_update(observer: KalmanObserver) -> None:
         observer._p[2, 2] *= 4.0
         observer.update(measurement, fin, dt)
-    assert same(poked, reference)
+
+    for steps in (update_between, change_p_then_update):
+        changed, reference = fresh(first), fresh(first)
+        changed.prepare(DT)
+        for observer in (changed, reference):
+            steps(observer)
+        assert same(changed, reference), steps.__name__
 
 
 def test_jittered_intervals_use_the_prepared_covariance_within_a_bound(

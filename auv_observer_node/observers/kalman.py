@@ -58,11 +58,11 @@ from auv_model.model import DivingPlaneModel, Measurement
 from auv_model.params import ParamSpec, ParamValue
 # Default sensor noise: the sensors' (auv_model.sensors; docs/observers.md, "Sensor noise
 # levels"), the noise the sim adds by default.
-from auv_model.sensors import DEPTH_NOISE_STD, PITCH_NOISE_STD, PITCH_RATE_NOISE_STD
+from auv_model.sensors import (DEPTH_NOISE_STD, MEASURED_STATES, PITCH_NOISE_STD,
+                               PITCH_RATE_NOISE_STD)
 from auv_observer_node.observers.base import ObserverConfigError, StateObserver, rounded_default
 
 PREDICTION_STEP = 0.001      # s, largest RK4 step of the prediction (as the HGOs')
-MEASURED = (0, 1, 3)         # the states y measures: depth, pitch, pitch rate
 ALL_ROWS = [0, 1, 2]         # the rows of y with the imu there (the full measurement)
 # update takes P and K from prepare() for an interval within this fraction of the prepared one
 # (real-time jitter; docs/observers.md, "kalman", measures what that costs).
@@ -133,7 +133,7 @@ class KalmanObserver(StateObserver):
         initial = [*params['initial_std'], 0.1] if self.fin_state else params['initial_std']
         self.initial_covariance = np.diag(np.asarray(initial, dtype=float) ** 2)
         self._h = np.zeros((3, self.size))
-        self._h[range(3), MEASURED] = 1.0
+        self._h[range(3), MEASURED_STATES] = 1.0
         # Steady state at the origin: the design check (and the linear error map it gives).
         self.steady_gain, self.spectral_radius = self._steady_state(sample_period)
         self._x = np.zeros(self.size)

@@ -32,7 +32,8 @@ from auv_model.params import ParamSpec, ParamValue
 from auv_observer_node.observers.base import (NOISE_CHANNELS, ObserverConfigError,
                                               StateObserver, noise_parameter,
                                               steady_error_covariance)
-from auv_model.sensors import DEPTH_NOISE_STD, PITCH_NOISE_STD, PITCH_RATE_NOISE_STD
+from auv_model.sensors import (DEPTH_NOISE_STD, MEASURED_STATES, PITCH_NOISE_STD,
+                               PITCH_RATE_NOISE_STD)
 from auv_observer_node.observers.zoh import ZohDiscretization
 
 
@@ -42,7 +43,7 @@ _MAX_CACHED = 64   # discretisations for whole numbers of periods kept besides t
 
 # The rows of x = [z, theta, w, q] that y measures: depth alone, or with the imu.
 DEPTH_ONLY = (0,)
-WITH_IMU = (0, 1, 3)
+WITH_IMU = MEASURED_STATES
 
 
 def zoh_update(phi: np.ndarray, gamma: np.ndarray, x: np.ndarray, command: Batchable,
