@@ -65,8 +65,9 @@ from auv_model.reference import ReferenceSpec
 from auv_ros.log_throttle import KeyedThrottle
 from auv_ros.messages import (OUTPUT_EVENTS, STATUS_WHAT, SUITE_QOS, depth_message,
                               diagnostic_array, fill_depth, fill_stern_plane, input_events,
-                              input_qos, odometry_to_state, stale_on_arrival, stamp_to_ns,
-                              status_name, stern_plane_template)
+                              input_qos, odometry_covariance, odometry_to_state,
+                              stale_on_arrival, stamp_to_ns, status_name,
+                              stern_plane_template)
 from auv_ros.ros_main import run_node
 from auv_ros.ros_params import (ConfigurationError, ParameterSet, apply_process_parameters,
                                 short_names, validate_proposed, validate_selection)
@@ -219,7 +220,8 @@ class ControllerNode(Node):
         if not self.lockstep and stale_on_arrival(stamp, now, self.supervisor.stale_ns):
             self.supervisor.rejected['stale_on_arrival'] += 1    # the tick goes neutral
             return
-        self._carry_out(self.supervisor.on_state(odometry_to_state(msg), stamp, now))
+        self._carry_out(self.supervisor.on_state(odometry_to_state(msg), stamp, now,
+                                                 odometry_covariance(msg)))
         if self._rearm_tick:
             if self.supervisor.pending_setpoint is not None:
                 self._on_timer()              # a step verdict the worker may have computed

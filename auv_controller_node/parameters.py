@@ -82,6 +82,11 @@ ENVELOPE_PARAMETERS = (
     ParamSpec('release_recoverable_margin', 'double', _ENVELOPE.release_recoverable_margin,
               'the law commands again once the recoverable margin is above this (hysteresis): '
               'above min_recoverable_margin, at most 1', minimum=0.0, maximum=1.0),
+    ParamSpec('recoverable_sigmas', 'double', _ENVELOPE.recoverable_sigmas,
+              'the margin the envelope compares is lowered by this many standard deviations '
+              'of the estimate\'s error along the unstable mode (from the covariance the '
+              'observer publishes), at most 0.3; 0: the estimate\'s margin as it is',
+              minimum=0.0, maximum=10.0),
 )
 _DEFAULT_SPEC = ReferenceSpec()
 REFERENCE_PARAMETERS = (

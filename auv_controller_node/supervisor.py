@@ -17,13 +17,14 @@ from collections import Counter
 from concurrent.futures import Future
 from dataclasses import dataclass
 from enum import Enum, IntEnum
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
 from auv_controller_node.laws.base import ControlLaw
 from auv_controller_node.refusal_worker import RefusalWorker
-from auv_model.actuator import IDEAL_ACTUATOR, ActuatorSpec, Batchable, clip, lagged_fin
+from auv_model.actuator import (IDEAL_ACTUATOR, ActuatorSpec, Batchable, clip, exact_exp,
+                                lagged_fin)
 from auv_model.analysis import zero_dynamics_eigenvalues
 from auv_model.integrate import rk4_step
 from auv_model.model import DivingPlaneModel
@@ -55,6 +56,18 @@ FRESH_SAMPLES = 3
 # triggers it.
 MIN_RECOVERABLE_MARGIN = 0.3
 RELEASE_RECOVERABLE_MARGIN = 0.6
+# The envelope compares the estimate's margin less this many standard deviations of its error
+# along the unstable mode (from the covariance the observer publishes; margin_doubt), at most
+# MAX_MARGIN_DOUBT, so that an observer's large initial covariance (kalman's prior) does not
+# start a recovery from rest. Measured (ROS-free lockstep loop, the REMUS 100 fin, the
+# vehicle campaign's sensor noise, 1 m and 10 m steps on both profiles, 60 s;
+# docs/control_laws.md): with 0 pole_placement and full_state_smc on hgo_full (depth only:
+# pitch error ~0.6 deg RMS) lose remus_min_phase on every step, with 1 none is lost, with 2
+# none either but lqr and cascade on hgo_full settle in 2.3 and 2.2 T* on its 10 m step
+# (1.67 and 1.38 with 1, 1.28 with 0). Not applied to a law with a band of its own (mpc, which
+# tightens that band itself).
+RECOVERABLE_SIGMAS = 1.0
+MAX_MARGIN_DOUBT = 0.3
 # Through a stale spell in real time, with a bounded fin (a finite recoverable region), the
 # law keeps commanding on the state predicted from the newest estimate with the nominal model
 # (thesis eq. 3.2) and the fin estimated from the commands sent, for up to this long after
@@ -67,6 +80,23 @@ RELEASE_RECOVERABLE_MARGIN = 0.6
 PREDICTION_HORIZON_NS = 3_000_000_000
 # The controller's `actuator` parameter, as the sim's (auv_sim_node/parameters.py).
 ACTUATOR_MODES = ('ideal', 'profile')
+
+
+def margin_doubt(region: RecoverableRegion, deviation: float, fin: Batchable,
+                 exp: Callable[[Batchable], Batchable] = exact_exp) -> Batchable:
+    """`deviation` of the modal coordinate (envelope.recoverable_sigmas standard deviations of
+    the estimate's error, RecoverableRegion.mode_deviation) as a share of the recoverable
+    half-width with the fin at `fin`, at most MAX_MARGIN_DOUBT (also where the region is
+    empty): what the envelope takes off the estimate's margin. Floats, or arrays of a batch
+    (auv_tools.batch_loop, `exp` numpy's there)."""
+    if deviation == 0.0:
+        return np.zeros(np.shape(fin)) if isinstance(fin, np.ndarray) else 0.0
+    bound = region.bound_at(fin, exp)
+    if isinstance(bound, np.ndarray):
+        positive = bound > 0.0
+        return np.where(positive, np.minimum(deviation / np.where(positive, bound, 1.0),
+                                             MAX_MARGIN_DOUBT), MAX_MARGIN_DOUBT)
+    return min(deviation / bound, MAX_MARGIN_DOUBT) if bound > 0.0 else MAX_MARGIN_DOUBT
 
 
 def zero_dynamics(model: DivingPlaneModel) -> np.ndarray:
@@ -132,6 +162,7 @@ class Envelope:
     min_cos_pitch: float = 0.1
     min_recoverable_margin: float = MIN_RECOVERABLE_MARGIN
     release_recoverable_margin: float = RELEASE_RECOVERABLE_MARGIN
+    recoverable_sigmas: float = RECOVERABLE_SIGMAS
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_recoverable_margin < 1.0:
@@ -380,6 +411,8 @@ class ControllerSupervisor:
         self.fin_estimate_ns: int | None = None
         self.held_command = 0.0               # rad, the last command sent
         self.margin: float | None = None      # of the newest estimate; None: none (infinite)
+        self.covariance: np.ndarray | None = None   # of the newest estimate (None: unknown)
+        self.margin_doubt = 0.0               # envelope.recoverable_sigmas std of the margin
         self.min_margin: float | None = None  # the smallest since start
         self.recovering = False
         # The prediction through a stale spell (real time, finite region only): (the stamp
@@ -428,11 +461,13 @@ class ControllerSupervisor:
         self.fresh_samples = fresh_samples
 
     # --- inputs ---------------------------------------------------------------------------
-    def on_state(self, state: Sequence[float], stamp_ns: int, now_ns: int) -> Decision:
+    def on_state(self, state: Sequence[float], stamp_ns: int, now_ns: int,
+                 covariance: np.ndarray | None = None) -> Decision:
         """A state estimate [z, theta, w, q] stamped `stamp_ns`, received at `now_ns` (the
-        receiver's clock): rejected when implausible, stamped in the future or reordered, a
-        republish when its stamp repeats (event mode), else kept and, in event mode,
-        answered (neutral while stale)."""
+        receiver's clock), with its error covariance (4 x 4 on [z, theta, w, q] as the
+        message carries it; None or zeros: unknown, which the law is told): rejected when
+        implausible, stamped in the future or reordered, a republish when its stamp repeats
+        (event mode), else kept and, in event mode, answered (neutral while stale)."""
         x = np.array(state, dtype=float)
         violation = self.plausible.state_violation(x)
         if violation:
@@ -466,6 +501,7 @@ class ControllerSupervisor:
         elif stamp_ns == newest:              # not a new estimate; in event mode answer again
             return Decision(republish=self.event_driven and self.last_command is not None)
         self.state, self.state_stamp_ns = x, stamp_ns
+        self.covariance = covariance
         self._update_margin(stamp_ns)
         age_ns = now_ns - stamp_ns
         if not self._fresh(age_ns):
@@ -779,20 +815,29 @@ class ControllerSupervisor:
         self.margin = region.margin(self.state, self.depth_reference, self.fin_estimate)
         if self.min_margin is None or self.margin < self.min_margin:
             self.min_margin = self.margin
+        self.margin_doubt = margin_doubt(
+            region, self.envelope.recoverable_sigmas * region.mode_deviation(self.covariance),
+            self.fin_estimate)
 
     def _check_recovery(self, law: ControlLaw, now_ns: int, events: list[Event]) -> bool:
         """Whether the recovering fin commands now: it starts when the margin drops below
         envelope.min_recoverable_margin and ends when it is above the release margin (or the
         envelope no longer asks for it); one event each way."""
         envelope, margin = self.envelope, self.margin
-        active = envelope.min_recoverable_margin > 0.0 and margin is not None
+        enter = envelope.min_recoverable_margin
+        active = enter > 0.0 and margin is not None
+        own = law.recovery_margin()
+        if own is not None:                   # a band of its own, tightened by the law
+            enter = min(enter, own)
+        elif margin is not None:
+            margin -= self.margin_doubt       # the margin kept with the estimate's error
         if not self.recovering:
-            if not (active and margin < envelope.min_recoverable_margin):
+            if not (active and margin < enter):
                 return False
             self.recovering = True
             self.counts['recoveries'] += 1
             count = self._recovering_lines.allow(now_ns)
-            text = (f'recoverable margin {margin:.3f} < {envelope.min_recoverable_margin:g}: '
+            text = (f'recoverable margin {margin:.3f} < {enter:g}: '
                     f'commanding the recovering fin (+-{self.actuator.angle_limit:g} rad '
                     f'against the unstable mode) instead of {law.name} until it is above '
                     f'{envelope.release_recoverable_margin:g} (recoveries '
@@ -835,6 +880,7 @@ class ControllerSupervisor:
                         # Its fin model follows the commands actually sent (overrides by
                         # the clamp or the recovering fin, another law before it).
                         law.reset(self.fin_estimate)
+                    law.observe_uncertainty(self.covariance)
                     value = float(law.command(state, target))
             except Exception as exc:          # any failure of a law is a neutral command
                 value = math.nan

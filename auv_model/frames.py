@@ -5,7 +5,7 @@ subscriber reads back.
 Both functions take floats (the nodes) or arrays with one entry per run of a batch
 (auv_tools.batch_loop), elementwise with the same bits: numpy's float64 sin and cos are math's
 on this suite's machines (tests/test_batch_loop.py), its arctan2 is not (last bit), so the
-array atan2 is math's elementwise.
+array atan2 is math's elementwise. And which covariance entries an Odometry carries.
 
 Layer 1: imports nothing of the suite."""
 
@@ -37,3 +37,22 @@ def quaternion_pitch(x: Any, y: Any, z: Any, w: Any) -> Any:
     if isinstance(sine, np.ndarray) or isinstance(cosine, np.ndarray):
         return _atan2_elementwise(sine, cosine)
     return math.atan2(sine, cosine)
+
+
+# The estimated states [z, theta, w, q] an Odometry carries in its pose covariance (z, pitch)
+# and in its twist covariance (heave, pitch rate) (auv_ros.messages.COVARIANCE_BLOCKS); the
+# cross terms between the two blocks have no place in the message.
+POSE_STATES = (0, 1)
+TWIST_STATES = (2, 3)
+
+
+def carried_covariance(covariance: np.ndarray | None) -> np.ndarray | None:
+    """The 4 x 4 covariance on [z, theta, w, q] as an Odometry carries it and a subscriber
+    reads it back (auv_ros.messages.odometry_covariance): the pose-twist cross terms 0; None
+    (an observer without a covariance) is the message's zeros."""
+    if covariance is None:
+        return np.zeros((4, 4))
+    carried = np.array(covariance, dtype=float)
+    carried[np.ix_(POSE_STATES, TWIST_STATES)] = 0.0
+    carried[np.ix_(TWIST_STATES, POSE_STATES)] = 0.0
+    return carried

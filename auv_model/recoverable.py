@@ -192,6 +192,18 @@ class RecoverableRegion:
         lo, hi = self.interval(fin, exp)
         return 0.5 * (hi - lo)
 
+    def mode_deviation(self, covariance: np.ndarray | None) -> float:
+        """sqrt(ell^T P ell): the standard deviation of the modal coordinate for an estimate
+        with error covariance P (4 x 4 on [z, theta, w, q]); 0 when P is None, not a finite
+        4 x 4 or gives no positive variance, and without an unstable mode."""
+        if covariance is None or self.eigenvalue is None:
+            return 0.0
+        p = np.asarray(covariance, dtype=float)
+        if p.shape != (4, 4) or not np.all(np.isfinite(p)):
+            return 0.0
+        variance = float(self.left_eigenvector @ p @ self.left_eigenvector)
+        return math.sqrt(variance) if variance > 0.0 else 0.0
+
     @property
     def bound(self) -> float:
         """The bound on |coordinate| with the fin at rest: |b| D / (lambda (1 + lambda tau))

@@ -30,7 +30,14 @@ def limit_blas_threads() -> None:
         os.environ.setdefault(name, value)
 
 
+# The signals _stop_while_importing was called for: a C extension that imports a module of
+# its own (numpy's PyCapsule_Import of datetime) can turn the KeyboardInterrupt into an
+# ImportError of its own that keeps nothing of it (seen on a loaded machine).
+_STOPS: list[int] = []
+
+
 def _stop_while_importing(signum: int, frame: object) -> None:
+    _STOPS.append(signum)
     raise KeyboardInterrupt
 
 
@@ -47,25 +54,29 @@ def _interrupted(exc: BaseException) -> bool:
 
 
 def run_lazily(module: str, function: str = 'main') -> int:
-    """Import `module` and return `module.function()`. Interrupted (SIGINT, or SIGTERM, which
-    is made to interrupt the same way while importing) before the function takes over: one
+    """Import `module` and return `module.function()`. Interrupted (SIGINT or SIGTERM, both
+    handled by _stop_while_importing while importing) before the function takes over: one
     line naming the module, INTERRUPTED_WHILE_STARTING. A KeyboardInterrupt the function lets
     out (a Ctrl-C during its own lazy imports): one line, INTERRUPTED. Never a traceback."""
-    previous = signal.signal(signal.SIGTERM, _stop_while_importing)
+    previous = {signum: signal.signal(signum, _stop_while_importing)
+                for signum in (signal.SIGINT, signal.SIGTERM)}
+    _STOPS.clear()
     try:
         target = getattr(importlib.import_module(module), function)
     except KeyboardInterrupt:
         print(f'{module}: interrupted while starting', file=sys.stderr)
         return INTERRUPTED_WHILE_STARTING
     except ImportError as exc:
-        if not _interrupted(exc):
+        if not (_interrupted(exc) or _STOPS):
             raise
-        # The stop came while a C extension initialised (seen: rclpy's _rclpy_pybind11):
-        # Python reports that as an ImportError caused by the KeyboardInterrupt.
+        # The stop came while a C extension initialised: Python reports that as an
+        # ImportError caused by the KeyboardInterrupt (seen: rclpy's _rclpy_pybind11), or the
+        # extension as an ImportError of its own (_STOPS).
         print(f'{module}: interrupted while starting', file=sys.stderr)
         return INTERRUPTED_WHILE_STARTING
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     try:
         return target()
     except KeyboardInterrupt:

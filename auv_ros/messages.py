@@ -17,7 +17,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from auv_model.frames import pitch_quaternion, quaternion_pitch
+from auv_model.frames import POSE_STATES, TWIST_STATES, pitch_quaternion, quaternion_pitch
 from auv_model.plausibility import STAMP_MAX_AGE
 
 WORLD_FRAME = 'odom_ned'
@@ -175,7 +175,7 @@ def fill_odometry(msg: Odometry, state: Sequence[float], stamp_ns: int) -> Odome
 # BODY_FRAME): (state indices in [z, theta, w, q], field, indices in that field). z and
 # theta are pose z and pitch, w and q twist linear z and angular y, as fill_odometry writes
 # them.
-COVARIANCE_BLOCKS = (((0, 1), 'pose', (2, 4)), ((2, 3), 'twist', (2, 4)))
+COVARIANCE_BLOCKS = ((POSE_STATES, 'pose', (2, 4)), (TWIST_STATES, 'twist', (2, 4)))
 # Variance written on the diagonal of the six components the diving-plane observer does not
 # estimate (x, y, roll, yaw; vx, vy, roll and yaw rate), which the message carries as 0: a
 # value so large that a fusing filter (robot_localization's convention) ignores them, where a

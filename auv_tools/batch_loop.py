@@ -59,8 +59,8 @@ import numpy as np
 
 from auv_controller_node.laws.base import LinearStateFeedback
 from auv_controller_node.parameters import PARAMETER_GROUPS as CONTROLLER_GROUPS
-from auv_controller_node.supervisor import ControllerSupervisor, fin_after
-from auv_model.frames import pitch_quaternion, quaternion_pitch
+from auv_controller_node.supervisor import ControllerSupervisor, fin_after, margin_doubt
+from auv_model.frames import carried_covariance, pitch_quaternion, quaternion_pitch
 from auv_model.integrate import rk4_step, substeps
 from auv_model.model import DivingPlaneModel
 from auv_model.params import declared_parameters
@@ -179,19 +179,22 @@ def trace_from_core_run(run: CoreLoopRun, depth_setpoint: float | None = None) -
 # --- the supervisor's recoverable margin and recovering fin, screened --------------------------
 
 def _screened(region: RecoverableRegion, envelope: Any, x: np.ndarray, depth_setpoint: np.ndarray,
-              reference: np.ndarray, fin: np.ndarray, recovering: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
+              reference: np.ndarray, fin: np.ndarray, recovering: np.ndarray,
+              deviation: float) -> tuple[np.ndarray, np.ndarray]:
     """(recovering, recovering fin) after ControllerSupervisor._check_recovery's hysteresis
     for the margin of x (recoverable region of depth_setpoint, as the supervisor computes it)
-    and the bang-bang fin of RecoverableRegion.recovering_fin (reference depth). Both need
-    only on which side of a threshold (the margins of the envelope, 0 for the fin's sign) a
-    value lies: computed with numpy's exp (within ~1e-15 of math's), and again with math's
-    for the rows within _SCREEN of a threshold, the decisions are those of the exact values."""
-    margin = region.margin(x, depth_setpoint, fin, np.exp)
+    less its margin_doubt (`deviation` of the modal coordinate) and the bang-bang fin of
+    RecoverableRegion.recovering_fin (reference depth). Both need only on which side of a
+    threshold (the margins of the envelope, 0 for the fin's sign) a value lies: computed with
+    numpy's exp (within ~1e-15 of math's), and again with math's for the rows within _SCREEN
+    of a threshold, the decisions are those of the exact values."""
+    margin = region.margin(x, depth_setpoint, fin, np.exp) - margin_doubt(
+        region, deviation, fin, np.exp)
     low, high = envelope.min_recoverable_margin, envelope.release_recoverable_margin
     near = np.flatnonzero((np.abs(margin - low) < _SCREEN) | (np.abs(margin - high) < _SCREEN))
     if near.size:
-        margin[near] = region.margin(x[near], depth_setpoint[near], fin[near])
+        margin[near] = region.margin(x[near], depth_setpoint[near], fin[near]) - margin_doubt(
+            region, deviation, fin[near])
     recovering = np.where(recovering, margin <= high, margin < low)
     if not np.any(recovering):
         return recovering, np.zeros_like(fin)
@@ -442,6 +445,11 @@ class _Batch:
         zero = np.zeros(n)
         estimate = held = fin_estimate = zero
         recovering = np.zeros(n, dtype=bool)
+        # envelope.recoverable_sigmas standard deviations of the modal coordinate under the
+        # covariance luenberger publishes with every estimate (constant), as the wire carries it
+        deviation = 0.0 if self.region is None else (
+            envelope.recoverable_sigmas * self.region.mode_deviation(
+                carried_covariance(runner.observer.covariance())))
         with np.errstate(over='ignore', invalid='ignore', under='ignore', divide='ignore'):
             for k in range(samples):
                 # The sim publishes sample k: measurement (its noise), truth, applied fin.
@@ -500,7 +508,7 @@ class _Batch:
                     # _check_recovery's hysteresis, then the recovering fin instead of the law
                     recovering, fin_command = _screened(
                         self.region, envelope, received, self.depth_setpoint, self.reference,
-                        fin_estimate, recovering)
+                        fin_estimate, recovering, deviation)
                     command = np.where(recovering, fin_command, command)
                 self._leave(~(np.abs(command) <= plausible.command), k, 'command bounded')
                 command = np.where(np.abs(command) <= limit, command,

@@ -52,7 +52,7 @@ from auv_controller_node.parameters import PARAMETER_GROUPS as CONTROLLER_GROUPS
 from auv_controller_node.setup import controller_from_parameters
 from auv_controller_node.supervisor import ControllerSupervisor, Decision
 from auv_model.command import STERN_PLANE_JOINT, check_command
-from auv_model.frames import pitch_quaternion, quaternion_pitch
+from auv_model.frames import carried_covariance, pitch_quaternion, quaternion_pitch
 from auv_model.params import ParamGroups, ParamSpec, ParamValue, declared_parameters
 from auv_observer_node.observers import NO_OBSERVER
 from auv_observer_node.parameters import PARAMETER_GROUPS as OBSERVER_GROUPS
@@ -407,8 +407,9 @@ class _LockstepLoop:
                 self._estimates(deliver_fin_input(estimator, topic, stamp, payload, now))
         elif topic == 'state_estimate':
             result.estimate.add(stamp, payload)
-            if estimator is not None:
-                self._carry_out(self.supervisor.on_state(payload, stamp, now))
+            if estimator is not None:       # the covariance as the message carries it
+                self._carry_out(self.supervisor.on_state(
+                    payload, stamp, now, carried_covariance(result.covariance.get(stamp))))
         elif topic == 'stern_plane_cmd':
             result.command.add(stamp, (payload,))
             if self.sim.on_command(stamp, COMMAND_NAMES, (payload,)):

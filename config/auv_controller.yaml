@@ -56,6 +56,10 @@
       # the law commands again once the recoverable margin is above this (hysteresis):
       #   above min_recoverable_margin, at most 1
       release_recoverable_margin: 0.6
+      # the margin the envelope compares is lowered by this many standard deviations of the
+      #   estimate's error along the unstable mode (from the covariance the observer
+      #   publishes), at most 0.3; 0: the estimate's margin as it is
+      recoverable_sigmas: 1.0
     reference:
       # depth reference: one of ['setpoint', 'constant', 'step', 'ramp', 'sine',
       #   'waypoints', 'feasible']; setpoint = the depth_setpoint topic, the others are
@@ -239,9 +243,14 @@
       max_pitch: 0.5235987755982988
       # weight of the pitch limit's slack (linear and quadratic, 1/rad, 1/rad^2)
       pitch_slack_weight: 10000.0
-      # share of the recoverable band (between the chords of its bounds) kept free; above
-      #   the node's recoverable-margin guard (0.3), which otherwise takes over
-      recoverable_margin: 0.4
+      # share of the recoverable band (between the chords of its bounds) kept free with an
+      #   exact estimate; the node's recovering fin takes over only 0.1 below it (or below
+      #   envelope.min_recoverable_margin, if lower)
+      recoverable_margin: 0.25
+      # the band is tightened on both sides by this many standard deviations of the
+      #   estimate's error along the unstable mode (from the covariance the observer
+      #   publishes; 0: no tightening)
+      recoverable_sigmas: 2.0
       # weight of the recoverable band's slack (linear and quadratic): an exact penalty, so
       #   the QP stays feasible when the estimate leaves the band
       recoverable_slack_weight: 100000.0

@@ -143,8 +143,8 @@ def test_thesis_conditions_fallback_and_a_rerun() -> None:
         for n, run in enumerate(runs):
             assert_same(batch, n, single(run))
         assert batch.rerun.tolist() == [False, rerun]
-    # measured: the second leaves the envelope at 2.73 s
-    assert batch.rerun_reason[1].startswith('envelope fallback at t = 2.73')
+    # measured: the second leaves the envelope at 2.85 s (2.73 s without the margin's doubt)
+    assert batch.rerun_reason[1].startswith('envelope fallback at t = 2.85')
 
 
 @pytest.mark.parametrize('controller, observer, reference, fin_input', [

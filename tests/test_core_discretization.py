@@ -74,8 +74,10 @@ def test_default_poles_match_expm_off_the_period(name, profile):
 
 
 # The decomposition's error bound in units of EPS x cond(V): from depth alone 4; with the imu
-# (3 output columns in Gamma) one draw reached 4.6, all are within 6.
-BOUND = {False: 4, True: 6}
+# (3 output columns in Gamma) the largest draw reached 4.6 on an Intel Xeon and 7.6 on an AMD
+# EPYC (the same draws: the rounding of the BLAS differs), so 12 (3 matrix products of size 4,
+# n EPS cond(V) each, the textbook bound's order).
+BOUND = {False: 4, True: 12}
 
 
 @pytest.mark.parametrize('use_imu', [False, True])

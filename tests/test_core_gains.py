@@ -358,8 +358,10 @@ ISSUE_REFUSALS = [
      r'^luenberger\.poles: .*not all < 0'),
     ('observer', 'luenberger', {'poles': [-1e-300] * 4},
      r'^luenberger\.poles: .*a pole may repeat at most 3 times with 3 outputs'),
+    # which check refuses these first depends on the BLAS's rounding: "not all < 0" (the
+    # computed poles) on an Intel Xeon, "no independent eigenvectors" on an AMD EPYC
     ('observer', 'luenberger', {'poles': [-1e-300, -2e-300, -3e-300, -4e-300]},
-     r'^luenberger\.poles: .*not all < 0'),
+     r'^luenberger\.poles: .*(not all < 0|no independent eigenvectors)'),
     ('observer', 'hgo_full', {'coefficients': [4e75, 6e150, 4e225, 1e300]},
      r'^hgo_full\.coefficients = .*in \[0, 1e\+06\]$'),
 ]

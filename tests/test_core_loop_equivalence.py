@@ -58,6 +58,19 @@ CASES = {
         {'observer': 'hgo_full', 'fin_input': 'command', **MIN_PHASE},
         {'controller': 'robust_optimal_tracking', 'reference.type': 'sine', **MIN_PHASE,
          **THESIS_CONTROLLER}),
+    # the covariance each estimate carries: mpc's band tightened by it (kalman's changes every
+    # sample), the envelope's margin lowered by it (hgo_full, recovering from the first
+    # seconds); the nodes' defaults: the profile's fin and sensor noise
+    'covariance+mpc+kalman': (
+        4.0, {'actuator': 'profile', 'initial_state': [0.0, 0.0, 0.0, 0.0]},
+        {'observer': 'kalman'},
+        {'controller': 'mpc', 'actuator': 'profile', 'mpc.time_limit': 0.0,
+         'reference.type': 'constant', 'reference.depth': 10.0}),
+    'covariance+pole_placement+hgo_full': (
+        4.0, {'actuator': 'profile', 'initial_state': [0.0, 0.0, 0.0, 0.0], **MIN_PHASE},
+        {'observer': 'hgo_full', **MIN_PHASE},
+        {'controller': 'pole_placement', 'actuator': 'profile', **MIN_PHASE,
+         'reference.type': 'constant', 'reference.depth': 10.0}),
 }
 TOPICS = ('truth', 'estimate', 'command', 'fin')
 

@@ -44,6 +44,25 @@ def test_an_interrupt_inside_a_c_extensions_import_is_one_line_and_exit_0(
         run_lazily(broken)
 
 
+def test_a_stop_an_extension_turns_into_its_own_import_error_is_one_line_and_exit_0(
+        tmp_path, monkeypatch, capsys) -> None:
+    """A SIGTERM during numpy's import of datetime came out as "PyCapsule_Import could not
+    import module datetime", an ImportError without the KeyboardInterrupt in its chain (seen
+    in `make test` on a loaded machine): the stop was asked for, so it is one line too. The
+    same ImportError without a signal still propagates."""
+    body = ('import os, signal\ntry:\n    os.kill(os.getpid(), signal.SIGTERM)\n'
+            'except KeyboardInterrupt:\n'
+            '    raise ImportError("could not import module datetime") from None\n')
+    name = _module(tmp_path, monkeypatch, 'stopped_in_extension', body)
+    assert run_lazily(name) == INTERRUPTED_WHILE_STARTING
+    assert capsys.readouterr().err == f'{name}: interrupted while starting\n'
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL       # restored
+    unasked = _module(tmp_path, monkeypatch, 'unasked_import_error',
+                      'raise ImportError("could not import module datetime")\n')
+    with pytest.raises(ImportError):
+        run_lazily(unasked)
+
+
 def test_an_interrupt_the_program_lets_out_is_one_line_and_exit_130(
         tmp_path, monkeypatch, capsys) -> None:
     name = _module(tmp_path, monkeypatch, 'interrupted_in_main',

@@ -61,6 +61,17 @@ class ControlLaw(ABC):
         solve); 0 for a law without one."""
         return 0
 
+    def observe_uncertainty(self, covariance: np.ndarray | None) -> None:
+        """The error covariance (4 x 4 on [z, theta, w, q]; None: unknown) of the estimate the
+        next command is for, as the observer published it; nothing for a law that does not
+        use it (mpc tightens its recoverable band with it)."""
+
+    def recovery_margin(self) -> float | None:
+        """The recoverable margin below which the supervisor's recovering fin takes over from
+        this law when that is lower than the envelope's (a law that keeps a band of its own:
+        mpc); None: the envelope's."""
+        return None
+
     @classmethod
     def step_refusal(cls, model: DivingPlaneModel, step_m: float) -> str | None:
         """Why this law, with its default parameters, cannot be given a setpoint step of

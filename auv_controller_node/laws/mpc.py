@@ -33,9 +33,14 @@ Recoverable region (auv_model/recoverable.py): the unstable mode xi = ell' (x - 
 reversed by the fin only while lo(delta) < xi < hi(delta); hi is concave and lo convex in the
 fin angle (the travel cost E is convex), so the chords of hi and lo between delta = -D and +D
 lie inside the region: the constraint is the band between the chords, narrowed about its
-centre to (1 - recoverable_margin) of its width. It is imposed on every predicted step; the
-plan of one step, shifted, is feasible at the next up to the last step and the model error,
-and the margin absorbs the rest.
+centre to (1 - recoverable_margin) of its width, and tightened on both sides by
+recoverable_sigmas standard deviations of the estimate's error along the mode,
+sqrt(ell' P ell) with P the error covariance the observer publishes with the estimate (0 when
+it publishes none, or under state feedback): the constraint tightening of stochastic MPC, so
+that a noisy estimate keeps the true state inside the region and a good one costs no speed
+(docs/mpc.md). It is imposed on every predicted step; the plan of one step, shifted, is
+feasible at the next up to the last step and the model error, and the margin absorbs the
+rest.
 
 The law keeps its own model of the fin: each command is propagated through the actuator (clip
 to +-D, first-order lag over command_period). Every command is kept where the lag does not
@@ -91,6 +96,13 @@ OSQP_SETTINGS = {'verbose': False, 'warm_starting': True, 'polishing': False,
                  'check_termination': 10}
 # Quadratic slack weight per unit of the linear (exact-penalty) one.
 SLACK_QUADRATIC = 1.0
+# The supervisor's recovering fin takes over from mpc this far below the law's own
+# recoverable_margin (ControlLaw.recovery_margin): the gap of the defaults before issue 10's
+# tightening (band 0.4, envelope 0.3), so that the envelope does not fight the band.
+RECOVERY_GAP = 0.1
+# The tightening is at most this share of the narrowest half-width of the band: a covariance
+# so large that it would close the band leaves the slack to keep the QP feasible.
+MAX_TIGHTENING_SHARE = 0.9
 _SOLVED = {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
 SOLVERS = ('qpoases', 'osqp')
 QPOASES_INFINITY = 1e20                          # qpOASES's "no bound"
@@ -162,8 +174,8 @@ class CondensedQp:
     """The QP of the module docstring condensed to the fin-rate moves (the states eliminated
     with s_k = Phi_k s_0 + G_k rho) and two slacks, solved by qpOASES (the online active-set
     solver, hot-started from the previous step's working set) through CasADi. One CasADi
-    function maps p = [s_0, reference rate] to the first move: the QP's matrices are
-    constants in it, only the linear cost and the bounds depend on p.
+    function maps p = [s_0, reference rate, band tightening] to the first move: the QP's
+    matrices are constants in it, only the linear cost and the bounds depend on p.
 
     `update(p)` then `solve()` returns an OSQP-shaped result (info.status_val in OSQP's codes,
     info.status, info.iter, x with x[0] = rho_0) so that the law reads both back ends alike."""
@@ -241,10 +253,15 @@ class MpcLaw(ControlLaw):
         ParamSpec('pitch_slack_weight', 'double', 1e4,
                   'weight of the pitch limit\'s slack (linear and quadratic, 1/rad, 1/rad^2)',
                   minimum=1e-3, maximum=1e9),
-        ParamSpec('recoverable_margin', 'double', 0.4,
-                  'share of the recoverable band (between the chords of its bounds) kept free; '
-                  'above the node\'s recoverable-margin guard (0.3), which otherwise takes over',
-                  minimum=0.0, maximum=0.9),
+        ParamSpec('recoverable_margin', 'double', 0.25,
+                  'share of the recoverable band (between the chords of its bounds) kept free '
+                  'with an exact estimate; the node\'s recovering fin takes over only 0.1 below '
+                  'it (or below envelope.min_recoverable_margin, if lower)',
+                  minimum=0.1, maximum=0.9),
+        ParamSpec('recoverable_sigmas', 'double', 2.0,
+                  'the band is tightened on both sides by this many standard deviations of '
+                  'the estimate\'s error along the unstable mode (from the covariance the '
+                  'observer publishes; 0: no tightening)', minimum=0.0, maximum=10.0),
         ParamSpec('recoverable_slack_weight', 'double', 1e5,
                   'weight of the recoverable band\'s slack (linear and quadratic): an exact '
                   'penalty, so the QP stays feasible when the estimate leaves the band',
@@ -271,6 +288,8 @@ class MpcLaw(ControlLaw):
         self.command_period = float(params['command_period'])
         self.max_pitch = float(params['max_pitch'])
         self.margin = float(params['recoverable_margin'])
+        self.sigmas = float(params['recoverable_sigmas'])
+        self.tightening = 0.0                 # of the band, in the mode's units (xi)
         actuator = model.actuator
         self.time_constant = float(actuator.time_constant)
         # None: no limit (stored as None, not inf: a design value is finite).
@@ -308,6 +327,7 @@ class MpcLaw(ControlLaw):
             else [1] * n
         self.region, self.region_note = self._region(model)
         self.chords = self._chords()          # (u0, u1, l0, l1) or None
+        self.max_tightening = self._max_tightening()
         self.fallbacks: Counter[str] = Counter()
         self.solver_notes: Counter[str] = Counter()
         self.fin = float(self.d_eq)           # the law's model of the applied fin angle
@@ -330,7 +350,8 @@ class MpcLaw(ControlLaw):
             return None, f'no recoverable-region constraint ({exc})'
         if region.infinite:
             return None, 'no recoverable-region constraint (the region is infinite)'
-        return region, f'recoverable margin {self.margin:g}'
+        return region, (f'recoverable margin {self.margin:g}, tightened by '
+                        f'{self.sigmas:g} sigma of the estimate')
 
     def _chords(self) -> tuple[float, float, float, float] | None:
         """(u0, u1, l0, l1): l0 + l1 delta <= xi <= u0 + u1 delta (delta the absolute fin
@@ -353,13 +374,23 @@ class MpcLaw(ControlLaw):
         l1 = (lower_p - lower_m) / (2.0 * limit)
         return upper_m + u1 * limit, u1, lower_m + l1 * limit, l1
 
+    def _max_tightening(self) -> float:
+        """MAX_TIGHTENING_SHARE of the band's narrowest half-width (the chords are lines, so
+        at a fin limit); 0 without a band."""
+        if self.chords is None:
+            return 0.0
+        u0, u1, l0, l1 = self.chords
+        half = min(0.5 * ((u0 + u1 * d) - (l0 + l1 * d))
+                   for d in (-self.angle_limit, self.angle_limit))
+        return MAX_TIGHTENING_SHARE * max(half, 0.0)
+
     def _build_condensed(self, n: int, q: np.ndarray, r: float, slack: float,
                          recoverable_slack: float, time_limit: float,
                          max_iterations: int) -> None:
         """The QP of the module docstring in the moves v (rho = T v, T the move blocking) and
         one slack per soft constraint (pitch, recoverable band: the largest violation over the
         horizon, an exact penalty as the per-step slacks of the sparse QP), the states
-        eliminated; p = [s_0, reference rate]."""
+        eliminated; p = [s_0, reference rate, band tightening]."""
         moves = len(self.blocks)
         blocking = np.zeros((n, moves))
         first = np.cumsum([0] + self.blocks[:-1])
@@ -379,7 +410,7 @@ class MpcLaw(ControlLaw):
         hessian = np.zeros((size, size))
         hessian[:moves, :moves] = r * blocking.T @ blocking
         cost = np.zeros(size)
-        cost_p = np.zeros((size, NX + 1))
+        cost_p = np.zeros((size, NX + 2))
         for k in range(1, n + 1):
             weight = self.terminal if k == n else q
             ref = np.array([k * self.prediction_step, -1.0 / self.model.u, 0.0, 0.0, 0.0])
@@ -393,9 +424,12 @@ class MpcLaw(ControlLaw):
             cost[band_slack] = recoverable_slack
         rows, rows_p, lower, upper = [], [], [], []
 
-        def row(a: np.ndarray, a_s0: np.ndarray, lo: float, hi: float) -> None:
+        def row(a: np.ndarray, a_s0: np.ndarray, lo: float, hi: float,
+                tightening: float = 0.0) -> None:
+            # the bounds are lo - a_s0 s_0 - tightening t and hi - (the same): +1 lowers an
+            # upper bound by t, -1 raises a lower one
             rows.append(a)
-            rows_p.append(np.append(a_s0, 0.0))
+            rows_p.append(np.concatenate([a_s0, [0.0, tightening]]))
             lower.append(lo)
             upper.append(hi)
 
@@ -417,9 +451,9 @@ class MpcLaw(ControlLaw):
             upper_row, lower_row = ell - u1 * np.eye(NX)[4], ell - l1 * np.eye(NX)[4]
             for k in range(1, n + 1):
                 row(upper_row @ gain[k] - unit[band_slack], upper_row @ phi[k], -math.inf,
-                    u0 + u1 * self.d_eq)
+                    u0 + u1 * self.d_eq, 1.0)
                 row(lower_row @ gain[k] + unit[band_slack], lower_row @ phi[k],
-                    l0 + l1 * self.d_eq, math.inf)
+                    l0 + l1 * self.d_eq, math.inf, -1.0)
         rate = self.rate_limit if self.rate_limit is not None else math.inf
         var_lower = np.concatenate([np.full(moves, -rate), np.zeros(size - moves)])
         var_upper = np.concatenate([np.full(moves, rate), np.full(size - moves, math.inf)])
@@ -455,6 +489,8 @@ class MpcLaw(ControlLaw):
             ref = np.array([k * self.prediction_step, -1.0 / self.model.u, 0.0, 0.0, 0.0])
             self._q_unit[NX * k:NX * (k + 1)] = -weight @ ref
         rows, cols, vals, lower, upper = [], [], [], [], []
+        self._band_upper: list[int] = []       # the band's rows (tightened per step)
+        self._band_lower: list[int] = []
 
         def row(entries: list[tuple[int, float]], lo: float, hi: float) -> None:
             index = len(lower)
@@ -494,7 +530,9 @@ class MpcLaw(ControlLaw):
             for k in range(1, n + 1):
                 body = [(s(k, i), float(ell[i])) for i in range(4) if ell[i] != 0.0]
                 slack_k = self._recoverable_slacks + k - 1
+                self._band_upper.append(len(lower))
                 row(body + [(s(k, 4), -u1), (slack_k, -1.0)], -INFINITY, u0 + u1 * self.d_eq)
+                self._band_lower.append(len(lower))
                 row(body + [(s(k, 4), -l1), (slack_k, 1.0)], l0 + l1 * self.d_eq, INFINITY)
                 row([(slack_k, 1.0)], 0.0, INFINITY)
         constraints = sparse.csc_matrix((vals, (rows, cols)), shape=(len(lower), size))
@@ -544,9 +582,11 @@ class MpcLaw(ControlLaw):
             if self.backend == 'osqp':
                 lower, upper = self._lower.copy(), self._upper.copy()
                 lower[:NX] = upper[:NX] = start
+                upper[self._band_upper] -= self.tightening
+                lower[self._band_lower] += self.tightening
                 self.solver.update(q=self._q_base + rate * self._q_unit, l=lower, u=upper)
             else:
-                self.solver.update(np.append(start, rate))
+                self.solver.update(np.append(start, [rate, self.tightening]))
             result = self.solver.solve(raise_error=False)
         except Exception as exc:          # noqa: BLE001 - any solver failure is a fallback
             self.last_status = f'error: {type(exc).__name__}'
@@ -607,6 +647,18 @@ class MpcLaw(ControlLaw):
 
     def solver_fallbacks(self) -> int:
         return sum(self.fallbacks.values())
+
+    def observe_uncertainty(self, covariance: np.ndarray | None) -> None:
+        """The band's tightening for the next commands: recoverable_sigmas sqrt(ell' P ell)
+        from the estimate's error covariance P on [z, theta, w, q]
+        (RecoverableRegion.mode_deviation: 0 for None or a P that is not a finite 4 x 4),
+        at most max_tightening."""
+        self.tightening = 0.0 if self.chords is None else min(
+            self.sigmas * self.region.mode_deviation(covariance), self.max_tightening)
+
+    def recovery_margin(self) -> float | None:
+        """recoverable_margin - RECOVERY_GAP: the law keeps its own band above it."""
+        return None if self.chords is None else max(self.margin - RECOVERY_GAP, 0.0)
 
     def applied(self, command: float) -> None:
         """Tell the law that `command` was sent instead of its last one (a supervisor's

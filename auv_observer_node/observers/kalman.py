@@ -64,6 +64,11 @@ from auv_observer_node.observers.base import ObserverConfigError, StateObserver,
 
 PREDICTION_STEP = 0.001      # s, largest RK4 step of the prediction (as the HGOs')
 ALL_ROWS = [0, 1, 2]         # the rows of y with the imu there (the full measurement)
+# A steady-state filter whose estimation error decays slower than this (the time constant
+# -dt / ln(spectral radius) of its error map) is refused as no filter: without process noise
+# the DARE's solution leaves one error mode all but uncorrected (radius 1 - 8e-9 at 100 Hz,
+# 1.25e6 s; where the BLAS rounds otherwise, the DARE solver fails instead). Defaults: 2.7 s.
+MAX_ERROR_TIME_CONSTANT = 1000.0
 # update takes P and K from prepare() for an interval within this fraction of the prepared one
 # (real-time jitter; docs/observers.md, "kalman", measures what that costs).
 PREPARED_JITTER = 0.1
@@ -215,6 +220,13 @@ class KalmanObserver(StateObserver):
             raise ObserverConfigError(
                 f'kalman: the steady-state filter at {1.0 / dt:g} Hz has spectral radius '
                 f'{radius:.4g} >= 1 with this process and measurement noise')
+        slowest = -dt / math.log(radius) if radius > 0.0 else 0.0
+        if slowest > MAX_ERROR_TIME_CONSTANT:
+            raise ObserverConfigError(
+                f'kalman: no steady-state filter at {1.0 / dt:g} Hz with this process noise '
+                f'(its estimation error would decay with a time constant of {slowest:.3g} s, '
+                f'more than {MAX_ERROR_TIME_CONSTANT:g} s); give heave/pitch acceleration or '
+                'fin noise > 0')
         return gain, radius
 
     def error_map(self, dt: float) -> np.ndarray:
