@@ -109,6 +109,7 @@ class ControllerNode(Node):
         self.supervisor = setup.supervisor
         law = self.supervisor.law
         self.last_command: JointState | None = None
+        self.last_reference: PointStamped | None = None   # the last generated reference
         self._candidate: tuple | None = None
         # At most one status on a change per diagnostics period (the periodic one goes out
         # anyway and carries later changes).
@@ -252,8 +253,9 @@ class ControllerNode(Node):
             if self._immediate_statuses.allow(now.nanoseconds):
                 self._publish_status(changes[-1], now)
         if decision.reference is not None:
-            self.reference_pub.publish(fill_depth(self._reference_msg, decision.reference.depth,
-                                                  decision.reference.stamp_ns))
+            self.last_reference = fill_depth(self._reference_msg, decision.reference.depth,
+                                             decision.reference.stamp_ns)
+            self.reference_pub.publish(self.last_reference)
         for event in decision.command_events:
             self._log(event)
         if decision.command is not None:
@@ -261,6 +263,10 @@ class ControllerNode(Node):
                                                  decision.command.stamp_ns)
             self.command_pub.publish(self.last_command)
         elif decision.republish:              # a lockstep republish: answer again
+            # the generated reference too: a recorder whose match of depth_setpoint came after
+            # the first one (a matched count proves one end only) gets the held t = 0 one
+            if self.last_reference is not None:
+                self.reference_pub.publish(self.last_reference)
             self.command_pub.publish(self.last_command)
 
     def _log(self, event: Event) -> None:

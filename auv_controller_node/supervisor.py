@@ -413,6 +413,7 @@ class ControllerSupervisor:
         self.margin: float | None = None      # of the newest estimate; None: none (infinite)
         self.covariance: np.ndarray | None = None   # of the newest estimate (None: unknown)
         self.margin_doubt = 0.0               # envelope.recoverable_sigmas std of the margin
+        self.recovery_enter = envelope.min_recoverable_margin   # for the running law
         self.min_margin: float | None = None  # the smallest since start
         self.recovering = False
         # The prediction through a stale spell (real time, finite region only): (the stamp
@@ -827,17 +828,20 @@ class ControllerSupervisor:
         enter = envelope.min_recoverable_margin
         active = enter > 0.0 and margin is not None
         own = law.recovery_margin()
+        doubt = ''
         if own is not None:                   # a band of its own, tightened by the law
             enter = min(enter, own)
-        elif margin is not None:
+        elif margin is not None and self.margin_doubt > 0.0:
+            doubt = f' ({margin:.3f} less {self.margin_doubt:.3f} for the estimate\'s error)'
             margin -= self.margin_doubt       # the margin kept with the estimate's error
+        self.recovery_enter = enter
         if not self.recovering:
             if not (active and margin < enter):
                 return False
             self.recovering = True
             self.counts['recoveries'] += 1
             count = self._recovering_lines.allow(now_ns)
-            text = (f'recoverable margin {margin:.3f} < {enter:g}: '
+            text = (f'recoverable margin {margin:.3f}{doubt} < {enter:g}: '
                     f'commanding the recovering fin (+-{self.actuator.angle_limit:g} rad '
                     f'against the unstable mode) instead of {law.name} until it is above '
                     f'{envelope.release_recoverable_margin:g} (recoveries '
@@ -849,7 +853,7 @@ class ControllerSupervisor:
         self.recovering = False
         self.counts['recovery_releases'] += 1
         count = self._recovered_lines.allow(now_ns)
-        shown = 'disabled' if margin is None or not active else f'{margin:.3f}'
+        shown = 'disabled' if margin is None or not active else f'{margin:.3f}{doubt}'
         text = (f'recoverable margin {shown}: recovered; resuming {law.name}'
                 f'{_since_last_line(count)}' if count else None)
         events.append(Event(EventKind.RECOVERED, text, self.status()))
@@ -963,9 +967,11 @@ class ControllerSupervisor:
                            'then neutral')
         elif self.recovering:
             level = Level.WARN
+            doubt = (f' less {self.margin_doubt:.4f} for the estimate\'s error'
+                     if self.margin_doubt > 0.0 and self.law.recovery_margin() is None else '')
             message = (f'recovering the unstable mode instead of {self.law.name}: recoverable '
-                       f'margin {_margin_text(self.margin)} below '
-                       f'{self.envelope.min_recoverable_margin:g}, the recovering fin until '
+                       f'margin {_margin_text(self.margin)}{doubt} below '
+                       f'{self.recovery_enter:g}, the recovering fin until '
                        f'above {self.envelope.release_recoverable_margin:g}')
         elif self.fallback_reason is not None:
             level = Level.WARN
@@ -985,6 +991,7 @@ class ControllerSupervisor:
                        'actuator_clamped': self.counts['actuator_clamped'],
                        'recoverable_margin': self._margin_value(self.margin),
                        'recoverable_margin_min': self._margin_value(self.min_margin),
+                       'recoverable_margin_doubt': self._margin_value(self.margin_doubt),
                        'recoveries': self.counts['recoveries'],
                        'predicted_commands': self.counts['predicted_commands'],
                        'law_solver_fallbacks': self.law.solver_fallbacks()})

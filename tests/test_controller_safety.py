@@ -19,7 +19,7 @@ from auv_controller_node.parameters import THESIS_CONTROLLER
 from auv_sim_node.parameters import THESIS_SIM
 from auv_controller_node.laws import LAWS, make_law
 from auv_controller_node.node import ControllerNode
-from auv_controller_node.supervisor import with_actuator
+from auv_controller_node.supervisor import Command, Decision, ReferenceSample, with_actuator
 from auv_model import DivingPlaneModel, load_profile
 from auv_model.actuator import IDEAL_ACTUATOR
 from auv_model.plausibility import COMMAND_BOUND
@@ -319,3 +319,26 @@ def test_the_state_estimate_subscription_keeps_every_sample_only_in_lockstep(
         assert subscription.qos_profile.depth == depth
         assert controller.supervisor.future_tolerance_ns == (520_000_000 if lockstep
                                                              else 500_000_000)
+
+
+def test_a_lockstep_republish_resends_the_generated_reference_with_the_command():
+    """A repeated estimate stamp (the sim re-sending its held t = 0 sample) is answered with
+    the last command and the last generated reference: a recorder that matched
+    depth_setpoint only after its first message (seen once in a `--check-nodes` run of the
+    vehicle campaign: the bag's depth_setpoint began at 0.01 s) gets the t = 0 one."""
+    class Sent:
+        def __init__(self):
+            self.messages = []
+
+        def publish(self, msg):
+            self.messages.append((stamp_to_ns(msg.header.stamp), msg))
+
+    with loop() as harness:
+        node = controller_node(harness, **{'reference.type': 'constant',
+                                           'reference.depth': 1.0})
+        node.reference_pub, node.command_pub = Sent(), Sent()
+        node._carry_out(Decision(reference=ReferenceSample(0, 1.0), command=Command(0.01, 0)))
+        node._carry_out(Decision(republish=True))
+        assert [s for s, _ in node.reference_pub.messages] == [0, 0]
+        assert [s for s, _ in node.command_pub.messages] == [0, 0]
+        assert node.reference_pub.messages[1][1].point.z == 1.0

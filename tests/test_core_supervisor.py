@@ -821,6 +821,7 @@ def test_the_status_says_which_law_runs_and_why():
                              # the thesis's ideal actuator: no limit, an infinite region
                              'actuator': 'ideal', 'actuator_clamped': 0,
                              'recoverable_margin': 'inf', 'recoverable_margin_min': 'inf',
+                             'recoverable_margin_doubt': 'inf',
                              'recoveries': 0, 'predicted_commands': 0,
                              'law_solver_fallbacks': 0}
     sup.on_state((math.nan, 0.0, 0.0, 0.0), T0, T0)

@@ -172,3 +172,26 @@ def test_a_noisy_estimate_keeps_the_vehicle_only_with_the_tightening() -> None:
     assert lost is None and ratio < 1.25
     _, lost = dive(0.0)
     assert lost is not None
+
+
+@pytest.mark.parametrize('doubt, recovers', [(0.0, False), (0.1, True)])
+def test_the_envelope_takes_the_estimates_error_off_the_margin(doubt: float,
+                                                               recovers: bool) -> None:
+    """A margin of 0.35, above the envelope's 0.3: kept by a law without a band of its own
+    unless the estimate's error along the mode (envelope.recoverable_sigmas = 1 standard
+    deviation, here 0.1 of the half-width) takes it below; /diagnostics shows the doubt."""
+    law = RecordingLaw(None)
+    sup = supervisor(law)
+    sup.on_state(at_margin(0.9), 0, 0)
+    sup.fin_estimate, sup.held_command = 0.0, 0.0
+    sigma = doubt * REGION.bound_at(0.0)
+    p = sigma ** 2 * np.outer(REGION.left_eigenvector, REGION.left_eigenvector)
+    decision = sup.on_state(at_margin(0.35), PERIOD_NS, PERIOD_NS, p)
+    assert sup.margin == pytest.approx(0.35, abs=0.02)
+    assert sup.margin_doubt == pytest.approx(doubt, abs=0.01)
+    assert sup.recovering is recovers and (decision.command.value != 0.01) is recovers
+    assert sup.status().values['recoverable_margin_doubt'] == f'{sup.margin_doubt:.4f}'
+    if recovers:
+        assert f'less {sup.margin_doubt:.4f} for the estimate' in sup.status().message
+        (event,) = decision.events
+        assert f'less {sup.margin_doubt:.3f} for the estimate\'s error) < 0.3' in event.text
