@@ -243,14 +243,15 @@
       max_pitch: 0.5235987755982988
       # weight of the pitch limit's slack (linear and quadratic, 1/rad, 1/rad^2)
       pitch_slack_weight: 10000.0
-      # share of the recoverable band (between the chords of its bounds) kept free with an
-      #   exact estimate; the node's recovering fin takes over only 0.1 below it (or below
-      #   envelope.min_recoverable_margin, if lower)
-      recoverable_margin: 0.25
+      # share of the recoverable band (between the chords of its bounds) kept free; the
+      #   node's recovering fin takes over only 0.1 below it (or below
+      #   envelope.min_recoverable_margin, if lower); 0.25 with recoverable_sigmas 2 is
+      #   faster on the nominal model, less robust to model error (docs/mpc.md)
+      recoverable_margin: 0.4
       # the band is tightened on both sides by this many standard deviations of the
       #   estimate's error along the unstable mode (from the covariance the observer
       #   publishes; 0: no tightening)
-      recoverable_sigmas: 2.0
+      recoverable_sigmas: 0.0
       # weight of the recoverable band's slack (linear and quadratic): an exact penalty, so
       #   the QP stays feasible when the estimate leaves the band
       recoverable_slack_weight: 100000.0

@@ -65,6 +65,7 @@ CASES = {
         4.0, {'actuator': 'profile', 'initial_state': [0.0, 0.0, 0.0, 0.0]},
         {'observer': 'kalman'},
         {'controller': 'mpc', 'actuator': 'profile', 'mpc.time_limit': 0.0,
+         'mpc.recoverable_margin': 0.25, 'mpc.recoverable_sigmas': 2.0,
          'reference.type': 'constant', 'reference.depth': 10.0}),
     'covariance+pole_placement+hgo_full': (
         4.0, {'actuator': 'profile', 'initial_state': [0.0, 0.0, 0.0, 0.0], **MIN_PHASE},

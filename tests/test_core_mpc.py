@@ -44,8 +44,8 @@ PERIOD = 0.01                                   # s, 100 Hz command rate
 DETERMINISTIC = {'time_limit': 0.0}
 # (profile, setpoint m) -> the measured settling time / T* of this loop (module docstring),
 # asserted with a margin of 0.1; the goal is 1.5 (docs/mpc.md).
-RATIO = {('remus_thesis', 1.0): 1.383, ('remus_thesis', 10.0): 0.901,
-         ('remus_min_phase', 1.0): 0.963, ('remus_min_phase', 10.0): 1.145}
+RATIO = {('remus_thesis', 1.0): 1.267, ('remus_thesis', 10.0): 0.948,
+         ('remus_min_phase', 1.0): 1.020, ('remus_min_phase', 10.0): 1.286}
 # Fallbacks per run: measured 0 in all four (qpOASES never reached its iteration limit).
 FALLBACKS = 0
 MAX_PITCH = math.radians(30.0)

@@ -1,8 +1,10 @@
-"""mpc's recoverable band tightened by the estimate's error covariance (issue 10): the
-tightening recoverable_sigmas sqrt(ell' P ell) from the covariance the observer publishes, the
-supervisor passing the covariance on and handing over to the recovering fin only below the
-law's own band, and, in closed loop through the lockstep loop without ROS, a noisy
-depth-only observer that loses the vehicle without the tightening and keeps it with it."""
+"""mpc's recoverable band tightened by the estimate's error covariance (issue 10; opt-in,
+`mpc.recoverable_sigmas`): the tightening recoverable_sigmas sqrt(ell' P ell) from the
+covariance the observer publishes, the supervisor passing the covariance on and handing over
+to the recovering fin only below the law's own band, and, in closed loop through the lockstep
+loop without ROS, a narrow band (0.25) with a noisy depth-only observer that loses the vehicle
+without the tightening and keeps it with it. And the envelope's own use of the covariance
+(`envelope.recoverable_sigmas`, default 1)."""
 
 from __future__ import annotations
 
@@ -29,6 +31,8 @@ PROFILE = load_profile('remus_thesis')
 MODEL = DivingPlaneModel.from_profile(PROFILE)
 REGION = RecoverableRegion.from_model(MODEL)
 PERIOD_NS = 10_000_000
+# The narrow band the tightening makes safe with a noisy estimate (docs/mpc.md).
+FAST_BAND = {'recoverable_margin': 0.25, 'recoverable_sigmas': 2.0}
 # The noisy scenarios' sensors (config/campaigns/vehicle.yaml, x-noise).
 NOISE = {'depth_noise_std': 0.02, 'pitch_noise_std': 0.0035, 'pitch_rate_noise_std': 0.0012,
          'seed': 1}
@@ -67,7 +71,8 @@ def test_a_tightened_band_changes_the_plan_near_its_edge() -> None:
     for solver in ('qpoases', 'osqp'):
         plain = make_law('mpc', MODEL, {'solver': solver, 'recoverable_sigmas': 0.0,
                                         'time_limit': 0.0})
-        tight = make_law('mpc', MODEL, {'solver': solver, 'time_limit': 0.0})
+        tight = make_law('mpc', MODEL, {'solver': solver, 'recoverable_sigmas': 2.0,
+                                        'time_limit': 0.0})
         tight.observe_uncertainty(p)
         assert tight.tightening == tight.max_tightening
         first_plain = plain.command(x, Reference(0.0))
@@ -133,7 +138,9 @@ def test_the_supervisor_passes_the_covariance_and_respects_the_laws_band(
 def test_mpc_keeps_its_band_above_the_envelope() -> None:
     law = make_law('mpc', MODEL)
     assert law.recovery_margin() == pytest.approx(law.margin - RECOVERY_GAP)
-    assert law.recovery_margin() < Envelope().min_recoverable_margin
+    assert law.recovery_margin() == pytest.approx(Envelope().min_recoverable_margin)  # 0.3
+    narrow = make_law('mpc', MODEL, FAST_BAND)
+    assert narrow.recovery_margin() == pytest.approx(0.15)
     assert make_law('lqr', MODEL).recovery_margin() is None
 
 
@@ -152,13 +159,14 @@ def t_star(step: float) -> float:
 
 
 def dive(sigmas: float) -> tuple[float, str | None]:
-    """mpc + hgo_full (depth only) under the sensor noise, 10 m step on remus_thesis with its
-    fin, 60 s lockstep: (settling / T*, why the vehicle was lost)."""
+    """mpc with the narrow band + hgo_full (depth only) under the sensor noise, 10 m step on
+    remus_thesis with its fin, 60 s lockstep: (settling / T*, why the vehicle was lost)."""
     run = run_core_loop(60.0, sim={'actuator': 'profile', 'vehicle_profile': PROFILE.name,
                                    'initial_state': [0.0, 0.0, 0.0, 0.0], **NOISE},
                         observer={'observer': 'hgo_full', 'vehicle_profile': PROFILE.name},
                         controller={'controller': 'mpc', 'actuator': 'profile',
                                     'vehicle_profile': PROFILE.name, 'mpc.time_limit': 0.0,
+                                    'mpc.recoverable_margin': FAST_BAND['recoverable_margin'],
                                     'mpc.recoverable_sigmas': sigmas,
                                     'reference.type': 'constant', 'reference.depth': 10.0})
     stamps, x = run.truth.arrays()
@@ -166,8 +174,8 @@ def dive(sigmas: float) -> tuple[float, str | None]:
 
 
 def test_a_noisy_estimate_keeps_the_vehicle_only_with_the_tightening() -> None:
-    """Measured: with the default 2 sigma the 10 m dive settles in 1.133 T*; without the
-    tightening (the band at the same 0.25) the vehicle is lost (pitch past 180 deg)."""
+    """Measured: with 2 sigma the 10 m dive settles in 1.133 T*; without the tightening (the
+    band at the same 0.25) the vehicle is lost (pitch past 180 deg)."""
     ratio, lost = dive(2.0)
     assert lost is None and ratio < 1.25
     _, lost = dive(0.0)

@@ -253,12 +253,13 @@ class MpcLaw(ControlLaw):
         ParamSpec('pitch_slack_weight', 'double', 1e4,
                   'weight of the pitch limit\'s slack (linear and quadratic, 1/rad, 1/rad^2)',
                   minimum=1e-3, maximum=1e9),
-        ParamSpec('recoverable_margin', 'double', 0.25,
-                  'share of the recoverable band (between the chords of its bounds) kept free '
-                  'with an exact estimate; the node\'s recovering fin takes over only 0.1 below '
-                  'it (or below envelope.min_recoverable_margin, if lower)',
+        ParamSpec('recoverable_margin', 'double', 0.4,
+                  'share of the recoverable band (between the chords of its bounds) kept free; '
+                  'the node\'s recovering fin takes over only 0.1 below it (or below '
+                  'envelope.min_recoverable_margin, if lower); 0.25 with recoverable_sigmas 2 '
+                  'is faster on the nominal model, less robust to model error (docs/mpc.md)',
                   minimum=0.1, maximum=0.9),
-        ParamSpec('recoverable_sigmas', 'double', 2.0,
+        ParamSpec('recoverable_sigmas', 'double', 0.0,
                   'the band is tightened on both sides by this many standard deviations of '
                   'the estimate\'s error along the unstable mode (from the covariance the '
                   'observer publishes; 0: no tightening)', minimum=0.0, maximum=10.0),
