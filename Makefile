@@ -49,7 +49,8 @@ vehicle-results: $(STAMP)
 # The Monte Carlo robustness campaign (issue 12, docs/robustness.md): 400 runs of 40 s (5 laws x
 # luenberger/kalman x +-10/+-20 % x 20 draws) on the fast loop, 4 of them again through the
 # nodes (exit 1 on a mismatch); resumable: run it again after an interruption. 18.5 min on the
-# 2-core machine (2026-12-17); `--scheduler ADDRESS` runs it on a Dask cluster.
+# 2-core Intel Xeon, 7 min on an AMD EPYC (2026-12-17); `--scheduler ADDRESS` runs it on a
+# Dask cluster.
 robustness: $(STAMP)
 	$(VENV)/bin/auv_bag montecarlo config/campaigns/robustness.yaml -j 2 --check-nodes 4 \
 		--output-dir runs/robustness --report docs/robustness_results.md

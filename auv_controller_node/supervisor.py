@@ -64,8 +64,8 @@ RELEASE_RECOVERABLE_MARGIN = 0.6
 # docs/control_laws.md): with 0 pole_placement and full_state_smc on hgo_full (depth only:
 # pitch error ~0.6 deg RMS) lose remus_min_phase on every step, with 1 none is lost, with 2
 # none either but lqr and cascade on hgo_full settle in 2.3 and 2.2 T* on its 10 m step
-# (1.67 and 1.38 with 1, 1.28 with 0). Not applied to a law with a band of its own (mpc, which
-# tightens that band itself).
+# (1.67 and 1.38 with 1, 1.28 with 0). Not applied to a law with a band of its own (mpc, whose
+# band mpc.recoverable_sigmas can tighten by the same covariance).
 RECOVERABLE_SIGMAS = 1.0
 MAX_MARGIN_DOUBT = 0.3
 # Through a stale spell in real time, with a bounded fin (a finite recoverable region), the

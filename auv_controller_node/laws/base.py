@@ -64,7 +64,7 @@ class ControlLaw(ABC):
     def observe_uncertainty(self, covariance: np.ndarray | None) -> None:
         """The error covariance (4 x 4 on [z, theta, w, q]; None: unknown) of the estimate the
         next command is for, as the observer published it; nothing for a law that does not
-        use it (mpc tightens its recoverable band with it)."""
+        use it (mpc can tighten its recoverable band with it)."""
 
     def recovery_margin(self) -> float | None:
         """The recoverable margin below which the supervisor's recovering fin takes over from
