@@ -5,7 +5,8 @@ subscriber reads back.
 Both functions take floats (the nodes) or arrays with one entry per run of a batch
 (auv_tools.batch_loop), elementwise with the same bits: numpy's float64 sin and cos are math's
 on this suite's machines (tests/test_batch_loop.py), its arctan2 is not (last bit), so the
-array atan2 is math's elementwise. And which covariance entries an Odometry carries.
+array atan2 is math's elementwise. carried_covariance says which entries of the state's
+covariance an Odometry carries.
 
 Layer 1: imports nothing of the suite."""
 
@@ -46,7 +47,7 @@ POSE_STATES = (0, 1)
 TWIST_STATES = (2, 3)
 
 
-def carried_covariance(covariance: np.ndarray | None) -> np.ndarray | None:
+def carried_covariance(covariance: np.ndarray | None) -> np.ndarray:
     """The 4 x 4 covariance on [z, theta, w, q] as an Odometry carries it and a subscriber
     reads it back (auv_ros.messages.odometry_covariance): the pose-twist cross terms 0; None
     (an observer without a covariance) is the message's zeros."""

@@ -32,15 +32,14 @@ linearised, z' = w - u theta); for a setpoint it is 0.
 Recoverable region (auv_model/recoverable.py): the unstable mode xi = ell' (x - x_eq) can be
 reversed by the fin only while lo(delta) < xi < hi(delta); hi is concave and lo convex in the
 fin angle (the travel cost E is convex), so the chords of hi and lo between delta = -D and +D
-lie inside the region: the constraint is the band between the chords, narrowed about its
-centre to (1 - recoverable_margin) of its width, and tightened on both sides by
-recoverable_sigmas standard deviations of the estimate's error along the mode,
-sqrt(ell' P ell) with P the error covariance the observer publishes with the estimate (0 when
-it publishes none, or under state feedback): the constraint tightening of stochastic MPC, so
-that a noisy estimate keeps the true state inside the region and a good one costs no speed
-(docs/mpc.md). It is imposed on every predicted step; the plan of one step, shifted, is
-feasible at the next up to the last step and the model error, and the margin absorbs the
-rest.
+lie inside the region: the constraint is the band between the chords, narrowed about its centre
+to (1 - recoverable_margin) of its width, and tightened on both sides by recoverable_sigmas
+standard deviations of the estimate's error along the mode, sqrt(ell' P ell) with P the error
+covariance the observer publishes with the estimate (0 when it publishes none, or under state
+feedback): the constraint tightening of stochastic MPC, so that a narrower band stays safe with
+a noisy estimate (off by default: the wide band is also what absorbs model error; docs/mpc.md).
+It is imposed on every predicted step; the plan of one step, shifted, is feasible at the next
+up to the last step and the model error, and the margin absorbs the rest.
 
 The law keeps its own model of the fin: each command is propagated through the actuator (clip
 to +-D, first-order lag over command_period). Every command is kept where the lag does not
