@@ -164,6 +164,12 @@ class Envelope:
     release_recoverable_margin: float = RELEASE_RECOVERABLE_MARGIN
     recoverable_sigmas: float = RECOVERABLE_SIGMAS
 
+    def deviation(self, region: RecoverableRegion, covariance: np.ndarray | None) -> float:
+        """recoverable_sigmas standard deviations of the modal coordinate of an estimate with
+        error covariance `covariance` (RecoverableRegion.mode_deviation): margin_doubt's
+        input."""
+        return self.recoverable_sigmas * region.mode_deviation(covariance)
+
     def __post_init__(self) -> None:
         if not 0.0 <= self.min_recoverable_margin < 1.0:
             raise ValueError(f'envelope.min_recoverable_margin = '
@@ -816,9 +822,8 @@ class ControllerSupervisor:
         self.margin = region.margin(self.state, self.depth_reference, self.fin_estimate)
         if self.min_margin is None or self.margin < self.min_margin:
             self.min_margin = self.margin
-        self.margin_doubt = margin_doubt(
-            region, self.envelope.recoverable_sigmas * region.mode_deviation(self.covariance),
-            self.fin_estimate)
+        self.margin_doubt = margin_doubt(region, self.envelope.deviation(region, self.covariance),
+                                         self.fin_estimate)
 
     def _check_recovery(self, law: ControlLaw, now_ns: int, events: list[Event]) -> bool:
         """Whether the recovering fin commands now: it starts when the margin drops below
@@ -828,11 +833,10 @@ class ControllerSupervisor:
         enter = envelope.min_recoverable_margin
         active = enter > 0.0 and margin is not None
         own = law.recovery_margin()
-        doubt = ''
+        doubted = own is None and margin is not None and self.margin_doubt > 0.0
         if own is not None:                   # a band of its own, tightened by the law
             enter = min(enter, own)
-        elif margin is not None and self.margin_doubt > 0.0:
-            doubt = f' ({margin:.3f} less {self.margin_doubt:.3f} for the estimate\'s error)'
+        elif doubted:
             margin -= self.margin_doubt       # the margin kept with the estimate's error
         self.recovery_enter = enter
         if not self.recovering:
@@ -841,6 +845,7 @@ class ControllerSupervisor:
             self.recovering = True
             self.counts['recoveries'] += 1
             count = self._recovering_lines.allow(now_ns)
+            doubt = self._doubt_text() if doubted else ''
             text = (f'recoverable margin {margin:.3f}{doubt} < {enter:g}: '
                     f'commanding the recovering fin (+-{self.actuator.angle_limit:g} rad '
                     f'against the unstable mode) instead of {law.name} until it is above '
@@ -853,11 +858,16 @@ class ControllerSupervisor:
         self.recovering = False
         self.counts['recovery_releases'] += 1
         count = self._recovered_lines.allow(now_ns)
+        doubt = self._doubt_text() if doubted and count else ''
         shown = 'disabled' if margin is None or not active else f'{margin:.3f}{doubt}'
         text = (f'recoverable margin {shown}: recovered; resuming {law.name}'
                 f'{_since_last_line(count)}' if count else None)
         events.append(Event(EventKind.RECOVERED, text, self.status()))
         return False
+
+    def _doubt_text(self) -> str:
+        """What the log line says of a margin the estimate's error was taken off."""
+        return f' ({self.margin:.3f} less {self.margin_doubt:.3f} for the estimate\'s error)'
 
     # --- output ---------------------------------------------------------------------------
     def _send(self, law: ControlLaw | None, stamp_ns: int, events: list[Event],

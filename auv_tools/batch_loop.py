@@ -447,9 +447,8 @@ class _Batch:
         recovering = np.zeros(n, dtype=bool)
         # envelope.recoverable_sigmas standard deviations of the modal coordinate under the
         # covariance luenberger publishes with every estimate (constant), as the wire carries it
-        deviation = 0.0 if self.region is None else (
-            envelope.recoverable_sigmas * self.region.mode_deviation(
-                carried_covariance(runner.observer.covariance())))
+        deviation = 0.0 if self.region is None else envelope.deviation(
+            self.region, carried_covariance(runner.observer.covariance()))
         with np.errstate(over='ignore', invalid='ignore', under='ignore', divide='ignore'):
             for k in range(samples):
                 # The sim publishes sample k: measurement (its noise), truth, applied fin.

@@ -135,7 +135,7 @@ def test_the_supervisor_passes_the_covariance_and_respects_the_laws_band(
         assert law.seen[-1] is None                      # no covariance with this estimate
 
 
-def test_mpc_keeps_its_band_above_the_envelope() -> None:
+def test_the_envelope_takes_over_from_mpc_0_1_below_its_band() -> None:
     law = make_law('mpc', MODEL)
     assert law.recovery_margin() == pytest.approx(law.margin - RECOVERY_GAP)
     assert law.recovery_margin() == pytest.approx(Envelope().min_recoverable_margin)  # 0.3
