@@ -12,7 +12,12 @@ independent of the machine's load.
 
     .venv/bin/python benchmarks/mpc_sweep.py [--profiles remus_thesis,remus_min_phase]
         [--steps 1,5,10] [--observers none,luenberger,hgo_reduced,hgo_full,kalman]
-        [--noise both|off|on] [--params '{"moves": 20}'] [--jobs 2] [--markdown]
+        [--noise both|off|on] [--params '{"moves": 20}']
+        [--observer-params '{"kalman.pitch_noise_std": 1.0}'] [--jobs 2] [--markdown]
+
+--observer-params sets observer parameters over their defaults; for example the kalman filter
+told that the imu is 1 rad / 1 rad/s noisy (their largest values) weighs the depth alone: the
+depth-only filter of docs/mpc.md's "Depth alone under noise".
 """
 
 from __future__ import annotations
@@ -50,9 +55,10 @@ def t_star(profile: str, step: float) -> float:
     return float(minimum_time_manoeuvre(model, model.actuator, step).T)
 
 
-def one_run(case: tuple[str, float, str, bool, str]) -> dict:
-    """One run: {case, settling, ratio, overshoot, peak pitch, solve times, fallbacks}."""
-    profile, step, observer, noisy, params_json = case
+def one_run(case: tuple[str, float, str, bool, str, str]) -> dict:
+    """One run: {case, settling, ratio, overshoot, peak pitch, solve times, fallbacks, the
+    supervisor's recoveries}."""
+    profile, step, observer, noisy, params_json, observer_json = case
     laws: list[MpcLaw] = []
     times: list[float] = []
     command = MpcLaw.command
@@ -74,7 +80,8 @@ def one_run(case: tuple[str, float, str, bool, str]) -> dict:
             DURATION, sim={'actuator': 'profile', 'vehicle_profile': profile,
                            'initial_state': [0.0, 0.0, 0.0, 0.0],
                            **(NOISE if noisy else QUIET)},
-            observer={'observer': observer, 'vehicle_profile': profile},
+            observer={'observer': observer, 'vehicle_profile': profile,
+                      **json.loads(observer_json)},
             controller={'controller': 'mpc', 'actuator': 'profile', 'vehicle_profile': profile,
                         'reference.type': 'constant', 'reference.depth': step, **params})
         wall = time.perf_counter() - wall
@@ -91,7 +98,8 @@ def one_run(case: tuple[str, float, str, bool, str]) -> dict:
             'peak_pitch': math.degrees(float(np.max(np.abs(truth[:, 1])))),
             'p50': float(np.percentile(ms, 50)), 'p99': float(np.percentile(ms, 99)),
             'max': float(ms.max()), 'fallbacks': sum(fallbacks.values()),
-            'reasons': fallbacks, 'lost': run.vehicle_lost, 'wall': wall}
+            'reasons': fallbacks, 'lost': run.vehicle_lost, 'wall': wall,
+            'recoveries': run.diagnostics['auv_controller'][2].get('recoveries', 0)}
 
 
 def main() -> None:
@@ -101,6 +109,8 @@ def main() -> None:
     parser.add_argument('--observers', default='none,luenberger,hgo_reduced,hgo_full,kalman')
     parser.add_argument('--noise', choices=('both', 'off', 'on'), default='both')
     parser.add_argument('--params', default='{}', help='mpc parameters (JSON) over defaults')
+    parser.add_argument('--observer-params', default='{}',
+                        help='observer parameters (JSON, full names) over defaults')
     parser.add_argument('--jobs', type=int, default=1)
     parser.add_argument('--markdown', action='store_true')
     args = parser.parse_args()
@@ -111,12 +121,14 @@ def main() -> None:
                 for noisy in {'both': (False, True), 'off': (False,), 'on': (True,)}[args.noise]:
                     if noisy and observer == 'none':
                         continue          # state feedback reads the exact ground truth
-                    cases.append((profile, step, observer, noisy, args.params))
-    print(f'mpc parameters over the defaults: {args.params}', flush=True)
+                    cases.append((profile, step, observer, noisy, args.params,
+                                  args.observer_params))
+    print(f'mpc parameters over the defaults: {args.params}; observer parameters: '
+          f'{args.observer_params}', flush=True)
     if args.markdown:
         print('| profile | step | observer | noise | settling | settling / T* | overshoot | '
-              'peak pitch | solve p50 / p99 / max (CPU) | fallbacks |')
-        print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |')
+              'peak pitch | solve p50 / p99 / max (CPU) | fallbacks | recoveries |')
+        print('| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |')
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for r in pool.map(one_run, cases):
             noise = 'noisy' if r['noisy'] else 'off'
@@ -124,13 +136,14 @@ def main() -> None:
                 print(f"| {r['profile']} | {r['step']:g} m | {r['observer']} | {noise} | "
                       f"{r['settling']:.2f} s | {r['ratio']:.3f} | {r['overshoot']:.2f} % | "
                       f"{r['peak_pitch']:.1f} deg | {r['p50']:.2f} / {r['p99']:.2f} / "
-                      f"{r['max']:.1f} ms | {r['fallbacks']} |", flush=True)
+                      f"{r['max']:.1f} ms | {r['fallbacks']} | {r['recoveries']} |", flush=True)
             else:
                 print(f"{r['profile']:16s} {r['step']:4g} m {r['observer']:12s} {noise:5s} "
                       f"settle {r['settling']:6.2f} s ratio {r['ratio']:.3f} overshoot "
                       f"{r['overshoot']:5.2f} % pitch {r['peak_pitch']:4.1f} deg cpu p50 "
                       f"{r['p50']:.2f} p99 {r['p99']:.2f} max {r['max']:.1f} ms fallbacks "
-                      f"{r['reasons'] or 0} lost {r['lost']} wall {r['wall']:.0f} s",
+                      f"{r['reasons'] or 0} recoveries {r['recoveries']} lost {r['lost']} "
+                      f"wall {r['wall']:.0f} s",
                       flush=True)
 
 

@@ -116,11 +116,18 @@ def test_the_vehicle_campaign_covers_every_allowed_law_observer_step_and_noise()
                 (law, o) for law in laws for o in [*OBSERVERS, 'none']}
             assert {(r.law, r.observer) for r in noisy} == {
                 (law, o) for law in laws for o in OBSERVERS}
-            assert len(quiet) + len(noisy) == len(laws) * (2 * len(OBSERVERS) + 1)
+            # each entry of the law list once (mpc twice: its defaults and the fast band)
+            entries = {r.controller_label for r in mine}
+            assert len(quiet) + len(noisy) == len(entries) * (2 * len(OBSERVERS) + 1)
             assert all({k: r.sim[k] for k in noise} == noise for r in noisy)
     assert all(r.sim['actuator'] == 'profile' == r.controller_params['actuator']
                and r.sim['initial_state'] == [0.0] * 4 for r in runs)
     assert len({r.name for r in runs}) == len(runs)
+    # the fast band is mpc with the band of docs/mpc.md's fast configuration, on both vehicles
+    fast = [r for r in runs if r.controller_label == 'mpc fast band']
+    assert {r.profile for r in fast} == {'remus_thesis', 'remus_min_phase'}
+    assert all(r.law == 'mpc' and r.controller_params['mpc.recoverable_margin'] == 0.25
+               and r.controller_params['mpc.recoverable_sigmas'] == 2.0 for r in fast)
     # The runs last long enough for the slowest minimum-time step (10 m on remus_min_phase:
     # T* measured 24.06 s) to be followed with room to settle: at least twice T*.
     for profile in ('remus_thesis', 'remus_min_phase'):

@@ -87,6 +87,26 @@ def test_a_setpoint_step_settles_within_1_5_t_star(profile: str, setpoint: float
     assert sum(law.fallbacks.values()) <= FALLBACKS, law.fallbacks
 
 
+# The fast band (docs/mpc.md: recoverable_margin 0.25; its tightening needs a covariance, none
+# here) on the 10 m steps, measured in this loop 2026-12-17: 0.901 (remus_thesis) and 1.145
+# (remus_min_phase) T*. Asserted: the issue's goal for the best law on the 10 m steps.
+FAST_BAND = {'recoverable_margin': 0.25, 'recoverable_sigmas': 2.0}
+BEST_LAW_GOAL = 1.2
+
+
+@pytest.mark.parametrize('profile', ['remus_thesis', 'remus_min_phase'])
+def test_the_fast_band_settles_a_10_m_step_within_1_2_t_star(profile: str) -> None:
+    model = vehicle(profile)
+    law = make_law('mpc', model, {**DETERMINISTIC, **FAST_BAND})
+    bound = BEST_LAW_GOAL * t_star(profile, 10.0)
+    t, x, commands, fins = simulate(law, model, 10.0, bound + 5.0)
+    assert settling_time(t, x[:, 0], 10.0) <= bound
+    assert np.max(np.abs(x[t >= bound, 0] - 10.0)) < 0.2                     # and stays
+    assert np.max(np.abs(fins)) <= model.actuator.angle_limit
+    assert np.max(np.abs(np.diff(fins))) <= model.actuator.rate_limit * PERIOD + 1e-12
+    assert sum(law.fallbacks.values()) <= FALLBACKS, law.fallbacks
+
+
 def test_the_fin_model_is_the_sims_fin() -> None:
     """lagged_fin in closed form = PlantSimulator's rate-limited lag over 1 ms substeps, for
     targets inside and beyond the lag's linear range."""

@@ -9,7 +9,8 @@
 #   make vehicle-results   # = auv_bag campaign config/campaigns/vehicle.yaml -j 2
 #                          #     --output-dir runs/vehicle-<time> --report docs/vehicle_results.md
 # Runs: 2 profiles x 3 steps x (noise-free: laws x 5 observers incl. none, noisy: laws x the 4
-# observers) = 3 x 9 x (5 + 13) = 486 runs of 60 s (docs/bags.md has the wall time).
+# observers) = 3 x 9 x (6 + 14) = 540 runs of 60 s (the laws counting `mpc fast band`;
+# docs/bags.md has the wall time).
 # True state with noise is not run: the noise is on the sensors (depth, imu), and the
 # controller under state feedback reads the sim's exact ground_truth, so those runs would
 # repeat the noise-free ones sample for sample.
@@ -31,7 +32,11 @@ intro: >-
   recorded ground truth and applied fin: 1 at rest, 0 on the boundary, < 0 where no fin can
   bring the vehicle back). The normal-form laws run only on `remus_min_phase` (the guard
   refuses them on the non-minimum-phase `remus_thesis`). Each law and observer at its
-  defaults.
+  defaults, but `mpc fast band`: mpc with its recoverable band at 0.25 instead of 0.4 and
+  tightened by 2 standard deviations of the estimate's error (mpc.recoverable_margin 0.25,
+  mpc.recoverable_sigmas 2), the configuration for a vehicle whose model is known well; under
+  coefficient error it loses more vehicles than the default (docs/mpc.md, "The band and the
+  model's error").
 duration: 60.0
 sim: {actuator: profile, lockstep_timeout: 60.0}  # --check-nodes runs: no miss under load
 controller: {actuator: profile}
@@ -49,9 +54,17 @@ x-no-noise: &no_noise {depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_no
 # The laws the guard allows: on remus_thesis those that do not cancel the zero dynamics, on
 # remus_min_phase every law (tests/test_bag_vehicle_campaign.py checks both against the
 # controller's registry).
-x-laws-any-vehicle: &laws_any_vehicle [pole_placement, lqr, full_state_smc, cascade, mpc]
+# `mpc fast band` is mpc tuned for a vehicle whose model is known well (docs/mpc.md, "The band
+# and the estimate's error"): its recoverable band at 0.25 of the region instead of 0.4,
+# tightened by 2 standard deviations of the estimate's error. Faster on the deep steps; under
+# coefficient error it loses more vehicles than the default band (docs/mpc.md has both).
+x-mpc-fast: &mpc_fast
+  {law: mpc, label: mpc fast band,
+   params: {mpc.recoverable_margin: 0.25, mpc.recoverable_sigmas: 2.0}}
+x-laws-any-vehicle: &laws_any_vehicle
+  [pole_placement, lqr, full_state_smc, cascade, mpc, *mpc_fast]
 x-laws-minimum-phase: &laws_minimum_phase
-  [pole_placement, lqr, full_state_smc, cascade, mpc, feedback_linearization, smc,
+  [pole_placement, lqr, full_state_smc, cascade, mpc, *mpc_fast, feedback_linearization, smc,
    feedback_linearization_smc, optimal, optimal_smc, lyapunov_redesign, inverse_optimal,
    robust_optimal_tracking]
 x-all-observers: &all_observers [none, luenberger, hgo_reduced, hgo_full, kalman]
