@@ -36,11 +36,11 @@ results: $(STAMP)
 	$(VENV)/bin/auv_bag campaign config/campaigns/thesis.yaml \
 		--output-dir runs/thesis-$$(date +%Y%m%d-%H%M%S) --report docs/results.md
 
-# Re-run the vehicle campaign (issue 10: 486 runs with the real fin) on the ROS-free core engine
+# Re-run the vehicle campaign (issue 10: 540 runs with the real fin) on the ROS-free core engine
 # (the nodes' own objects, bit-identical to the lockstep nodes), then 6 of its runs drawn with a
 # seed again through the nodes and compared bit for bit (`--check-nodes`, exit 1 on a
-# mismatch); writes docs/vehicle_results.md. 1627 s of runs plus the 6 node checks (35 min in
-# all) on the 2-core machine, 2026-12-17.
+# mismatch); writes docs/vehicle_results.md. 622 s of runs plus the 6 node checks (about 13 min
+# in all) on the 2-core AMD EPYC, 2026-12-17; 1627 s of runs (486 then) on the Intel Xeon.
 vehicle-results: $(STAMP)
 	$(VENV)/bin/auv_bag campaign config/campaigns/vehicle.yaml --engine core -j 2 \
 		--check-nodes 6 --output-dir runs/vehicle-$$(date +%Y%m%d-%H%M%S) \

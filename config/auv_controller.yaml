@@ -226,8 +226,9 @@
       horizon: 40
       # prediction step h (s), the fin rate held over each
       prediction_step: 0.4
-      # period (s) between two calls of the law (the node's 1 / control_rate): the law
-      #   propagates its fin model over it
+      # period (s) between two calls of the law: the law propagates its fin model over it
+      #   (the node re-synchronises that model before every command) and, for a fin without
+      #   lag, allows rate_limit times it per command
       command_period: 0.01
       # Q weight of the depth error (1/m^2)
       depth_weight: 1.0

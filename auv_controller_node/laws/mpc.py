@@ -234,8 +234,10 @@ class MpcLaw(ControlLaw):
                   'prediction step h (s), the fin rate held over each',
                   minimum=0.01, maximum=1.0),
         ParamSpec('command_period', 'double', 0.01,
-                  'period (s) between two calls of the law (the node\'s 1 / control_rate): '
-                  'the law propagates its fin model over it', minimum=1e-4, maximum=1.0),
+                  'period (s) between two calls of the law: the law propagates its fin model '
+                  'over it (the node re-synchronises that model before every command) and, '
+                  'for a fin without lag, allows rate_limit times it per command',
+                  minimum=1e-4, maximum=1.0),
         ParamSpec('depth_weight', 'double', 1.0, 'Q weight of the depth error (1/m^2)',
                   minimum=1e-6, maximum=1e6),
         ParamSpec('pitch_weight', 'double', 10.0, 'Q weight of the pitch (1/rad^2)',
