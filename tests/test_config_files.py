@@ -165,6 +165,23 @@ def test_lockstep_file_only_sets_known_parameters():
         assert document[f'/**/{node}']['ros__parameters'] == {'use_sim_time': True}
 
 
+def test_the_fast_band_file_sets_the_vehicle_campaigns_fast_band() -> None:
+    """config/mpc_fast_band.yaml sets only mpc parameters the controller declares, within
+    their ranges, to the values the vehicle campaign runs as `mpc fast band`."""
+    from auv_bag.campaign_spec import load_campaign
+
+    document = yaml.safe_load((CONFIG / 'mpc_fast_band.yaml').read_text())
+    assert set(document) == {'/**/auv_controller'}
+    values = flatten(document['/**/auv_controller']['ros__parameters'])
+    specs = declared('auv_controller')
+    assert values and all(name.startswith('mpc.') and name in specs for name in values)
+    assert all(specs[name].minimum <= value <= specs[name].maximum
+               and value != specs[name].default for name, value in values.items())
+    _, runs = load_campaign(CONFIG / 'campaigns' / 'vehicle.yaml')
+    fast = [r for r in runs if r.controller_label == 'mpc fast band']
+    assert fast and all({k: r.controller_params[k] for k in values} == values for r in fast)
+
+
 def test_generated_reference_is_up_to_date():
     """README tables and config/<node>.yaml are generated from the declarations; regenerate
     with `python -m auv_tools.reference_tables` after changing a parameter."""

@@ -20,11 +20,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from functools import lru_cache
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import osqp
 import pytest
+import yaml
 
 import fin_loop
 
@@ -87,10 +89,13 @@ def test_a_setpoint_step_settles_within_1_5_t_star(profile: str, setpoint: float
     assert sum(law.fallbacks.values()) <= FALLBACKS, law.fallbacks
 
 
-# The fast band (docs/mpc.md: recoverable_margin 0.25; its tightening needs a covariance, none
-# here) on the 10 m steps, measured in this loop 2026-12-17: 0.901 (remus_thesis) and 1.145
-# (remus_min_phase) T*. Asserted: the goal for the best law on the 10 m steps.
-FAST_BAND = {'recoverable_margin': 0.25, 'recoverable_sigmas': 2.0}
+# The fast band (config/mpc_fast_band.yaml: recoverable_margin 0.25; its tightening needs a
+# covariance, none here) on the 10 m steps, measured in this loop 2026-12-17: 0.901
+# (remus_thesis) and 1.145 (remus_min_phase) T*. Asserted: the goal for the best law
+# on the 10 m steps.
+FAST_BAND = yaml.safe_load((Path(__file__).resolve().parent.parent / 'config' /
+                            'mpc_fast_band.yaml').read_text())['/**/auv_controller'][
+                                'ros__parameters']['mpc']
 BEST_LAW_GOAL = 1.2
 
 
