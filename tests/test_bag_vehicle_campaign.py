@@ -123,11 +123,10 @@ def test_the_vehicle_campaign_covers_every_allowed_law_observer_step_and_noise()
     assert all(r.sim['actuator'] == 'profile' == r.controller_params['actuator']
                and r.sim['initial_state'] == [0.0] * 4 for r in runs)
     assert len({r.name for r in runs}) == len(runs)
-    # the fast band is mpc with the band of docs/mpc.md's fast configuration, on both vehicles
+    # the fast band is mpc, on both vehicles (its values: tests/test_config_files.py)
     fast = [r for r in runs if r.controller_label == 'mpc fast band']
     assert {r.profile for r in fast} == {'remus_thesis', 'remus_min_phase'}
-    assert all(r.law == 'mpc' and r.controller_params['mpc.recoverable_margin'] == 0.25
-               and r.controller_params['mpc.recoverable_sigmas'] == 2.0 for r in fast)
+    assert all(r.law == 'mpc' for r in fast)
     # The runs last long enough for the slowest minimum-time step (10 m on remus_min_phase:
     # T* measured 24.06 s) to be followed with room to settle: at least twice T*.
     for profile in ('remus_thesis', 'remus_min_phase'):

@@ -107,6 +107,7 @@ def test_the_fast_band_settles_a_10_m_step_within_1_2_t_star(profile: str) -> No
     t, x, commands, fins = simulate(law, model, 10.0, bound + 5.0)
     assert settling_time(t, x[:, 0], 10.0) <= bound
     assert np.max(np.abs(x[t >= bound, 0] - 10.0)) < 0.2                     # and stays
+    assert np.max(np.abs(commands)) <= model.actuator.angle_limit
     assert np.max(np.abs(fins)) <= model.actuator.angle_limit
     assert np.max(np.abs(np.diff(fins))) <= model.actuator.rate_limit * PERIOD + 1e-12
     assert sum(law.fallbacks.values()) <= FALLBACKS, law.fallbacks
