@@ -420,6 +420,7 @@ class ControllerSupervisor:
         self.covariance: np.ndarray | None = None   # of the newest estimate (None: unknown)
         self.margin_doubt = 0.0               # envelope.recoverable_sigmas std of the margin
         self.recovery_enter = envelope.min_recoverable_margin   # for the running law
+        self.recovery_doubted = False         # the running law's margin has the doubt taken off
         self.min_margin: float | None = None  # the smallest since start
         self.recovering = False
         # The prediction through a stale spell (real time, finite region only): (the stamp
@@ -838,7 +839,7 @@ class ControllerSupervisor:
             enter = min(enter, own)
         elif doubted:
             margin -= self.margin_doubt       # the margin kept with the estimate's error
-        self.recovery_enter = enter
+        self.recovery_enter, self.recovery_doubted = enter, doubted
         if not self.recovering:
             if not (active and margin < enter):
                 return False
@@ -978,7 +979,7 @@ class ControllerSupervisor:
         elif self.recovering:
             level = Level.WARN
             doubt = (f' less {self.margin_doubt:.4f} for the estimate\'s error'
-                     if self.margin_doubt > 0.0 and self.law.recovery_margin() is None else '')
+                     if self.recovery_doubted else '')
             message = (f'recovering the unstable mode instead of {self.law.name}: recoverable '
                        f'margin {_margin_text(self.margin)}{doubt} below '
                        f'{self.recovery_enter:g}, the recovering fin until '

@@ -655,8 +655,11 @@ class MpcLaw(ControlLaw):
         from the estimate's error covariance P on [z, theta, w, q]
         (RecoverableRegion.mode_deviation: 0 for None or a P that is not a finite 4 x 4),
         at most max_tightening."""
-        self.tightening = 0.0 if self.chords is None else min(
-            self.sigmas * self.region.mode_deviation(covariance), self.max_tightening)
+        if self.chords is None or self.sigmas == 0.0:    # no band, or off (the default)
+            self.tightening = 0.0
+            return
+        self.tightening = min(self.sigmas * self.region.mode_deviation(covariance),
+                              self.max_tightening)
 
     def recovery_margin(self) -> float | None:
         """recoverable_margin - RECOVERY_GAP: the law keeps its own band above it."""

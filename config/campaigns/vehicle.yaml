@@ -54,10 +54,8 @@ x-no-noise: &no_noise {depth_noise_std: 0.0, pitch_noise_std: 0.0, pitch_rate_no
 # The laws the guard allows: on remus_thesis those that do not cancel the zero dynamics, on
 # remus_min_phase every law (tests/test_bag_vehicle_campaign.py checks both against the
 # controller's registry).
-# `mpc fast band` is mpc tuned for a vehicle whose model is known well (docs/mpc.md, "The band
-# and the estimate's error"): its recoverable band at 0.25 of the region instead of 0.4,
-# tightened by 2 standard deviations of the estimate's error. Faster on the deep steps; under
-# coefficient error it loses more vehicles than the default band (docs/mpc.md has both).
+# `mpc fast band`: config/mpc_fast_band.yaml's values (the intro above says what they are;
+# tests/test_config_files.py checks they are the file's).
 x-mpc-fast: &mpc_fast
   {law: mpc, label: mpc fast band,
    params: {mpc.recoverable_margin: 0.25, mpc.recoverable_sigmas: 2.0}}
