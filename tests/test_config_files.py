@@ -182,6 +182,24 @@ def test_the_fast_band_file_sets_the_vehicle_campaigns_fast_band() -> None:
     assert fast and all({k: r.controller_params[k] for k in values} == values for r in fast)
 
 
+@pytest.mark.ros
+@pytest.mark.parametrize('arguments, margin', [
+    (['--params-file', 'FAST', '-p', 'mpc.recoverable_margin:=0.3'], 0.3),
+    (['-p', 'controller:=mpc', '--params-file', 'FAST', '-p', 'mpc.recoverable_margin:=0.3'],
+     0.25),
+])
+def test_a_params_file_read_after_the_first_p_wins_over_every_p(
+        arguments: list[str], margin: float) -> None:
+    """rcl keeps every -p in one section, made at the first -p, and a params file's section
+    when the file is read; the section made later wins. So a -p after the params file sets the
+    value unless another -p came before the file (the README's "Running the nodes by hand")."""
+    fast = str(CONFIG / 'mpc_fast_band.yaml')
+    with loop() as harness:
+        started = harness.add(NODES['auv_controller'][1], cli_args=[
+            '--ros-args', *[fast if a == 'FAST' else a for a in arguments]])
+        assert started.parameters.value('mpc.recoverable_margin') == margin
+
+
 def test_generated_reference_is_up_to_date():
     """README tables and config/<node>.yaml are generated from the declarations; regenerate
     with `python -m auv_tools.reference_tables` after changing a parameter."""
